@@ -1,0 +1,1 @@
+//! Controllers and state estimators for the helicopter, fixed-size and allocation-free

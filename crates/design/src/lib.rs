@@ -1,0 +1,1 @@
+//! Control-design toolbox: Riccati equations, LQR, pole placement, discretisation, Kalman gains

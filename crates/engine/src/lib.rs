@@ -1,0 +1,1 @@
+//! One control period: read, convert, estimate, control, mix, write, record

@@ -1,0 +1,201 @@
+//! The model against `model.md`'s numbers, its own finite differences and its equilibrium.
+
+use approx::assert_relative_eq;
+use heli_model::{Geometry, MotorVolts, Params, Plant, Preset, State, Thrust, idx, rk4_step};
+
+fn report_plant() -> Plant {
+    Plant::new(Params::new(Preset::Heli3To10.geometry(), Thrust::HoverVoltage(7.3)).unwrap())
+}
+
+#[test]
+fn derived_constants_match_the_reference_page() {
+    let d = *report_plant().derived();
+    let k_f = report_plant().params().k_f;
+    // Printed to six significant digits in model.md; compare at that precision.
+    assert_relative_eq!(k_f, 0.136827, max_relative = 5e-6);
+    assert_relative_eq!(d.j_p, 0.0441, max_relative = 1e-12);
+    assert_relative_eq!(d.j_e, 1.033536, max_relative = 1e-12);
+    assert_relative_eq!(d.j_lambda, 1.077636, max_relative = 1e-12);
+    assert_relative_eq!(d.l2, -0.659232, max_relative = 1e-12);
+    assert_relative_eq!(d.v_s_star, 7.3, max_relative = 1e-12);
+    // Full-precision values from design-cases.md (independent tools).
+    assert_relative_eq!(d.k1, 0.5429638854296397, max_relative = 1e-12);
+    assert_relative_eq!(d.k2, 0.08737552772681133, max_relative = 1e-12);
+    assert_relative_eq!(d.k3, -0.6117390287629593, max_relative = 1e-12);
+    assert!(
+        d.l4 < 0.0 && d.k3 < 0.0,
+        "positive pitch must drive travel negative"
+    );
+}
+
+#[test]
+fn k3_does_not_depend_on_the_hover_voltage() {
+    for v in [6.5, 7.3, 9.0] {
+        let plant =
+            Plant::new(Params::new(Preset::Heli3To10.geometry(), Thrust::HoverVoltage(v)).unwrap());
+        assert_relative_eq!(
+            plant.derived().k3,
+            -0.6117390287629593,
+            max_relative = 1e-12
+        );
+    }
+    let case2 =
+        Plant::new(Params::new(Preset::Heli3To10.geometry(), Thrust::HoverVoltage(6.5)).unwrap());
+    assert_relative_eq!(case2.derived().k1, 0.60979020979021, max_relative = 1e-12);
+    assert_relative_eq!(case2.derived().k2, 0.098129438831650, max_relative = 1e-12);
+}
+
+#[test]
+fn motor_constant_and_hover_voltage_are_two_views_of_one_number() {
+    let from_v = report_plant();
+    let from_k = Plant::new(
+        Params::new(
+            Preset::Heli3To10.geometry(),
+            Thrust::MotorConstant(from_v.params().k_f),
+        )
+        .unwrap(),
+    );
+    assert_relative_eq!(from_k.derived().v_s_star, 7.3, max_relative = 1e-12);
+}
+
+#[test]
+fn presets_differ_where_the_init_files_do() {
+    let a = Preset::Heli3To10.geometry();
+    let b = Preset::Heli1To2.geometry();
+    assert_eq!((a.l_c, a.m_p), (0.46, 0.72));
+    assert_eq!((b.l_c, b.m_p), (0.40, 0.65));
+    assert_eq!(Preset::from_name("heli-1-2"), Some(Preset::Heli1To2));
+    assert_eq!(Preset::from_name("heli-11"), None);
+}
+
+#[test]
+fn unphysical_parameters_are_refused_by_name() {
+    let mut g = Preset::Heli3To10.geometry();
+    g.m_c = -1.0;
+    assert_eq!(
+        Params::new(g, Thrust::HoverVoltage(7.3))
+            .unwrap_err()
+            .parameter,
+        "m_c"
+    );
+    let g = Preset::Heli3To10.geometry();
+    assert_eq!(
+        Params::new(g, Thrust::MotorConstant(f64::NAN))
+            .unwrap_err()
+            .parameter,
+        "k_f"
+    );
+    assert_eq!(
+        Params::new(g, Thrust::HoverVoltage(0.0))
+            .unwrap_err()
+            .parameter,
+        "v_s_star"
+    );
+    let heavy = Geometry { m_c: 5.0, ..g };
+    assert!(Params::new(heavy, Thrust::HoverVoltage(7.3)).is_err());
+}
+
+#[test]
+fn the_equilibrium_is_a_fixed_point() {
+    let plant = report_plant();
+    let (x0, u0) = plant.equilibrium();
+    assert_eq!(u0.diff(), 0.0);
+    let dx = plant.derivative(&x0, u0);
+    assert!(dx.amax() < 1e-15, "derivative at equilibrium: {dx}");
+    let mut x = x0;
+    for _ in 0..1000 {
+        x = rk4_step(&plant, &x, u0, 0.001);
+    }
+    assert!(x.amax() < 1e-12, "drifted from equilibrium: {x}");
+}
+
+fn finite_difference(
+    plant: &Plant,
+    x: &State,
+    v_s: f64,
+    v_d: f64,
+) -> (nalgebra::SMatrix<f64, 6, 6>, nalgebra::SMatrix<f64, 6, 2>) {
+    let f =
+        |x: &State, v_s: f64, v_d: f64| plant.derivative(x, MotorVolts::from_sum_diff(v_s, v_d));
+    let h = 1e-6;
+    let mut a = nalgebra::SMatrix::<f64, 6, 6>::zeros();
+    for j in 0..6 {
+        let mut xp = *x;
+        let mut xm = *x;
+        xp[j] += h;
+        xm[j] -= h;
+        a.set_column(j, &((f(&xp, v_s, v_d) - f(&xm, v_s, v_d)) / (2.0 * h)));
+    }
+    let mut b = nalgebra::SMatrix::<f64, 6, 2>::zeros();
+    b.set_column(0, &((f(x, v_s + h, v_d) - f(x, v_s - h, v_d)) / (2.0 * h)));
+    b.set_column(1, &((f(x, v_s, v_d + h) - f(x, v_s, v_d - h)) / (2.0 * h)));
+    (a, b)
+}
+
+#[test]
+fn analytic_jacobian_equals_finite_differences() {
+    let plant = report_plant();
+    let points = [
+        (State::zeros(), 7.3, 0.0),
+        (State::new(0.3, 0.1, -0.2, 0.05, 1.0, -0.3), 8.0, 0.5),
+        (State::new(-0.5, -1.0, 0.4, -0.2, -4.0, 0.7), 5.5, -1.2),
+        (State::new(0.55, 0.0, -0.52, 0.0, 12.0, 0.0), 0.0, 3.0),
+    ];
+    for (x, v_s, v_d) in points {
+        let (a, b) = plant.jacobian(&x, v_s, v_d);
+        let (a_fd, b_fd) = finite_difference(&plant, &x, v_s, v_d);
+        // Central differences with h = 1e-6 on O(1) trig terms: truncation ~1e-12, rounding ~1e-10.
+        assert!((a - a_fd).amax() < 1e-8, "A at {x}: analytic {a} fd {a_fd}");
+        assert!((b - b_fd).amax() < 1e-8, "B at {x}: analytic {b} fd {b_fd}");
+    }
+}
+
+#[test]
+fn linearisation_has_the_report_structure() {
+    let plant = report_plant();
+    let d = *plant.derived();
+    let lin = plant.linearize();
+    let mut a = nalgebra::SMatrix::<f64, 6, 6>::zeros();
+    a[(0, 1)] = 1.0;
+    a[(2, 3)] = 1.0;
+    a[(4, 5)] = 1.0;
+    a[(5, 0)] = d.k3;
+    let mut b = nalgebra::SMatrix::<f64, 6, 2>::zeros();
+    b[(1, 1)] = d.k1;
+    b[(3, 0)] = d.k2;
+    assert!((lin.a - a).amax() < 1e-15, "{}", lin.a);
+    assert!((lin.b - b).amax() < 1e-15, "{}", lin.b);
+
+    let m = plant.controller_model();
+    assert_eq!(
+        m.a,
+        nalgebra::matrix![0.0, 1.0, 0.0; 0.0, 0.0, 0.0; 0.0, 0.0, 0.0]
+    );
+    assert_eq!(m.b, nalgebra::matrix![0.0, 0.0; 0.0, d.k1; d.k2, 0.0]);
+    let i = plant.integral_model();
+    // gamma_dot = p - p_c, zeta_dot = e_dot - e_dot_c.
+    assert_eq!(i.a[(3, idx::P)], 1.0);
+    assert_eq!(i.a[(4, 2)], 1.0);
+    assert_eq!(i.f[(3, 0)], -1.0);
+    assert_eq!(i.f[(4, 1)], -1.0);
+    assert_eq!(i.b.fixed_view::<2, 2>(3, 0).amax(), 0.0);
+}
+
+#[test]
+fn rk4_is_fourth_order() {
+    let plant = report_plant();
+    let x0 = State::new(0.2, 0.0, -0.3, 0.1, 0.0, 0.0);
+    let u = MotorVolts::from_sum_diff(8.0, 0.4);
+    let run = |dt: f64| {
+        let n = (1.0 / dt).round() as usize;
+        (0..n).fold(x0, |x, _| rk4_step(&plant, &x, u, dt))
+    };
+    let reference = run(1e-4);
+    let e1 = (run(0.02) - reference).amax();
+    let e2 = (run(0.01) - reference).amax();
+    let order = (e1 / e2).log2();
+    assert!(
+        (3.5..4.5).contains(&order),
+        "observed order {order} (errors {e1:e}, {e2:e})"
+    );
+}

@@ -1,0 +1,1 @@
+//! Telemetry records and the CBOR flight-log format

@@ -1,0 +1,1 @@
+//! Hardware-abstraction traits for the helicopter rig: encoder counts in, motor volts out

@@ -1,0 +1,1 @@
+//! Simulated helicopter rig: the nonlinear plant behind the HAL trait
