@@ -1,1 +1,81 @@
-fn main() {}
+//! `heli`: the controller for the Quanser 3-DOF helicopter lab rig.
+//!
+//! One binary with subcommands; this file only parses the command line and maps outcomes to
+//! the documented exit codes (0 clean, 2 config error, 3 rig fault, 4 internal error).
+
+use std::path::PathBuf;
+use std::process::ExitCode;
+
+use clap::{Parser, Subcommand};
+
+mod cmd;
+
+/// Exit status of a configuration or design error: nothing moved.
+pub const EXIT_CONFIG: u8 = 2;
+/// Exit status of an internal error (a bug or an I/O failure outside the rig).
+pub const EXIT_INTERNAL: u8 = 4;
+
+#[derive(Debug, Parser)]
+#[command(
+    name = "heli",
+    version,
+    about = "Controller for the Quanser 3-DOF helicopter lab rig"
+)]
+struct Cli {
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Debug, Subcommand)]
+enum Command {
+    /// Print the design a configuration implies: plant constants, linear model, LQR and
+    /// LQR-I gains with their poles, feed-forward, observer gain, PD and travel gains.
+    Design {
+        /// The configuration file (default: the built-in report tuning).
+        #[arg(long)]
+        config: Option<PathBuf>,
+        /// One JSON object instead of tables.
+        #[arg(long)]
+        json: bool,
+    },
+}
+
+fn main() -> ExitCode {
+    let cli = Cli::parse();
+    let outcome = match cli.command {
+        Command::Design { config, json } => cmd::design::run(config.as_deref(), json),
+    };
+    match outcome {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(failure) => {
+            eprintln!("{}", failure.message);
+            ExitCode::from(failure.exit_code)
+        }
+    }
+}
+
+/// Why a command did not succeed: what to print and the exit status.
+#[derive(Debug)]
+pub struct Failure {
+    /// Printed on stderr, one problem per line.
+    pub message: String,
+    /// The documented exit status.
+    pub exit_code: u8,
+}
+
+impl Failure {
+    /// A configuration or design problem (exit 2).
+    pub fn config(errors: &heli_config::ConfigErrors) -> Self {
+        Self {
+            message: errors.to_string(),
+            exit_code: EXIT_CONFIG,
+        }
+    }
+    /// An internal error (exit 4).
+    pub fn internal(message: impl Into<String>) -> Self {
+        Self {
+            message: message.into(),
+            exit_code: EXIT_INTERNAL,
+        }
+    }
+}

@@ -1,0 +1,293 @@
+//! Every gain a configuration asks for, computed once, before the loop starts.
+//!
+//! This is where the configuration meets the design toolbox: the plant of `[plant]`, the LQR of
+//! `[lqr]`, the LQR with integral action of `[lqr_i]`, the observer of `[observer]`, the PD and
+//! travel-rate gains. A design that cannot be made is reported as a [`ConfigError`] naming the
+//! key to change (an unobservable `observer.measured`, a pole in `observer.poles` that cannot be
+//! placed, weights in `lqr.q` that give no stabilising solution).
+
+#![deny(unsafe_code)]
+
+use heli_config::{Angle, Config, ConfigError, ConfigErrors, PoleSpec};
+use heli_design::{Complex, DesignError, Pole};
+use heli_model::{LinearModel, Plant};
+use nalgebra::{DMatrix, SMatrix};
+
+/// The 3-state LQR on `[p, p_dot, e_dot]` with its feed-forward.
+#[derive(Debug, Clone, PartialEq)]
+pub struct LqrGains {
+    /// `u = P r - K x`, 2x3.
+    pub k: SMatrix<f64, 2, 3>,
+    /// Feed-forward `P = inv(C inv(B K - A) B)`, 2x2, for `r = [p_c, e_dot_c]`.
+    pub p: SMatrix<f64, 2, 2>,
+    /// Closed-loop poles `eig(A - B K)`, rad/s.
+    pub poles: Vec<Complex<f64>>,
+    /// Rank of the controllability matrix of `(A, B)`.
+    pub ctrb_rank: usize,
+}
+
+/// The 5-state LQR with integral action on `[p, p_dot, e_dot, gamma, zeta]`.
+#[derive(Debug, Clone, PartialEq)]
+pub struct LqrIGains {
+    /// `u = P r - K x`, 2x5.
+    pub k: SMatrix<f64, 2, 5>,
+    /// Feed-forward from the design's own state part `K_x` (first three columns):
+    /// `P = inv(C inv(B K_x - A) B)`, so references are met before the integrators act.
+    pub p: SMatrix<f64, 2, 2>,
+    /// Closed-loop poles of the augmented system, rad/s.
+    pub poles: Vec<Complex<f64>>,
+    /// Rank of the controllability matrix of the augmented `(A, B)`.
+    pub ctrb_rank: usize,
+}
+
+/// The continuous-time Luenberger observer on the 6-state model.
+#[derive(Debug, Clone, PartialEq)]
+pub struct ObserverGains {
+    /// The measured angles, in the order of `y`.
+    pub measured: Vec<Angle>,
+    /// `y = C x`, m x 6.
+    pub c: DMatrix<f64>,
+    /// Gain, 6 x m.
+    pub l: DMatrix<f64>,
+    /// Achieved `eig(A - L C)`, rad/s.
+    pub poles: Vec<Complex<f64>>,
+    /// Rank of the observability matrix of `(A, C)`.
+    pub obsv_rank: usize,
+}
+
+/// The PD pitch controller `V_d = k_pp (p_c - p) - k_pd p_dot` on `p_ddot = K1 V_d`.
+#[derive(Debug, Clone, PartialEq)]
+pub struct PdGains {
+    /// V/rad.
+    pub k_pp: f64,
+    /// V s/rad.
+    pub k_pd: f64,
+    /// Roots of `s^2 + K1 k_pd s + K1 k_pp`, rad/s.
+    pub poles: [Complex<f64>; 2],
+}
+
+/// The travel-rate P controller `p_c = k_rp (lambda_dot_c - lambda_dot)`.
+#[derive(Debug, Clone, PartialEq)]
+pub struct TravelGains {
+    /// rad per rad/s.
+    pub k_rp: f64,
+    /// Pole of `lambda_dot / lambda_dot_c = rho / (s + rho)`, `rho = K3 k_rp`, rad/s.
+    pub pole: Complex<f64>,
+}
+
+/// Everything designed from one configuration.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Gains {
+    /// The plant of `[plant]`.
+    pub plant: Plant,
+    /// Its linearisation about the equilibrium.
+    pub linear: LinearModel,
+    /// `[lqr]`.
+    pub lqr: LqrGains,
+    /// `[lqr_i]`.
+    pub lqr_i: LqrIGains,
+    /// `[observer]`.
+    pub observer: ObserverGains,
+    /// `[pd]`.
+    pub pd: PdGains,
+    /// `[travel]`.
+    pub travel: TravelGains,
+}
+
+/// Designs every gain of a configuration.
+///
+/// # Errors
+/// Each design that cannot be made, as a [`ConfigError`] naming the key to change.
+pub fn design(config: &Config) -> Result<Gains, ConfigErrors> {
+    let plant = config.plant().map_err(|e| ConfigErrors(vec![e]))?;
+    let linear = plant.linearize();
+    let mut problems = Vec::new();
+    let lqr = lqr(config, &plant).map_err(|e| problems.push(e)).ok();
+    let lqr_i = lqr_i(config, &plant).map_err(|e| problems.push(e)).ok();
+    let observer = observer(config, &linear).map_err(|e| problems.push(e)).ok();
+    let pd = pd(config, &plant);
+    let travel = travel(config, &plant);
+    match (lqr, lqr_i, observer) {
+        (Some(lqr), Some(lqr_i), Some(observer)) if problems.is_empty() => Ok(Gains {
+            plant,
+            linear,
+            lqr,
+            lqr_i,
+            observer,
+            pd,
+            travel,
+        }),
+        _ => Err(ConfigErrors(problems)),
+    }
+}
+
+/// A fixed-size matrix as a heap matrix for the design toolbox.
+pub fn to_dynamic<const R: usize, const C: usize>(m: &SMatrix<f64, R, C>) -> DMatrix<f64> {
+    DMatrix::from_column_slice(R, C, m.as_slice())
+}
+
+/// A heap matrix from the design toolbox as a fixed-size one.
+///
+/// # Panics
+/// When the shape is not `R x C`: the toolbox returns the shapes its inputs imply, so a
+/// mismatch is a bug in this crate, not a user error.
+fn to_fixed<const R: usize, const C: usize>(m: &DMatrix<f64>) -> SMatrix<f64, R, C> {
+    assert_eq!(m.shape(), (R, C), "design returned an unexpected shape");
+    SMatrix::<f64, R, C>::from_column_slice(m.as_slice())
+}
+
+fn diagonal(weights: &[f64]) -> DMatrix<f64> {
+    DMatrix::from_diagonal(&nalgebra::DVector::from_column_slice(weights))
+}
+
+fn lqr(config: &Config, plant: &Plant) -> Result<LqrGains, ConfigError> {
+    let m = plant.controller_model();
+    let (a, b, c) = (to_dynamic(&m.a), to_dynamic(&m.b), to_dynamic(&m.c));
+    let section = &config.file.lqr;
+    let fail = |e: DesignError| config.error("lqr.q", format!("cannot design the LQR: {e}"));
+    let ctrb_rank = heli_design::controllability_rank(&a, &b).map_err(fail)?;
+    let design =
+        heli_design::lqr(&a, &b, &diagonal(&section.q), &diagonal(&section.r)).map_err(fail)?;
+    let p = heli_design::feedforward(&a, &b, &c, &design.k).map_err(fail)?;
+    Ok(LqrGains {
+        k: to_fixed(&design.k),
+        p: to_fixed(&p),
+        poles: design.poles,
+        ctrb_rank,
+    })
+}
+
+fn lqr_i(config: &Config, plant: &Plant) -> Result<LqrIGains, ConfigError> {
+    let m = plant.integral_model();
+    let (a, b) = (to_dynamic(&m.a), to_dynamic(&m.b));
+    let section = &config.file.lqr_i;
+    let fail = |e: DesignError| {
+        config.error(
+            "lqr_i.q",
+            format!("cannot design the LQR with integral action: {e}"),
+        )
+    };
+    let ctrb_rank = heli_design::controllability_rank(&a, &b).map_err(fail)?;
+    let design =
+        heli_design::lqr(&a, &b, &diagonal(&section.q), &diagonal(&section.r)).map_err(fail)?;
+    let k: SMatrix<f64, 2, 5> = to_fixed(&design.k);
+    let k_x: SMatrix<f64, 2, 3> = k.fixed_view::<2, 3>(0, 0).into_owned();
+    let m3 = plant.controller_model();
+    let p = heli_design::feedforward(
+        &to_dynamic(&m3.a),
+        &to_dynamic(&m3.b),
+        &to_dynamic(&m3.c),
+        &to_dynamic(&k_x),
+    )
+    .map_err(fail)?;
+    Ok(LqrIGains {
+        k,
+        p: to_fixed(&p),
+        poles: design.poles,
+        ctrb_rank,
+    })
+}
+
+/// The design toolbox's form of configured poles.
+pub fn poles_of(specs: &[PoleSpec]) -> Vec<Pole> {
+    specs
+        .iter()
+        .map(|s| match *s {
+            PoleSpec::Real(re) => Pole::Real(re),
+            PoleSpec::Pair([re, im]) => Pole::Pair { re, im },
+        })
+        .collect()
+}
+
+/// `y = C x` for the measured angles, m x 6.
+pub fn output_matrix(measured: &[Angle]) -> DMatrix<f64> {
+    let mut c = DMatrix::zeros(measured.len(), 6);
+    for (row, angle) in measured.iter().enumerate() {
+        c[(row, angle.state_index())] = 1.0;
+    }
+    c
+}
+
+fn observer(config: &Config, linear: &LinearModel) -> Result<ObserverGains, ConfigError> {
+    let section = &config.file.observer;
+    let a = to_dynamic(&linear.a);
+    let c = output_matrix(&section.measured);
+    let names: Vec<_> = section.measured.iter().map(|a| a.name()).collect();
+    let obsv_rank = heli_design::observability_rank(&a, &c)
+        .map_err(|e| config.error("observer.measured", e.to_string()))?;
+    if obsv_rank < 6 {
+        return Err(config.error(
+            "observer.measured",
+            format!(
+                "y = [{}] is not observable (observability rank {obsv_rank} of 6){}",
+                names.join(", "),
+                if section.measured.contains(&Angle::Lambda) {
+                    ""
+                } else {
+                    ": travel is not seen; measure \"lambda\""
+                }
+            ),
+        ));
+    }
+    let l =
+        heli_design::place_observer(&a, &c, &poles_of(&section.poles)).map_err(|e| match e {
+            DesignError::NotObservable { rank, n } => config.error(
+                "observer.measured",
+                format!(
+                    "y = [{}] is not observable (rank {rank} of {n})",
+                    names.join(", ")
+                ),
+            ),
+            other => config.error(
+                "observer.poles",
+                format!("cannot place the observer poles: {other}"),
+            ),
+        })?;
+    let poles = heli_design::eigenvalues(&(&a - &l * &c)).map_err(|e| {
+        config.error(
+            "observer.poles",
+            format!("cannot check the placed poles: {e}"),
+        )
+    })?;
+    Ok(ObserverGains {
+        measured: section.measured.clone(),
+        c,
+        l,
+        poles,
+        obsv_rank,
+    })
+}
+
+/// Roots of `s^2 + a1 s + a0`, real ones first in ascending order, pairs with `im >= 0` first.
+fn quadratic_roots(a1: f64, a0: f64) -> [Complex<f64>; 2] {
+    let disc = a1 * a1 - 4.0 * a0;
+    if disc >= 0.0 {
+        let s = disc.sqrt();
+        [
+            Complex::new((-a1 - s) / 2.0, 0.0),
+            Complex::new((-a1 + s) / 2.0, 0.0),
+        ]
+    } else {
+        let w = (-disc).sqrt() / 2.0;
+        [Complex::new(-a1 / 2.0, w), Complex::new(-a1 / 2.0, -w)]
+    }
+}
+
+fn pd(config: &Config, plant: &Plant) -> PdGains {
+    let k1 = plant.derived().k1;
+    let k_pp = config.file.pd.k_pp.unwrap_or(4.0 / k1);
+    let k_pd = config.file.pd.k_pd.unwrap_or(2.0 / k1);
+    PdGains {
+        k_pp,
+        k_pd,
+        poles: quadratic_roots(k1 * k_pd, k1 * k_pp),
+    }
+}
+
+fn travel(config: &Config, plant: &Plant) -> TravelGains {
+    let k_rp = config.file.travel.k_rp;
+    TravelGains {
+        k_rp,
+        pole: Complex::new(-plant.derived().k3 * k_rp, 0.0),
+    }
+}

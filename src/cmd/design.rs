@@ -1,0 +1,212 @@
+//! `heli design`: the lab's MATLAB part, printed.
+
+use std::fmt::Write as _;
+use std::path::Path;
+
+use heli_design::Complex;
+use heli_gains::Gains;
+use nalgebra::{DMatrix, Dim, Matrix, RawStorage};
+use serde_json::{Value, json};
+
+use crate::Failure;
+
+/// Runs `heli design`.
+pub fn run(config: Option<&Path>, as_json: bool) -> Result<(), Failure> {
+    let config = super::load_config(config)?;
+    let gains = heli_gains::design(&config).map_err(|e| Failure::config(&e))?;
+    if as_json {
+        let text = serde_json::to_string_pretty(&to_json(&gains))
+            .map_err(|e| Failure::internal(format!("cannot encode the design as JSON: {e}")))?;
+        println!("{text}");
+    } else {
+        print!("{}", to_text(&config.source, &gains));
+    }
+    Ok(())
+}
+
+/// A matrix as an array of rows.
+pub fn rows<R: Dim, C: Dim, S: RawStorage<f64, R, C>>(m: &Matrix<f64, R, C, S>) -> Value {
+    Value::Array(
+        (0..m.nrows())
+            .map(|r| Value::Array((0..m.ncols()).map(|c| json!(m[(r, c)])).collect()))
+            .collect(),
+    )
+}
+
+/// Poles as `[[re, im], ...]`.
+pub fn poles_json(poles: &[Complex<f64>]) -> Value {
+    Value::Array(poles.iter().map(|p| json!([p.re, p.im])).collect())
+}
+
+/// The design as the JSON object `heli design --json` prints.
+pub fn to_json(g: &Gains) -> Value {
+    let p = g.plant.params();
+    let d = g.plant.derived();
+    json!({
+        "plant": {
+            "k_f": p.k_f, "v_s_star": d.v_s_star, "j_p": d.j_p, "j_e": d.j_e, "j_lambda": d.j_lambda,
+            "l1": d.l1, "l2": d.l2, "l3": d.l3, "l4": d.l4, "k1": d.k1, "k2": d.k2, "k3": d.k3,
+        },
+        "linear": { "a": rows(&g.linear.a), "b": rows(&g.linear.b) },
+        "lqr": {
+            "k": rows(&g.lqr.k), "p": rows(&g.lqr.p), "poles": poles_json(&g.lqr.poles),
+            "ctrb_rank": g.lqr.ctrb_rank,
+        },
+        "lqr_i": {
+            "k": rows(&g.lqr_i.k), "p": rows(&g.lqr_i.p), "poles": poles_json(&g.lqr_i.poles),
+            "ctrb_rank": g.lqr_i.ctrb_rank,
+        },
+        "observer": {
+            "measured": g.observer.measured.iter().map(|a| a.name()).collect::<Vec<_>>(),
+            "l": rows(&g.observer.l), "poles": poles_json(&g.observer.poles),
+            "obsv_rank": g.observer.obsv_rank,
+        },
+        "pd": { "k_pp": g.pd.k_pp, "k_pd": g.pd.k_pd, "poles": poles_json(&g.pd.poles) },
+        "travel": { "k_rp": g.travel.k_rp, "pole": [g.travel.pole.re, g.travel.pole.im] },
+    })
+}
+
+fn matrix_text<R: Dim, C: Dim, S: RawStorage<f64, R, C>>(
+    out: &mut String,
+    name: &str,
+    m: &Matrix<f64, R, C, S>,
+    row_names: &[&str],
+    col_names: &[&str],
+) {
+    let _ = writeln!(out, "  {name} =");
+    let width = 13;
+    let _ = write!(out, "    {:>12}", "");
+    for c in col_names {
+        let _ = write!(out, "{c:>width$}");
+    }
+    let _ = writeln!(out);
+    // Round-off from the solvers (1e-15 next to 45) reads as noise: show it as 0.
+    let negligible = 1e-12 * m.iter().fold(0.0f64, |acc, v| acc.max(v.abs()));
+    for r in 0..m.nrows() {
+        let _ = write!(out, "    {:>12}", row_names.get(r).copied().unwrap_or(""));
+        for c in 0..m.ncols() {
+            let v = m[(r, c)];
+            let v = if v.abs() <= negligible { 0.0 } else { v };
+            let _ = write!(out, "{:>width$}", format_number(v));
+        }
+        let _ = writeln!(out);
+    }
+}
+
+fn format_number(v: f64) -> String {
+    if v == 0.0 {
+        "0".to_owned()
+    } else if v.abs() >= 1e5 || v.abs() < 1e-3 {
+        format!("{v:.4e}")
+    } else {
+        format!("{v:.6}")
+    }
+}
+
+fn poles_text(poles: &[Complex<f64>]) -> String {
+    poles
+        .iter()
+        .map(|p| {
+            if p.im == 0.0 {
+                format_number(p.re)
+            } else {
+                format!(
+                    "{} {} {}j",
+                    format_number(p.re),
+                    if p.im < 0.0 { "-" } else { "+" },
+                    format_number(p.im.abs())
+                )
+            }
+        })
+        .collect::<Vec<_>>()
+        .join(", ")
+}
+
+const X6: [&str; 6] = ["p", "p_dot", "e", "e_dot", "lambda", "lambda_dot"];
+const U: [&str; 2] = ["V_s~", "V_d"];
+
+/// The design as human-readable tables.
+pub fn to_text(source: &str, g: &Gains) -> String {
+    let mut out = String::new();
+    let p = g.plant.params();
+    let d = g.plant.derived();
+    let _ = writeln!(out, "heli design of {source}\n");
+    let _ = writeln!(out, "Plant");
+    for (name, value, unit) in [
+        ("K_f", p.k_f, "N/V"),
+        ("V_s_star", d.v_s_star, "V"),
+        ("J_p", d.j_p, "kg m^2"),
+        ("J_e", d.j_e, "kg m^2"),
+        ("J_lambda", d.j_lambda, "kg m^2"),
+        ("L1", d.l1, "N m/V"),
+        ("L2", d.l2, "N m"),
+        ("L3", d.l3, "N m/V"),
+        ("L4", d.l4, "N m/V"),
+        ("K1", d.k1, "rad/s^2/V"),
+        ("K2", d.k2, "rad/s^2/V"),
+        ("K3", d.k3, "rad/s^2/rad"),
+    ] {
+        let _ = writeln!(out, "  {name:<10}{:>14}  {unit}", format_number(value));
+    }
+    let _ = writeln!(
+        out,
+        "\nLinear model about the equilibrium, x_dot = A x + B u"
+    );
+    matrix_text(&mut out, "A", &g.linear.a, &X6, &X6);
+    matrix_text(&mut out, "B", &g.linear.b, &X6, &U);
+
+    let x3 = ["p", "p_dot", "e_dot"];
+    let x5 = ["p", "p_dot", "e_dot", "gamma", "zeta"];
+    let r = ["p_c", "e_dot_c"];
+    let _ = writeln!(
+        out,
+        "\nLQR on [p, p_dot, e_dot], u = P r - K x (controllability rank {} of 3)",
+        g.lqr.ctrb_rank
+    );
+    matrix_text(&mut out, "K", &g.lqr.k, &U, &x3);
+    matrix_text(&mut out, "P", &g.lqr.p, &U, &r);
+    let _ = writeln!(out, "  poles: {}", poles_text(&g.lqr.poles));
+    let _ = writeln!(
+        out,
+        "\nLQR with integral action on [p, p_dot, e_dot, gamma, zeta] (controllability rank {} of 5)",
+        g.lqr_i.ctrb_rank
+    );
+    matrix_text(&mut out, "K", &g.lqr_i.k, &U, &x5);
+    matrix_text(&mut out, "P (from its own K_x)", &g.lqr_i.p, &U, &r);
+    let _ = writeln!(out, "  poles: {}", poles_text(&g.lqr_i.poles));
+
+    let measured: Vec<_> = g.observer.measured.iter().map(|a| a.name()).collect();
+    let _ = writeln!(
+        out,
+        "\nLuenberger observer, y = [{}] (observability rank {} of 6)",
+        measured.join(", "),
+        g.observer.obsv_rank
+    );
+    let l: &DMatrix<f64> = &g.observer.l;
+    matrix_text(&mut out, "L", l, &X6, &measured);
+    let _ = writeln!(
+        out,
+        "  achieved eig(A - L C): {}",
+        poles_text(&g.observer.poles)
+    );
+
+    let _ = writeln!(out, "\nPD pitch, V_d = K_pp (p_c - p) - K_pd p_dot");
+    let _ = writeln!(
+        out,
+        "  K_pp = {}  K_pd = {}",
+        format_number(g.pd.k_pp),
+        format_number(g.pd.k_pd)
+    );
+    let _ = writeln!(out, "  poles: {}", poles_text(&g.pd.poles));
+    let _ = writeln!(
+        out,
+        "\nTravel rate P, p_c = K_rp (lambda_dot_c - lambda_dot)"
+    );
+    let _ = writeln!(
+        out,
+        "  K_rp = {}  pole: {}",
+        format_number(g.travel.k_rp),
+        poles_text(&[g.travel.pole])
+    );
+    out
+}
