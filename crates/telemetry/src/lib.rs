@@ -1,1 +1,387 @@
-//! Telemetry records and the CBOR flight-log format
+//! Telemetry records and the CBOR flight-log format.
+//!
+//! A log is a sequence of CBOR items (RFC 8949, one after the other, no framing):
+//! 1. a header map: `format = "heli-log"`, `version`, `program`, `source` (`"sim"` or `"run"`),
+//!    `loop_rate_hz`, `columns` (the names of a tick record's fields, in order) and `config`
+//!    (the whole configuration used, every default filled in);
+//! 2. then, per control period, a tick record: a CBOR array of numbers in `columns` order;
+//! 3. interleaved, events: CBOR maps with `event`, `tick`, `time_s`, `detail`, `value`
+//!    (state transitions, faults, dropped-record markers, scenario phases, the end of the run).
+//!
+//! Floats are written in the shortest CBOR width that holds them exactly, so values round-trip
+//! bit for bit (NaN stays NaN). Nothing time-of-day or machine dependent is written by the
+//! simulator, so one config and seed give a byte-identical file. The reader accepts a file cut
+//! off mid-record (a crash, a full disk) and says so.
+
+#![deny(unsafe_code)]
+
+use std::io::{self, Write};
+use std::path::Path;
+
+use ciborium_ll::{Encoder, Header};
+use serde::Serialize;
+
+/// The `format` field of every header.
+pub const FORMAT: &str = "heli-log";
+/// The format version this crate writes and reads.
+pub const VERSION: u32 = 1;
+
+/// Bits of [`TickRecord::flags`].
+pub mod flags {
+    /// A motor command was clipped by the saturation.
+    pub const SATURATED: u32 = 1 << 0;
+    /// The controller produced a non-finite value; the motors got 0 V.
+    pub const NON_FINITE: u32 = 1 << 1;
+    /// The rig read or write failed this tick.
+    pub const HAL_ERROR: u32 = 1 << 2;
+    /// The integrators were held (anti-windup) this tick.
+    pub const INTEGRATORS_HELD: u32 = 1 << 3;
+    /// The elevation reference came from the elevation-angle loop.
+    pub const ELEVATION_HOLD: u32 = 1 << 4;
+    /// The deadline of this tick was missed (real-time runs).
+    pub const DEADLINE_MISSED: u32 = 1 << 5;
+}
+
+/// One control period, fixed-size and `Copy` so that it can cross a lock-free ring.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct TickRecord {
+    /// Tick number from 0.
+    pub tick: u64,
+    /// Loop time at the tick's deadline, s.
+    pub time_s: f64,
+    /// Raw encoder counts `[travel, pitch, elevation]`.
+    pub counts: [i32; 3],
+    /// Measured angles `[p, e, lambda]` after conversion and offsets, rad.
+    pub measured: [f64; 3],
+    /// Estimated state `[p, p_dot, e, e_dot, lambda, lambda_dot]`, rad and rad/s.
+    pub estimate: [f64; 6],
+    /// True state where known (the simulated rig), NaN otherwise.
+    pub truth: [f64; 6],
+    /// References `[p_c (rad), e_dot_c (rad/s), e_c (rad, NaN if none), lambda_dot_c (rad/s)]`.
+    pub reference: [f64; 4],
+    /// Integrator states `[gamma, zeta]` (LQR-I) or `[elevation PID integral, 0]`.
+    pub integrators: [f64; 2],
+    /// Controller output `V_s`, V (before saturation).
+    pub v_s: f64,
+    /// Controller output `V_d`, V (before saturation).
+    pub v_d: f64,
+    /// Front motor command after saturation, V.
+    pub v_f: f64,
+    /// Back motor command after saturation, V.
+    pub v_b: f64,
+    /// [`flags`] bits.
+    pub flags: u32,
+    /// Supervisor state code (the runtime's; `heli sim` flies throughout).
+    pub state: u8,
+    /// `[wake-up latency, read, estimate, control, write]`, ns; 0 in lockstep simulation.
+    pub timing_ns: [u32; 5],
+}
+
+impl Default for TickRecord {
+    fn default() -> Self {
+        Self {
+            tick: 0,
+            time_s: 0.0,
+            counts: [0; 3],
+            measured: [0.0; 3],
+            estimate: [0.0; 6],
+            truth: [f64::NAN; 6],
+            reference: [0.0, 0.0, f64::NAN, 0.0],
+            integrators: [0.0; 2],
+            v_s: 0.0,
+            v_d: 0.0,
+            v_f: 0.0,
+            v_b: 0.0,
+            flags: 0,
+            state: 0,
+            timing_ns: [0; 5],
+        }
+    }
+}
+
+/// Names of a tick record's fields, in the order they are written.
+pub const COLUMNS: [&str; 44] = [
+    "tick",
+    "time_s",
+    "counts_travel",
+    "counts_pitch",
+    "counts_elevation",
+    "p",
+    "e",
+    "lambda",
+    "est_p",
+    "est_p_dot",
+    "est_e",
+    "est_e_dot",
+    "est_lambda",
+    "est_lambda_dot",
+    "true_p",
+    "true_p_dot",
+    "true_e",
+    "true_e_dot",
+    "true_lambda",
+    "true_lambda_dot",
+    "ref_p",
+    "ref_e_dot",
+    "ref_e",
+    "ref_lambda_dot",
+    "gamma",
+    "zeta",
+    "v_s",
+    "v_d",
+    "v_f",
+    "v_b",
+    "flags",
+    "state",
+    "wake_latency_ns",
+    "read_ns",
+    "estimate_ns",
+    "control_ns",
+    "write_ns",
+    // Reserved so the record keeps its width as fields are added; written as 0.
+    "reserved_0",
+    "reserved_1",
+    "reserved_2",
+    "reserved_3",
+    "reserved_4",
+    "reserved_5",
+    "reserved_6",
+];
+
+/// A value in a tick record's column: every field as a number (for CSV and plots).
+impl TickRecord {
+    /// The record as numbers in [`COLUMNS`] order.
+    pub fn values(&self) -> [f64; COLUMNS.len()] {
+        let mut v = [0.0; COLUMNS.len()];
+        v[0] = self.tick as f64;
+        v[1] = self.time_s;
+        for i in 0..3 {
+            v[2 + i] = f64::from(self.counts[i]);
+            v[5 + i] = self.measured[i];
+        }
+        v[8..14].copy_from_slice(&self.estimate);
+        v[14..20].copy_from_slice(&self.truth);
+        v[20..24].copy_from_slice(&self.reference);
+        v[24..26].copy_from_slice(&self.integrators);
+        v[26] = self.v_s;
+        v[27] = self.v_d;
+        v[28] = self.v_f;
+        v[29] = self.v_b;
+        v[30] = f64::from(self.flags);
+        v[31] = f64::from(self.state);
+        for i in 0..5 {
+            v[32 + i] = f64::from(self.timing_ns[i]);
+        }
+        v
+    }
+}
+
+/// What an event records.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum EventKind {
+    /// A supervisor state change; `detail` names the new state, `value` its code.
+    Transition,
+    /// A fault was detected; `detail` names it.
+    Fault,
+    /// Records were dropped because the ring was full; `value` is how many.
+    Dropout,
+    /// A scenario entered a phase; `detail` names it.
+    Phase,
+    /// The run ended; `detail` is the reason.
+    End,
+}
+
+impl EventKind {
+    /// The name written in the log.
+    pub fn name(self) -> &'static str {
+        match self {
+            EventKind::Transition => "transition",
+            EventKind::Fault => "fault",
+            EventKind::Dropout => "dropout",
+            EventKind::Phase => "phase",
+            EventKind::End => "end",
+        }
+    }
+}
+
+/// An event as written: fixed-size and `Copy` like a tick.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Event {
+    /// The tick it happened at.
+    pub tick: u64,
+    /// Loop time, s.
+    pub time_s: f64,
+    /// What happened.
+    pub kind: EventKind,
+    /// A static description (state name, fault name, reason).
+    pub detail: &'static str,
+    /// A number that goes with it (state code, dropped count), or 0.
+    pub value: f64,
+}
+
+/// Anything that goes into the log after the header.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Entry {
+    /// A control period.
+    Tick(TickRecord),
+    /// An event.
+    Event(Event),
+}
+
+/// Facts about the run that go in the header.
+#[derive(Debug, Clone, PartialEq)]
+pub struct RunInfo {
+    /// `"sim"` (lockstep) or `"run"` (the real-time daemon).
+    pub source: &'static str,
+    /// Program name and version, e.g. `heli 0.1.0`.
+    pub program: String,
+    /// Control loop rate, Hz.
+    pub loop_rate_hz: f64,
+}
+
+/// Writes a log. Buffered; call [`LogWriter::finish`] to flush and get the writer back (a
+/// dropped writer flushes best-effort through its `BufWriter`).
+#[derive(Debug)]
+pub struct LogWriter<W: Write> {
+    out: io::BufWriter<W>,
+}
+
+#[derive(Serialize)]
+struct HeaderOut<'a, C: Serialize> {
+    format: &'static str,
+    version: u32,
+    program: &'a str,
+    source: &'a str,
+    loop_rate_hz: f64,
+    columns: &'a [&'a str],
+    config: &'a C,
+}
+
+impl LogWriter<std::fs::File> {
+    /// Creates (or truncates) a log file and writes its header.
+    ///
+    /// # Errors
+    /// The file cannot be created or written.
+    pub fn create<C: Serialize>(path: &Path, info: &RunInfo, config: &C) -> io::Result<Self> {
+        Self::new(std::fs::File::create(path)?, info, config)
+    }
+}
+
+impl<W: Write> LogWriter<W> {
+    /// Starts a log on any writer and writes its header.
+    ///
+    /// # Errors
+    /// Writing fails, or the config cannot be encoded.
+    pub fn new<C: Serialize>(writer: W, info: &RunInfo, config: &C) -> io::Result<Self> {
+        let mut buffered = io::BufWriter::with_capacity(1 << 16, writer);
+        let header = HeaderOut {
+            format: FORMAT,
+            version: VERSION,
+            program: &info.program,
+            source: info.source,
+            loop_rate_hz: info.loop_rate_hz,
+            columns: &COLUMNS,
+            config,
+        };
+        ciborium::into_writer(&header, &mut buffered)
+            .map_err(|e| io::Error::other(e.to_string()))?;
+        Ok(Self { out: buffered })
+    }
+
+    /// Appends one entry.
+    ///
+    /// # Errors
+    /// Writing fails.
+    pub fn write(&mut self, entry: &Entry) -> io::Result<()> {
+        match entry {
+            Entry::Tick(t) => self.write_tick(t),
+            Entry::Event(e) => self.write_event(e),
+        }
+    }
+
+    /// Appends a tick record.
+    ///
+    /// # Errors
+    /// Writing fails.
+    pub fn write_tick(&mut self, t: &TickRecord) -> io::Result<()> {
+        let e = &mut Encoder::from(&mut self.out);
+        e.push(Header::Array(Some(COLUMNS.len())))?;
+        e.push(Header::Positive(t.tick))?;
+        e.push(Header::Float(t.time_s))?;
+        for c in t.counts {
+            push_int(e, i64::from(c))?;
+        }
+        for v in t
+            .measured
+            .iter()
+            .chain(&t.estimate)
+            .chain(&t.truth)
+            .chain(&t.reference)
+            .chain(&t.integrators)
+        {
+            e.push(Header::Float(*v))?;
+        }
+        for v in [t.v_s, t.v_d, t.v_f, t.v_b] {
+            e.push(Header::Float(v))?;
+        }
+        e.push(Header::Positive(u64::from(t.flags)))?;
+        e.push(Header::Positive(u64::from(t.state)))?;
+        for v in t.timing_ns {
+            e.push(Header::Positive(u64::from(v)))?;
+        }
+        for _ in 37..COLUMNS.len() {
+            e.push(Header::Positive(0))?;
+        }
+        Ok(())
+    }
+
+    /// Appends an event.
+    ///
+    /// # Errors
+    /// Writing fails.
+    pub fn write_event(&mut self, ev: &Event) -> io::Result<()> {
+        let e = &mut Encoder::from(&mut self.out);
+        e.push(Header::Map(Some(5)))?;
+        e.text("event", None)?;
+        e.text(ev.kind.name(), None)?;
+        e.text("tick", None)?;
+        e.push(Header::Positive(ev.tick))?;
+        e.text("time_s", None)?;
+        e.push(Header::Float(ev.time_s))?;
+        e.text("detail", None)?;
+        e.text(ev.detail, None)?;
+        e.text("value", None)?;
+        e.push(Header::Float(ev.value))?;
+        Ok(())
+    }
+
+    /// Flushes everything written so far to the underlying writer.
+    ///
+    /// # Errors
+    /// The flush fails.
+    pub fn flush(&mut self) -> io::Result<()> {
+        self.out.flush()
+    }
+
+    /// Flushes and returns the underlying writer.
+    ///
+    /// # Errors
+    /// The flush fails.
+    pub fn finish(self) -> io::Result<W> {
+        self.out
+            .into_inner()
+            .map_err(io::IntoInnerError::into_error)
+    }
+}
+
+fn push_int<W: Write>(e: &mut Encoder<&mut io::BufWriter<W>>, v: i64) -> io::Result<()> {
+    if v >= 0 {
+        e.push(Header::Positive(v.unsigned_abs()))
+    } else {
+        e.push(Header::Negative(v.unsigned_abs() - 1))
+    }
+}
+
+mod read;
+
+pub use read::{EventRecord, Log, LogError, LogHeader, LogReader, ReadEntry, read_log};

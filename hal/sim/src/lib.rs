@@ -1,1 +1,538 @@
-//! Simulated helicopter rig: the nonlinear plant behind the HAL trait
+//! Simulated helicopter rig: the nonlinear plant behind the HAL trait.
+//!
+//! [`SimRig`] is a [`heli_hal::Rig`] backend like any other: the engine reads encoder counts and
+//! writes motor volts. Behind it sits the nonlinear plant of `heli-model`, integrated with RK4,
+//! plus what the real rig adds: first-order motor lag, unequal motors, encoder quantisation and
+//! noise, the table, the mechanical stops, and injectable faults.
+//!
+//! The simulator is pure and deterministic: no clocks, threads or I/O. The caller advances
+//! simulated time with [`SimRig::advance`]; the same settings (and seed) give the same run.
+//! Noise comes from an in-crate PRNG (SplitMix64-seeded xoshiro256**), not from `rand`.
+//!
+//! # Mechanical limits (off when [`SimSettings::ideal`])
+//! Applied after every RK4 sub-step, all inelastic (the velocity into the stop is zeroed):
+//! - pitch stops at `+-pitch_limit_rad`, the upper elevation stop at `elevation_max_rad`;
+//! - the table at `rest_elevation_rad`: elevation cannot go below it. The arm *rests* on the
+//!   table when it is at the table and the net elevation acceleration (gravity plus lift) is
+//!   not upward. While resting, contact friction holds pitch and travel: `e_dot`, `p_dot` and
+//!   `lambda_dot` are 0, pitch and travel do not move, except that pitch settles to
+//!   `rest_pitch_rad` with time constant [`TABLE_SETTLE_TIME_S`] (the head lies flat on its
+//!   skids). Lift-off happens as soon as the lift overcomes gravity (about
+//!   `V_s = V_s_star cos(rest_elevation)` at equal thrust).
+//!
+//! Neither [`Rig::read`], [`Rig::write_motors`] nor [`SimRig::advance`] allocates; the fault
+//! list is allocated once with the settings and only iterated.
+
+#![deny(unsafe_code)]
+
+use core::f64::consts::TAU;
+
+use heli_hal::{EncoderCounts, ErrorKind, HalError, MotorCommand, Rig, RigSample};
+use heli_model::{MotorVolts, Plant, State, idx, rk4_step_with};
+
+mod rng;
+
+use rng::Rng;
+
+/// How a run starts.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum Start {
+    /// Resting on the table at `rest_elevation_rad`, `rest_pitch_rad`, travel 0, all rates 0,
+    /// motors off (commanded and applied 0 V).
+    #[default]
+    Rest,
+    /// At the model's equilibrium (`p = e = lambda = 0`, rates 0) with the equilibrium command
+    /// (`V_f = V_b = V_s_star / 2`) already written and the motors already spun up (applied
+    /// volts equal the command), as if it had been hovering. With the realistic unequal motors
+    /// this is not an exact equilibrium: the controller must take over.
+    Hover,
+}
+
+/// A motor.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+pub enum Motor {
+    /// Front motor (positive pitch is front up).
+    Front,
+    /// Back motor.
+    Back,
+}
+
+/// An encoder axis. The discriminant order is the order of [`SimSettings::counts_per_rev`]
+/// and [`SimSettings::count_sign`]: travel, pitch, elevation.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+pub enum Axis {
+    /// Travel (index 0).
+    Travel,
+    /// Pitch (index 1).
+    Pitch,
+    /// Elevation (index 2).
+    Elevation,
+}
+
+impl Axis {
+    /// All axes, in settings order.
+    pub const ALL: [Axis; 3] = [Axis::Travel, Axis::Pitch, Axis::Elevation];
+
+    /// Index into the `[travel, pitch, elevation]` arrays of [`SimSettings`].
+    pub const fn index(self) -> usize {
+        match self {
+            Axis::Travel => 0,
+            Axis::Pitch => 1,
+            Axis::Elevation => 2,
+        }
+    }
+
+    /// Index of this axis's angle in the plant [`State`].
+    pub const fn state_index(self) -> usize {
+        match self {
+            Axis::Travel => idx::LAMBDA,
+            Axis::Pitch => idx::P,
+            Axis::Elevation => idx::E,
+        }
+    }
+}
+
+/// What a fault does.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum FaultKind {
+    /// The motor's thrust is multiplied by `factor` (nominally in 0..1) from the fault time on.
+    /// Several losses on one motor multiply. Applies in ideal mode too.
+    ThrustLoss {
+        /// Which motor.
+        motor: Motor,
+        /// Thrust multiplier, dimensionless.
+        factor: f64,
+    },
+    /// The axis's counts stop changing from the fault time on: they hold the noise-free count
+    /// of the state at the first sub-step boundary (or read) at or after the fault time.
+    EncoderFreeze {
+        /// Which encoder.
+        axis: Axis,
+    },
+    /// The axis's counts are offset by `counts` from the fault time on (a missed index or a
+    /// glitch on the quadrature lines). Several jumps on one axis add.
+    EncoderJump {
+        /// Which encoder.
+        axis: Axis,
+        /// Offset, counts.
+        counts: i32,
+    },
+}
+
+/// A fault and when it begins.
+///
+/// A fault is active from the first sub-step that starts at or after `at_s` (with a 1 ns
+/// tolerance for accumulated rounding in simulated time), so its onset is resolved to one
+/// sub-step (`dt / substeps`).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Fault {
+    /// Onset, simulated seconds since the start of the run.
+    pub at_s: f64,
+    /// What happens.
+    pub kind: FaultKind,
+}
+
+/// Simulator settings. `Default` is the realistic rig; see [`SimSettings::idealized`].
+///
+/// Nothing here is validated (the config crate validates); [`SimRig::new`] only clamps
+/// `substeps` to at least 1.
+#[derive(Debug, Clone, PartialEq)]
+pub struct SimSettings {
+    /// `true` turns off, exactly: encoder noise, motor lag (applied volts equal the command at
+    /// once), the thrust factors (both motors use factor 1.0), travel damping, and every
+    /// mechanical limit (the table with its contact friction, the upper elevation stop, the
+    /// pitch stops). What remains is the pure model of `heli-model` behind quantised encoders
+    /// (counts are still rounded, scaled, signed and zeroed at the rest pose), RK4 at
+    /// `substeps`, and the faults (an explicitly injected fault still applies).
+    pub ideal: bool,
+    /// Initial condition.
+    pub start: Start,
+    /// Seed of the encoder-noise generator.
+    pub seed: u64,
+    /// RK4 sub-steps per [`SimRig::advance`] call (per control period). Default 4.
+    pub substeps: u32,
+    /// Encoder counts per revolution `[travel, pitch, elevation]`, quadrature x4.
+    /// Default `[8192, 4096, 4096]`.
+    pub counts_per_rev: [u32; 3],
+    /// Count direction `[travel, pitch, elevation]`, +1 or -1. Default `[+1, +1, -1]`:
+    /// elevation counts go negative as the arm rises (the lab template's `-2 pi / 4096`).
+    pub count_sign: [i8; 3],
+    /// Elevation of the arm resting on the table, rad. Default -0.5. Encoders are zeroed here.
+    pub rest_elevation_rad: f64,
+    /// Pitch while resting on the table, rad. Default 0. Encoders are zeroed here.
+    pub rest_pitch_rad: f64,
+    /// Upper elevation stop, rad. Default +0.576 (about +33 deg).
+    pub elevation_max_rad: f64,
+    /// Symmetric pitch stops at `+-pitch_limit_rad`, rad. Default 0.56 (about 32 deg).
+    pub pitch_limit_rad: f64,
+    /// Front motor thrust factor, dimensionless. Default 1.0.
+    pub thrust_front: f64,
+    /// Back motor thrust factor, dimensionless. Default 0.97 (unequal motors: with equal
+    /// commands the rig pitches front up, the constant pitch the report saw).
+    pub thrust_back: f64,
+    /// First-order motor lag time constant, s. Default 0.03. `<= 0` (or NaN) means no lag.
+    pub motor_time_constant_s: f64,
+    /// Standard deviation of Gaussian noise added to each encoder before rounding, counts.
+    /// Default 0.3 (about 9 % of reads are off by one count).
+    pub encoder_noise_counts: f64,
+    /// Viscous friction on the travel rate, 1/s: `lambda_ddot -= c * lambda_dot`. Default 0.0
+    /// (the model has none and the slip-ring bearing is light); set it to study drift.
+    pub travel_damping_per_s: f64,
+    /// Faults to inject, in any order.
+    pub faults: Vec<Fault>,
+}
+
+impl Default for SimSettings {
+    fn default() -> Self {
+        Self {
+            ideal: false,
+            start: Start::Rest,
+            seed: 0,
+            substeps: 4,
+            counts_per_rev: [8192, 4096, 4096],
+            count_sign: [1, 1, -1],
+            rest_elevation_rad: -0.5,
+            rest_pitch_rad: 0.0,
+            elevation_max_rad: 0.576,
+            pitch_limit_rad: 0.56,
+            thrust_front: 1.0,
+            thrust_back: 0.97,
+            motor_time_constant_s: 0.03,
+            encoder_noise_counts: 0.3,
+            travel_damping_per_s: 0.0,
+            faults: Vec::new(),
+        }
+    }
+}
+
+impl SimSettings {
+    /// The defaults with `ideal = true`.
+    pub fn idealized() -> Self {
+        Self {
+            ideal: true,
+            ..Self::default()
+        }
+    }
+}
+
+/// Time constant with which pitch settles back to `rest_pitch_rad` while the arm rests on the
+/// table (the head lies flat on its skids), s.
+pub const TABLE_SETTLE_TIME_S: f64 = 0.05;
+
+/// Tolerance on fault onset times for accumulated rounding in simulated time, s.
+const FAULT_TIME_TOLERANCE_S: f64 = 1e-9;
+
+/// The simulated rig. See the crate docs.
+#[derive(Debug, Clone)]
+pub struct SimRig {
+    plant: Plant,
+    settings: SimSettings,
+    x: State,
+    t: f64,
+    cmd: MotorVolts,
+    applied: MotorVolts,
+    rng: Rng,
+    /// Latched raw counts (before jump offsets) of frozen encoders, `[travel, pitch, elevation]`.
+    frozen: [Option<i64>; 3],
+    /// Resting on the table at the end of the last sub-step (contact friction holds).
+    on_table: bool,
+}
+
+impl SimRig {
+    /// A rig at time 0 in the settings' start pose. Validates nothing; clamps `substeps >= 1`.
+    pub fn new(plant: Plant, mut settings: SimSettings) -> Self {
+        settings.substeps = settings.substeps.max(1);
+        let (x, volts) = match settings.start {
+            Start::Rest => {
+                let mut x = State::zeros();
+                x[idx::P] = settings.rest_pitch_rad;
+                x[idx::E] = settings.rest_elevation_rad;
+                (x, MotorVolts::default())
+            }
+            Start::Hover => plant.equilibrium(),
+        };
+        Self {
+            rng: Rng::new(settings.seed),
+            plant,
+            settings,
+            x,
+            t: 0.0,
+            cmd: volts,
+            applied: volts,
+            frozen: [None; 3],
+            on_table: false,
+        }
+    }
+
+    /// Integrates the plant over `dt_s` seconds with the last written command held: RK4 at
+    /// `substeps` equal sub-steps, with the motor lag, thrust factors, the faults active at
+    /// each sub-step's start, and the mechanical limits applied after each sub-step.
+    ///
+    /// A non-finite or non-positive `dt_s` does nothing.
+    pub fn advance(&mut self, dt_s: f64) {
+        if !(dt_s.is_finite() && dt_s > 0.0) {
+            return;
+        }
+        let n = self.settings.substeps.max(1);
+        let h = dt_s / f64::from(n);
+        let t0 = self.t;
+        for i in 0..n {
+            self.substep(t0 + f64::from(i) * h, h);
+            self.latch_freezes(t0 + f64::from(i + 1) * h);
+        }
+        self.t = t0 + dt_s;
+    }
+
+    /// Simulated time since construction, s.
+    pub fn time_s(&self) -> f64 {
+        self.t
+    }
+
+    /// The true (physical) state `[p, p_dot, e, e_dot, lambda, lambda_dot]`.
+    pub fn state(&self) -> State {
+        self.x
+    }
+
+    /// Overwrites the physical state (time, motors, fault latches and noise are kept). Limits
+    /// are not applied until the next sub-step.
+    pub fn set_state(&mut self, x: State) {
+        self.x = x;
+        self.on_table = false;
+    }
+
+    /// Motor volts after the lag (what produces thrust, before thrust factors and faults).
+    pub fn applied_motor_volts(&self) -> MotorVolts {
+        self.applied
+    }
+
+    /// The last accepted command (0 V after a refused one).
+    pub fn commanded_motor_volts(&self) -> MotorVolts {
+        self.cmd
+    }
+
+    /// Whether the arm rested on the table at the end of the last sub-step.
+    pub fn is_resting_on_table(&self) -> bool {
+        self.on_table
+    }
+
+    /// The plant behind the rig.
+    pub fn plant(&self) -> &Plant {
+        &self.plant
+    }
+
+    /// The settings (with `substeps` clamped).
+    pub fn settings(&self) -> &SimSettings {
+        &self.settings
+    }
+
+    /// The counts a perfect encoder would read at `x`: scaled, signed, zeroed at the rest pose
+    /// and rounded, without noise or faults.
+    pub fn ideal_counts(&self, x: &State) -> EncoderCounts {
+        let c = Axis::ALL.map(|a| saturate(raw_count(&self.settings, a, x, 0.0)));
+        EncoderCounts {
+            travel: c[0],
+            pitch: c[1],
+            elevation: c[2],
+        }
+    }
+
+    /// Motor lifts (N) held over one sub-step starting at `t_s`, advancing the motor lag.
+    fn lifts_and_lag(&mut self, t_s: f64, h: f64) -> (f64, f64) {
+        let s = &self.settings;
+        let tau = s.motor_time_constant_s;
+        let (v_front, v_back) = if s.ideal || tau.is_nan() || tau <= 0.0 {
+            self.applied = self.cmd;
+            (self.cmd.front, self.cmd.back)
+        } else {
+            // v(t) = cmd + (v0 - cmd) exp(-t / tau), exact for a held command. The lift over
+            // the sub-step uses the mean of v(t), so the thrust impulse per sub-step is exact.
+            let r = h / tau;
+            let decay = (-r).exp();
+            // (1 - exp(-r)) / r, with its limit 1 for r -> 0 (an infinite time constant).
+            let mean_gain = if r > 0.0 { -(-r).exp_m1() / r } else { 1.0 };
+            let step = |v0: f64, cmd: f64| (cmd + (v0 - cmd) * decay, cmd + (v0 - cmd) * mean_gain);
+            let (front, mean_front) = step(self.applied.front, self.cmd.front);
+            let (back, mean_back) = step(self.applied.back, self.cmd.back);
+            self.applied = MotorVolts { front, back };
+            (mean_front, mean_back)
+        };
+        let (mut f_front, mut f_back) = if s.ideal {
+            (1.0, 1.0)
+        } else {
+            (s.thrust_front, s.thrust_back)
+        };
+        for fault in &s.faults {
+            if let FaultKind::ThrustLoss { motor, factor } = fault.kind
+                && active(fault.at_s, t_s)
+            {
+                match motor {
+                    Motor::Front => f_front *= factor,
+                    Motor::Back => f_back *= factor,
+                }
+            }
+        }
+        let k_f = self.plant.params().k_f;
+        (k_f * v_front * f_front, k_f * v_back * f_back)
+    }
+
+    fn substep(&mut self, t_s: f64, h: f64) {
+        let (lift_front, lift_back) = self.lifts_and_lag(t_s, h);
+        let damping = if self.settings.ideal {
+            0.0
+        } else {
+            self.settings.travel_damping_per_s
+        };
+        let plant = self.plant;
+        let deriv = move |s: &State| {
+            let mut d = plant.derivative_from_lift(s, lift_front, lift_back);
+            d[idx::LAMBDA_DOT] -= damping * s[idx::LAMBDA_DOT];
+            d
+        };
+        let mut x = rk4_step_with(&self.x, h, deriv);
+        let mut on_table = false;
+        if !self.settings.ideal {
+            let s = &self.settings;
+            // Pitch stops, inelastic.
+            if x[idx::P] > s.pitch_limit_rad {
+                x[idx::P] = s.pitch_limit_rad;
+                x[idx::P_DOT] = x[idx::P_DOT].min(0.0);
+            } else if x[idx::P] < -s.pitch_limit_rad {
+                x[idx::P] = -s.pitch_limit_rad;
+                x[idx::P_DOT] = x[idx::P_DOT].max(0.0);
+            }
+            // Upper elevation stop, inelastic.
+            if x[idx::E] > s.elevation_max_rad {
+                x[idx::E] = s.elevation_max_rad;
+                x[idx::E_DOT] = x[idx::E_DOT].min(0.0);
+            }
+            // The table: inelastic floor; while resting (net elevation acceleration not
+            // upward) contact friction holds travel and pitch, and the head settles flat.
+            if x[idx::E] <= s.rest_elevation_rad {
+                x[idx::E] = s.rest_elevation_rad;
+                x[idx::E_DOT] = x[idx::E_DOT].max(0.0);
+                if x[idx::E_DOT] <= 0.0 && deriv(&x)[idx::E_DOT] <= 0.0 {
+                    if self.on_table {
+                        // Already resting through the whole sub-step: friction held the
+                        // positions (the landing sub-step keeps its integrated motion).
+                        x[idx::P] = self.x[idx::P];
+                        x[idx::LAMBDA] = self.x[idx::LAMBDA];
+                    }
+                    on_table = true;
+                    x[idx::E_DOT] = 0.0;
+                    x[idx::P_DOT] = 0.0;
+                    x[idx::LAMBDA_DOT] = 0.0;
+                    let settle = -(-h / TABLE_SETTLE_TIME_S).exp_m1();
+                    x[idx::P] += (s.rest_pitch_rad - x[idx::P]) * settle;
+                }
+            }
+        }
+        self.x = x;
+        self.on_table = on_table;
+    }
+
+    /// Latches the count of every encoder whose freeze fault is active at `t_s`.
+    fn latch_freezes(&mut self, t_s: f64) {
+        for fault in &self.settings.faults {
+            if let FaultKind::EncoderFreeze { axis } = fault.kind
+                && active(fault.at_s, t_s)
+                && self.frozen[axis.index()].is_none()
+            {
+                self.frozen[axis.index()] = Some(raw_count(&self.settings, axis, &self.x, 0.0));
+            }
+        }
+    }
+}
+
+/// Whether a fault with onset `at_s` is active at `t_s`.
+fn active(at_s: f64, t_s: f64) -> bool {
+    t_s >= at_s - FAULT_TIME_TOLERANCE_S
+}
+
+/// `round(sign * (angle - zero) * cpr / 2 pi + noise)` in i64, zero at the rest pose.
+fn raw_count(s: &SimSettings, axis: Axis, x: &State, noise_counts: f64) -> i64 {
+    let i = axis.index();
+    let zero = match axis {
+        Axis::Travel => 0.0,
+        Axis::Pitch => s.rest_pitch_rad,
+        Axis::Elevation => s.rest_elevation_rad,
+    };
+    let angle = x[axis.state_index()];
+    let counts = f64::from(s.count_sign[i]) * (angle - zero) * f64::from(s.counts_per_rev[i]) / TAU;
+    // `as` saturates (and maps NaN to 0); read() refuses non-finite states before this.
+    (counts + noise_counts).round() as i64
+}
+
+fn saturate(c: i64) -> i32 {
+    c.clamp(i64::from(i32::MIN), i64::from(i32::MAX)) as i32
+}
+
+impl Rig for SimRig {
+    /// Encoder counts of the current state (no IMU: `imu` is `None`).
+    ///
+    /// # Errors
+    /// [`ErrorKind::OutOfRange`] if the simulated state is not finite.
+    fn read(&mut self) -> Result<RigSample, HalError> {
+        if !self.x.iter().all(|v| v.is_finite()) {
+            return Err(HalError::new(
+                ErrorKind::OutOfRange,
+                "simulated state is not finite",
+            ));
+        }
+        self.latch_freezes(self.t);
+        let sigma = if self.settings.ideal {
+            0.0
+        } else {
+            self.settings.encoder_noise_counts
+        };
+        let mut c = [0i32; 3];
+        for axis in Axis::ALL {
+            let i = axis.index();
+            // Noise is drawn for every axis on every read, frozen or not, so that faults do not
+            // shift the noise stream of the other axes.
+            let noise = if sigma > 0.0 {
+                sigma * self.rng.gaussian()
+            } else {
+                0.0
+            };
+            let mut raw =
+                self.frozen[i].unwrap_or_else(|| raw_count(&self.settings, axis, &self.x, noise));
+            for fault in &self.settings.faults {
+                if let FaultKind::EncoderJump { axis: a, counts } = fault.kind
+                    && a == axis
+                    && active(fault.at_s, self.t)
+                {
+                    raw = raw.saturating_add(i64::from(counts));
+                }
+            }
+            c[i] = saturate(raw);
+        }
+        Ok(RigSample {
+            counts: EncoderCounts {
+                travel: c[0],
+                pitch: c[1],
+                elevation: c[2],
+            },
+            imu: None,
+        })
+    }
+
+    /// Stores the command; it is held over the following [`SimRig::advance`] calls. No DAC
+    /// saturation is modelled (the engine saturates).
+    ///
+    /// # Errors
+    /// [`ErrorKind::OutOfRange`] for a non-finite command; the motors are then commanded to 0 V.
+    fn write_motors(&mut self, cmd: MotorCommand) -> Result<(), HalError> {
+        if !cmd.is_finite() {
+            self.cmd = MotorVolts::default();
+            return Err(HalError::new(
+                ErrorKind::OutOfRange,
+                "motor command is not finite; motors set to 0 V",
+            ));
+        }
+        self.cmd = MotorVolts {
+            front: cmd.front_volts,
+            back: cmd.back_volts,
+        };
+        Ok(())
+    }
+}
