@@ -21,6 +21,27 @@ pub struct ConfigFile {
     pub pd: PdSection,
     /// `[travel]`: the travel-rate P controller.
     pub travel: TravelSection,
+    /// `[loop]`: the control loop's rate.
+    #[serde(rename = "loop")]
+    pub control_loop: LoopSection,
+    /// `[control]`: which controller flies, and the motor limits.
+    pub control: ControlSection,
+    /// `[estimator]`: where the velocities come from.
+    pub estimator: EstimatorSection,
+    /// `[kalman]`: noise covariances of the Kalman filter.
+    pub kalman: KalmanSection,
+    /// `[elevation_hold]`: the elevation-angle loop the rate controllers use to lift off and land.
+    pub elevation_hold: ElevationHoldSection,
+    /// `[joystick]`: shaping of the two axes.
+    pub joystick: JoystickSection,
+    /// `[feedforward]`: the report's Part 1, joystick straight to the motors.
+    pub feedforward: FeedforwardSection,
+    /// `[encoders]`: counts to radians.
+    pub encoders: EncodersSection,
+    /// `[sim]`: the simulated rig's realism and faults.
+    pub sim: SimSection,
+    /// `[scenario]`: the references when no joystick flies.
+    pub scenario: ScenarioSection,
 }
 
 /// `[plant]`. Unset numbers come from the preset; set exactly one of `k_f` and `v_s_star`
@@ -134,6 +155,14 @@ pub struct PdSection {
     pub k_pp: Option<f64>,
     /// Pitch-rate gain, V s/rad (default `2 / K1`, 3.683 on helicopters 3-10).
     pub k_pd: Option<f64>,
+    /// Elevation PID proportional gain on `e_c - e`, V/rad (default 15, the lab's).
+    pub k_ep: Option<f64>,
+    /// Elevation PID integral gain, V/(rad s) (default 5).
+    pub k_ei: Option<f64>,
+    /// Elevation PID derivative gain on `-e_dot`, V s/rad (default 12).
+    pub k_ed: Option<f64>,
+    /// Bound on the elevation integral term, V (default 3).
+    pub integral_limit_v: Option<f64>,
 }
 
 /// `[travel]`: `p_c = k_rp (lambda_dot_c - lambda_dot)`.
@@ -142,10 +171,399 @@ pub struct PdSection {
 pub struct TravelSection {
     /// Travel-rate gain, rad per rad/s; must be negative (default -1.6, the report's choice).
     pub k_rp: f64,
+    /// Bound on the pitch reference the travel loop asks for, rad (default 0.5).
+    pub max_pitch_ref_rad: f64,
 }
 
 impl Default for TravelSection {
     fn default() -> Self {
-        Self { k_rp: -1.6 }
+        Self {
+            k_rp: -1.6,
+            max_pitch_ref_rad: 0.5,
+        }
+    }
+}
+
+/// `[loop]`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct LoopSection {
+    /// Control loop rate, Hz (default 1000). The observer is discretised at this period.
+    pub rate_hz: f64,
+}
+
+impl Default for LoopSection {
+    fn default() -> Self {
+        Self { rate_hz: 1000.0 }
+    }
+}
+
+/// A controller the loop can fly with.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum ControlMode {
+    /// Joystick straight to `V_s`, `V_d` (the report's Part 1). Open loop.
+    Feedforward,
+    /// Elevation PID and PD pitch (Part 2.1).
+    Pd,
+    /// Travel-rate P cascaded on the PD pitch (Part 2.2).
+    PdTravel,
+    /// 3-state LQR with feed-forward (Part 3.2).
+    Lqr,
+    /// 5-state LQR with integral action (Part 3.3).
+    LqrI,
+}
+
+impl ControlMode {
+    /// The name used in configs.
+    pub fn name(self) -> &'static str {
+        match self {
+            ControlMode::Feedforward => "feedforward",
+            ControlMode::Pd => "pd",
+            ControlMode::PdTravel => "pd-travel",
+            ControlMode::Lqr => "lqr",
+            ControlMode::LqrI => "lqr-i",
+        }
+    }
+}
+
+/// Which feed-forward the LQR with integral action uses.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum LqrIFeedforward {
+    /// `P = inv(C inv(B K_x - A) B)` from its own state gain: references are met before the
+    /// integrators act.
+    Own,
+    /// The 3-state LQR's `P`, as the report did.
+    Lqr,
+}
+
+/// `[control]`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct ControlSection {
+    /// `"feedforward"`, `"pd"`, `"pd-travel"`, `"lqr"` or `"lqr-i"` (default `"lqr-i"`).
+    pub mode: ControlMode,
+    /// Feed-forward of `lqr-i`: `"own"` (default) or `"lqr"` (the report's reuse).
+    pub lqr_i_feedforward: LqrIFeedforward,
+    /// Lowest command per motor, V (default -5: the DAC's saturation blocks).
+    pub motor_min_v: f64,
+    /// Highest command per motor, V (default 5).
+    pub motor_max_v: f64,
+}
+
+impl Default for ControlSection {
+    fn default() -> Self {
+        Self {
+            mode: ControlMode::LqrI,
+            lqr_i_feedforward: LqrIFeedforward::Own,
+            motor_min_v: -5.0,
+            motor_max_v: 5.0,
+        }
+    }
+}
+
+/// A source of the state estimate.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum EstimatorKind {
+    /// Measured angles, rates from the filtered derivative `w s / (s + w)`.
+    Derivative,
+    /// The Luenberger observer of `[observer]`, discretised at the loop period.
+    Luenberger,
+    /// A steady-state discrete Kalman filter with `[kalman]`'s covariances.
+    Kalman,
+}
+
+impl EstimatorKind {
+    /// The name used in configs.
+    pub fn name(self) -> &'static str {
+        match self {
+            EstimatorKind::Derivative => "derivative",
+            EstimatorKind::Luenberger => "luenberger",
+            EstimatorKind::Kalman => "kalman",
+        }
+    }
+}
+
+/// `[estimator]`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct EstimatorSection {
+    /// `"derivative"`, `"luenberger"` or `"kalman"` (default `"luenberger"`).
+    pub kind: EstimatorKind,
+    /// Corner of the filtered derivative, rad/s (default 50, the lab template's).
+    pub derivative_cutoff_rad_per_s: f64,
+}
+
+impl Default for EstimatorSection {
+    fn default() -> Self {
+        Self {
+            kind: EstimatorKind::Luenberger,
+            derivative_cutoff_rad_per_s: 50.0,
+        }
+    }
+}
+
+/// `[kalman]`: `x[k+1] = Ad x + Bd u + w`, `y = C x + v`, measured angles of `[observer]`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct KalmanSection {
+    /// Diagonal of the process noise covariance per tick, state units squared
+    /// (default `[1e-8, 1e-4, 1e-8, 1e-5, 1e-8, 1e-5]`).
+    pub q: [f64; 6],
+    /// Measurement noise variance per measured angle `[p, e, lambda]`, rad^2 (default
+    /// `[2e-6, 2e-6, 5e-7]`: about one encoder count).
+    pub r: [f64; 3],
+}
+
+impl Default for KalmanSection {
+    fn default() -> Self {
+        Self {
+            q: [1e-8, 1e-4, 1e-8, 1e-5, 1e-8, 1e-5],
+            r: [2e-6, 2e-6, 5e-7],
+        }
+    }
+}
+
+/// `[elevation_hold]`: `e_dot_c = clamp(gain (e_target - e), +-max_rate)`, slew-limited.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct ElevationHoldSection {
+    /// 1/s (default 1.0).
+    pub gain_per_s: f64,
+    /// rad/s (default 0.3).
+    pub max_rate_rad_per_s: f64,
+    /// rad/s^2 (default 1.0).
+    pub max_accel_rad_per_s2: f64,
+}
+
+impl Default for ElevationHoldSection {
+    fn default() -> Self {
+        Self {
+            gain_per_s: 1.0,
+            max_rate_rad_per_s: 0.3,
+            max_accel_rad_per_s2: 1.0,
+        }
+    }
+}
+
+/// `[joystick]`: dead zone, then the gain that maps the rest back onto [-1, 1], then per axis
+/// a scale into reference units and a sign.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct JoystickSection {
+    /// Dead zone on each raw axis (default 0.1).
+    pub dead_zone: f64,
+    /// x axis full scale: pitch reference rad, or travel rate rad/s in `pd-travel`
+    /// (default 0.5).
+    pub x_scale: f64,
+    /// y axis full scale: elevation rate reference, rad/s (default 0.3).
+    pub y_scale: f64,
+    /// Sign of the x axis (default 1).
+    pub x_sign: f64,
+    /// Sign of the y axis (default -1, the init file's: stick forward is down).
+    pub y_sign: f64,
+}
+
+impl Default for JoystickSection {
+    fn default() -> Self {
+        Self {
+            dead_zone: 0.1,
+            x_scale: 0.5,
+            y_scale: 0.3,
+            x_sign: 1.0,
+            y_sign: -1.0,
+        }
+    }
+}
+
+/// `[feedforward]`: `V_s = V_s_star + gain_s_v y`, `V_d = gain_d_v x` (shaped joystick axes).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct FeedforwardSection {
+    /// V per unit y (default 7, the report's K).
+    pub gain_s_v: f64,
+    /// V per unit x (default 7).
+    pub gain_d_v: f64,
+}
+
+impl Default for FeedforwardSection {
+    fn default() -> Self {
+        Self {
+            gain_s_v: 7.0,
+            gain_d_v: 7.0,
+        }
+    }
+}
+
+/// `[encoders]`: `angle = sign * counts * 2 pi / counts_per_rev + offset`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct EncodersSection {
+    /// Travel counts per revolution (default 8192, quadrature x4).
+    pub travel_counts_per_rev: u32,
+    /// Pitch counts per revolution (default 4096).
+    pub pitch_counts_per_rev: u32,
+    /// Elevation counts per revolution (default 4096).
+    pub elevation_counts_per_rev: u32,
+    /// Travel count direction, 1 or -1 (default 1).
+    pub travel_sign: i8,
+    /// Pitch count direction (default 1).
+    pub pitch_sign: i8,
+    /// Elevation count direction (default -1, the lab template's).
+    pub elevation_sign: i8,
+    /// Added to the pitch angle, rad (default 0).
+    pub pitch_offset_rad: f64,
+    /// Added to the elevation angle, rad: the encoders read 0 on the table (default 0.5;
+    /// the report used 30 deg).
+    pub elevation_offset_rad: f64,
+}
+
+impl Default for EncodersSection {
+    fn default() -> Self {
+        Self {
+            travel_counts_per_rev: 8192,
+            pitch_counts_per_rev: 4096,
+            elevation_counts_per_rev: 4096,
+            travel_sign: 1,
+            pitch_sign: 1,
+            elevation_sign: -1,
+            pitch_offset_rad: 0.0,
+            elevation_offset_rad: 0.5,
+        }
+    }
+}
+
+/// Where the simulated rig starts.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum SimStart {
+    /// Resting on the table, motors off.
+    Rest,
+    /// At the equilibrium.
+    Hover,
+}
+
+/// A motor of the rig.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum MotorName {
+    /// Front motor.
+    Front,
+    /// Back motor.
+    Back,
+}
+
+/// An encoder axis.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum AxisName {
+    /// Travel.
+    Travel,
+    /// Pitch.
+    Pitch,
+    /// Elevation.
+    Elevation,
+}
+
+/// A fault the simulated rig injects, from `at_s` on.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, tag = "kind", rename_all = "kebab-case")]
+pub enum SimFault {
+    /// A motor's thrust is multiplied by `factor` (the report saw sudden thrust loss).
+    ThrustLoss {
+        /// s.
+        at_s: f64,
+        /// `"front"` or `"back"`.
+        motor: MotorName,
+        /// 0..1.
+        factor: f64,
+    },
+    /// An encoder stops counting.
+    EncoderFreeze {
+        /// s.
+        at_s: f64,
+        /// `"travel"`, `"pitch"` or `"elevation"`.
+        axis: AxisName,
+    },
+    /// An encoder jumps by `counts`.
+    EncoderJump {
+        /// s.
+        at_s: f64,
+        /// Axis.
+        axis: AxisName,
+        /// Counts added.
+        counts: i32,
+    },
+}
+
+/// `[sim]`: realism on by default; `ideal = true` turns off noise, motor lag, unequal thrust,
+/// travel damping and the mechanical limits (counts stay whole numbers).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct SimSection {
+    /// Default false.
+    pub ideal: bool,
+    /// `"rest"` (default) or `"hover"`.
+    pub start: SimStart,
+    /// Seed of the noise (default 1).
+    pub seed: u64,
+    /// RK4 sub-steps per control period (default 4).
+    pub substeps: u32,
+    /// Elevation of the table, rad (default -0.5).
+    pub rest_elevation_rad: f64,
+    /// Upper elevation stop, rad (default 0.576, about 33 deg).
+    pub elevation_max_rad: f64,
+    /// Pitch stops at +-this, rad (default 0.56, about 32 deg).
+    pub pitch_limit_rad: f64,
+    /// Front motor thrust factor (default 1.0).
+    pub thrust_front: f64,
+    /// Back motor thrust factor (default 0.97: the motors differ).
+    pub thrust_back: f64,
+    /// First-order motor lag, s (default 0.03).
+    pub motor_time_constant_s: f64,
+    /// Encoder noise, counts rms (default 0.3).
+    pub encoder_noise_counts: f64,
+    /// Viscous friction on travel, 1/s (default 0).
+    pub travel_damping_per_s: f64,
+    /// Injected faults, `[[sim.faults]]` tables with `kind`, `at_s` and the kind's keys.
+    pub faults: Vec<SimFault>,
+}
+
+impl Default for SimSection {
+    fn default() -> Self {
+        Self {
+            ideal: false,
+            start: SimStart::Rest,
+            seed: 1,
+            substeps: 4,
+            rest_elevation_rad: -0.5,
+            elevation_max_rad: 0.576,
+            pitch_limit_rad: 0.56,
+            thrust_front: 1.0,
+            thrust_back: 0.97,
+            motor_time_constant_s: 0.03,
+            encoder_noise_counts: 0.3,
+            travel_damping_per_s: 0.0,
+            faults: Vec::new(),
+        }
+    }
+}
+
+/// `[scenario]`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct ScenarioSection {
+    /// A built-in scenario (`"report"`, `"steps"`, `"hover"`) or a scenario file (default
+    /// `"report"`); `--scenario` overrides it.
+    pub name: String,
+}
+
+impl Default for ScenarioSection {
+    fn default() -> Self {
+        Self {
+            name: "report".to_owned(),
+        }
     }
 }

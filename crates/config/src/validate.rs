@@ -30,7 +30,264 @@ pub(crate) fn check(file: &ConfigFile) -> Problems {
             ),
         ));
     }
+    for (key, value) in [
+        ("pd.k_ep", file.pd.k_ep),
+        ("pd.k_ei", file.pd.k_ei),
+        ("pd.k_ed", file.pd.k_ed),
+        ("pd.integral_limit_v", file.pd.integral_limit_v),
+    ] {
+        if let Some(v) = value {
+            non_negative(&mut problems, key, v);
+        }
+    }
+    positive(
+        &mut problems,
+        "travel.max_pitch_ref_rad",
+        file.travel.max_pitch_ref_rad,
+    );
+    sections(&mut problems, file);
     problems
+}
+
+fn positive(problems: &mut Problems, key: &str, v: f64) {
+    if !(v.is_finite() && v > 0.0) {
+        problems.push((
+            key.to_owned(),
+            format!("must be a positive number, got {v}"),
+        ));
+    }
+}
+
+fn non_negative(problems: &mut Problems, key: &str, v: f64) {
+    if !(v.is_finite() && v >= 0.0) {
+        problems.push((
+            key.to_owned(),
+            format!("must be a non-negative number, got {v}"),
+        ));
+    }
+}
+
+fn within(problems: &mut Problems, key: &str, v: f64, lo: f64, hi: f64, unit: &str) {
+    if !(v.is_finite() && v >= lo && v <= hi) {
+        problems.push((
+            key.to_owned(),
+            format!("must be within [{lo}, {hi}] {unit}, got {v}"),
+        ));
+    }
+}
+
+fn sign(problems: &mut Problems, key: &str, v: f64) {
+    if v != 1.0 && v != -1.0 {
+        problems.push((key.to_owned(), format!("must be 1 or -1, got {v}")));
+    }
+}
+
+fn sections(problems: &mut Problems, file: &ConfigFile) {
+    let rate = file.control_loop.rate_hz;
+    within(problems, "loop.rate_hz", rate, 50.0, 20_000.0, "Hz");
+
+    let c = &file.control;
+    within(
+        problems,
+        "control.motor_min_v",
+        c.motor_min_v,
+        -24.0,
+        24.0,
+        "V",
+    );
+    within(
+        problems,
+        "control.motor_max_v",
+        c.motor_max_v,
+        -24.0,
+        24.0,
+        "V",
+    );
+    if c.motor_max_v <= c.motor_min_v {
+        problems.push((
+            "control.motor_max_v".to_owned(),
+            format!(
+                "must be above control.motor_min_v ({} V), got {} V",
+                c.motor_min_v, c.motor_max_v
+            ),
+        ));
+    }
+
+    let cutoff = file.estimator.derivative_cutoff_rad_per_s;
+    positive(problems, "estimator.derivative_cutoff_rad_per_s", cutoff);
+    if rate.is_finite() && cutoff.is_finite() && cutoff >= std::f64::consts::PI * rate {
+        problems.push((
+            "estimator.derivative_cutoff_rad_per_s".to_owned(),
+            format!("{cutoff} rad/s is above the Nyquist frequency of the {rate} Hz loop"),
+        ));
+    }
+
+    for (i, &q) in file.kalman.q.iter().enumerate() {
+        if !(q.is_finite() && q >= 0.0) {
+            problems.push((
+                "kalman.q".to_owned(),
+                format!("entry {i} must be a non-negative variance, got {q}"),
+            ));
+        }
+    }
+    for (i, &r) in file.kalman.r.iter().enumerate() {
+        if !(r.is_finite() && r > 0.0) {
+            problems.push((
+                "kalman.r".to_owned(),
+                format!("entry {i} must be a positive variance, got {r}"),
+            ));
+        }
+    }
+
+    let h = &file.elevation_hold;
+    positive(problems, "elevation_hold.gain_per_s", h.gain_per_s);
+    positive(
+        problems,
+        "elevation_hold.max_rate_rad_per_s",
+        h.max_rate_rad_per_s,
+    );
+    if h.max_accel_rad_per_s2.is_nan() || h.max_accel_rad_per_s2 <= 0.0 {
+        problems.push((
+            "elevation_hold.max_accel_rad_per_s2".to_owned(),
+            format!(
+                "must be positive (inf disables the slew limit), got {}",
+                h.max_accel_rad_per_s2
+            ),
+        ));
+    }
+
+    let j = &file.joystick;
+    within(problems, "joystick.dead_zone", j.dead_zone, 0.0, 0.9, "");
+    positive(problems, "joystick.x_scale", j.x_scale);
+    positive(problems, "joystick.y_scale", j.y_scale);
+    sign(problems, "joystick.x_sign", j.x_sign);
+    sign(problems, "joystick.y_sign", j.y_sign);
+
+    within(
+        problems,
+        "feedforward.gain_s_v",
+        file.feedforward.gain_s_v,
+        -24.0,
+        24.0,
+        "V",
+    );
+    within(
+        problems,
+        "feedforward.gain_d_v",
+        file.feedforward.gain_d_v,
+        -24.0,
+        24.0,
+        "V",
+    );
+
+    let e = &file.encoders;
+    for (key, cpr) in [
+        ("encoders.travel_counts_per_rev", e.travel_counts_per_rev),
+        ("encoders.pitch_counts_per_rev", e.pitch_counts_per_rev),
+        (
+            "encoders.elevation_counts_per_rev",
+            e.elevation_counts_per_rev,
+        ),
+    ] {
+        if cpr == 0 {
+            problems.push((
+                key.to_owned(),
+                "must be a positive number of counts".to_owned(),
+            ));
+        }
+    }
+    for (key, s) in [
+        ("encoders.travel_sign", e.travel_sign),
+        ("encoders.pitch_sign", e.pitch_sign),
+        ("encoders.elevation_sign", e.elevation_sign),
+    ] {
+        sign(problems, key, f64::from(s));
+    }
+    within(
+        problems,
+        "encoders.pitch_offset_rad",
+        e.pitch_offset_rad,
+        -3.2,
+        3.2,
+        "rad",
+    );
+    within(
+        problems,
+        "encoders.elevation_offset_rad",
+        e.elevation_offset_rad,
+        -3.2,
+        3.2,
+        "rad",
+    );
+
+    let sim = &file.sim;
+    if !(1..=1000).contains(&sim.substeps) {
+        problems.push((
+            "sim.substeps".to_owned(),
+            format!("must be within [1, 1000], got {}", sim.substeps),
+        ));
+    }
+    within(
+        problems,
+        "sim.rest_elevation_rad",
+        sim.rest_elevation_rad,
+        -1.5,
+        0.0,
+        "rad",
+    );
+    within(
+        problems,
+        "sim.elevation_max_rad",
+        sim.elevation_max_rad,
+        0.0,
+        1.5,
+        "rad",
+    );
+    within(
+        problems,
+        "sim.pitch_limit_rad",
+        sim.pitch_limit_rad,
+        0.05,
+        1.5,
+        "rad",
+    );
+    within(problems, "sim.thrust_front", sim.thrust_front, 0.0, 2.0, "");
+    within(problems, "sim.thrust_back", sim.thrust_back, 0.0, 2.0, "");
+    within(
+        problems,
+        "sim.motor_time_constant_s",
+        sim.motor_time_constant_s,
+        0.0,
+        1.0,
+        "s",
+    );
+    within(
+        problems,
+        "sim.encoder_noise_counts",
+        sim.encoder_noise_counts,
+        0.0,
+        100.0,
+        "counts",
+    );
+    within(
+        problems,
+        "sim.travel_damping_per_s",
+        sim.travel_damping_per_s,
+        0.0,
+        100.0,
+        "1/s",
+    );
+    for fault in &sim.faults {
+        let at_s = match fault {
+            crate::SimFault::ThrustLoss { at_s, factor, .. } => {
+                within(problems, "sim.faults.factor", *factor, 0.0, 1.0, "");
+                *at_s
+            }
+            crate::SimFault::EncoderFreeze { at_s, .. }
+            | crate::SimFault::EncoderJump { at_s, .. } => *at_s,
+        };
+        non_negative(problems, "sim.faults.at_s", at_s);
+    }
 }
 
 fn weights(problems: &mut Problems, key: &str, values: &[f64], strictly_positive: bool) {
