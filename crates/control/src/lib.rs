@@ -1,1 +1,49 @@
-//! Controllers and state estimators for the helicopter, fixed-size and allocation-free
+//! Controllers and state estimators for the helicopter, fixed-size and allocation-free.
+//!
+//! This is the per-tick math of the real-time loop: joystick shaping, reference generation
+//! (elevation hold), the control laws of the lab (joystick feedforward, PD/PID, travel-rate
+//! cascade, LQR and LQR with integral action), the motor mixer with saturation, and the state
+//! estimators (filtered derivative, Luenberger observer, steady-state Kalman filter).
+//!
+//! Rules this crate keeps:
+//! * pure and deterministic: no clocks, threads, I/O or logging;
+//! * everything fixed-size ([`nalgebra::SMatrix`], arrays); no `step`/`update`/`reset` method
+//!   allocates (checked by `tests/no_alloc.rs` with a counting global allocator), and neither
+//!   does construction;
+//! * gains are computed elsewhere (the design crate) and passed in; nothing here solves a
+//!   Riccati equation;
+//! * the sample period `dt_s` is fixed at construction (the loop rate, 1 kHz by default).
+//!
+//! Conventions are those of `heli-model` (assignment v4.5): `x = [p, p_dot, e, e_dot, lambda,
+//! lambda_dot]` in rad and rad/s, `V_s = V_f + V_b`, `V_d = V_f - V_b` in volts, the linear model
+//! input `u = [V_s - V_s_star, V_d]`, LQR integral states `gamma_dot = p - p_c`,
+//! `zeta_dot = e_dot - e_dot_c`.
+//!
+//! Sequence of one tick (current-estimator form):
+//! ```text
+//! y_k      = measure()
+//! x_hat_k  = estimator.update(&y_k, out_{k-1}.applied_u())   // uses the newest measurement
+//! out_k    = controller.step(&x_hat_k, &refs_k)
+//! write(out_k.motors)
+//! ```
+
+#![deny(unsafe_code)]
+
+mod controller;
+mod error;
+mod estimator;
+mod joystick;
+mod mixer;
+mod reference;
+
+pub use controller::{ControlOutput, Controller, ControllerConfig, Mode, PdGains};
+pub use error::ConfigError;
+pub use estimator::{DerivativeFilter, Estimator, LinearObserver, Measurement};
+pub use joystick::JoystickShaping;
+pub use mixer::{Mixed, Mixer, Saturation};
+pub use reference::{ElevationHold, ElevationHoldConfig, ElevationRef, References};
+
+pub use heli_model::{MotorVolts, State};
+
+/// The default loop period, s (1 kHz).
+pub const DEFAULT_DT_S: f64 = 1e-3;

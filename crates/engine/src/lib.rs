@@ -1,1 +1,352 @@
-//! One control period: read, convert, estimate, control, mix, write, record
+//! One control period, used unchanged by `heli sim` (lockstep on a virtual clock) and by the
+//! real-time daemon: read the rig, convert counts to radians, estimate, control, mix and
+//! saturate, write the motors, and fill a telemetry record. Only the clock and the threads
+//! differ between the two, and both are outside this crate: the caller passes the loop time
+//! and a [`StageClock`] for the per-stage compute times.
+//!
+//! Everything is built from a configuration and its designed gains before the first tick;
+//! [`ControlLoop::tick`] allocates nothing, blocks only as long as the rig's `read` and
+//! `write_motors` do, and logs nothing.
+
+#![deny(unsafe_code)]
+
+use heli_config::{Config, ConfigError, ControlMode, EstimatorKind, LqrIFeedforward};
+use heli_control::{
+    ControlOutput, Controller, ControllerConfig, DerivativeFilter, ElevationHoldConfig, Estimator,
+    LinearObserver, Measurement, Mixer, Mode, PdGains, References,
+};
+use heli_gains::Gains;
+use heli_hal::{EncoderCounts, HalError, MotorCommand, Rig};
+use heli_model::State;
+use heli_telemetry::{TickRecord, flags};
+
+/// Counts to radians, in one place: `angle = sign * counts * 2 pi / counts_per_rev + offset`.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct EncoderConversion {
+    /// rad per count (sign included) for `[travel, pitch, elevation]`.
+    pub rad_per_count: [f64; 3],
+    /// Offsets added after scaling, rad, for `[travel, pitch, elevation]`.
+    pub offset_rad: [f64; 3],
+}
+
+impl EncoderConversion {
+    /// From the `[encoders]` section.
+    pub fn from_config(config: &Config) -> Self {
+        let e = &config.file.encoders;
+        let scale = |sign: i8, cpr: u32| f64::from(sign) * std::f64::consts::TAU / f64::from(cpr);
+        Self {
+            rad_per_count: [
+                scale(e.travel_sign, e.travel_counts_per_rev),
+                scale(e.pitch_sign, e.pitch_counts_per_rev),
+                scale(e.elevation_sign, e.elevation_counts_per_rev),
+            ],
+            offset_rad: [0.0, e.pitch_offset_rad, e.elevation_offset_rad],
+        }
+    }
+
+    /// The measured angles of a set of counts.
+    pub fn measure(&self, c: EncoderCounts) -> Measurement {
+        let angle =
+            |i: usize, counts: i32| f64::from(counts) * self.rad_per_count[i] + self.offset_rad[i];
+        Measurement {
+            lambda_rad: angle(0, c.travel),
+            p_rad: angle(1, c.pitch),
+            e_rad: angle(2, c.elevation),
+        }
+    }
+}
+
+/// A source of timestamps for the per-stage compute times, ns. The real-time loop passes
+/// the monotonic clock; lockstep simulation passes [`NoClock`] so logs stay deterministic.
+pub trait StageClock {
+    /// Nanoseconds from an arbitrary origin.
+    fn now_ns(&mut self) -> u64;
+}
+
+/// A clock that always says 0: no stage timings (deterministic logs).
+#[derive(Debug, Clone, Copy, Default)]
+pub struct NoClock;
+
+impl StageClock for NoClock {
+    fn now_ns(&mut self) -> u64 {
+        0
+    }
+}
+
+/// What one tick did.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct TickOutcome {
+    /// The telemetry record (truth and wake-up latency are the caller's to fill).
+    pub record: TickRecord,
+    /// The control output (motors as written).
+    pub output: ControlOutput,
+    /// The rig's error, if its read or write failed (the motors were then stopped).
+    pub hal_error: Option<HalError>,
+}
+
+/// Whether the loop drives the motors this tick or keeps them at 0 V (disarmed, faulted).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Drive {
+    /// Run the controller and write its output.
+    Fly,
+    /// Estimate and record, but write 0 V and keep the controller reset.
+    Idle,
+}
+
+/// The whole per-tick pipeline with its state.
+#[derive(Debug, Clone)]
+pub struct ControlLoop {
+    conversion: EncoderConversion,
+    estimator: Estimator,
+    controller: Controller,
+    dt_s: f64,
+    v_s_star_v: f64,
+    applied_u: [f64; 2],
+    tick: u64,
+    started: bool,
+    was_flying: bool,
+}
+
+fn gain_error(config: &Config, key: &str, e: &heli_control::ConfigError) -> ConfigError {
+    config.error(key, e.to_string())
+}
+
+impl ControlLoop {
+    /// Builds the loop the configuration describes, with the designed gains.
+    ///
+    /// # Errors
+    /// An estimator that cannot be designed at the loop rate, or settings the controller
+    /// refuses, naming the key.
+    pub fn new(config: &Config, gains: &Gains) -> Result<Self, ConfigError> {
+        let f = &config.file;
+        let dt_s = heli_gains::loop_period_s(config);
+        let v_s_star_v = gains.plant.derived().v_s_star;
+        let estimator = match f.estimator.kind {
+            EstimatorKind::Derivative => Estimator::FilteredDerivative(
+                DerivativeFilter::new(f.estimator.derivative_cutoff_rad_per_s, dt_s)
+                    .map_err(|e| gain_error(config, "estimator.derivative_cutoff_rad_per_s", &e))?,
+            ),
+            EstimatorKind::Luenberger => {
+                let g = heli_gains::luenberger_discrete(config, gains)?;
+                Estimator::Luenberger(
+                    LinearObserver::new(g.ad, g.bd, g.l, g.measured)
+                        .map_err(|e| gain_error(config, "observer.poles", &e))?,
+                )
+            }
+            EstimatorKind::Kalman => {
+                let g = heli_gains::kalman_discrete(config, gains)?;
+                Estimator::Kalman(
+                    LinearObserver::new(g.ad, g.bd, g.l, g.measured)
+                        .map_err(|e| gain_error(config, "kalman.q", &e))?,
+                )
+            }
+        };
+        let pd = PdGains {
+            k_ep: f.pd.k_ep.unwrap_or(15.0),
+            k_ei: f.pd.k_ei.unwrap_or(5.0),
+            k_ed: f.pd.k_ed.unwrap_or(12.0),
+            k_pp: gains.pd.k_pp,
+            k_pd: gains.pd.k_pd,
+            integral_limit_v: f.pd.integral_limit_v.unwrap_or(3.0),
+        };
+        let mode = match f.control.mode {
+            ControlMode::Feedforward => Mode::Feedforward {
+                gain_s_v: f.feedforward.gain_s_v,
+                gain_d_v: f.feedforward.gain_d_v,
+            },
+            ControlMode::Pd => Mode::Pd(pd),
+            ControlMode::PdTravel => Mode::PdTravel {
+                pd,
+                k_rp: gains.travel.k_rp,
+                max_pitch_ref_rad: f.travel.max_pitch_ref_rad,
+            },
+            ControlMode::Lqr => Mode::Lqr {
+                k: gains.lqr.k,
+                p: gains.lqr.p,
+            },
+            ControlMode::LqrI => Mode::LqrI {
+                k: gains.lqr_i.k,
+                p: match f.control.lqr_i_feedforward {
+                    LqrIFeedforward::Own => gains.lqr_i.p,
+                    LqrIFeedforward::Lqr => gains.lqr.p,
+                },
+            },
+        };
+        let mut settings = ControllerConfig::new(dt_s, v_s_star_v);
+        settings.mixer = Mixer::new(f.control.motor_min_v, f.control.motor_max_v)
+            .map_err(|e| gain_error(config, "control.motor_max_v", &e))?;
+        settings.elevation_hold = ElevationHoldConfig {
+            gain_per_s: f.elevation_hold.gain_per_s,
+            max_rate_rad_per_s: f.elevation_hold.max_rate_rad_per_s,
+            max_accel_rad_per_s2: f.elevation_hold.max_accel_rad_per_s2,
+        };
+        let controller =
+            Controller::new(mode, settings).map_err(|e| gain_error(config, "control.mode", &e))?;
+        Ok(Self {
+            conversion: EncoderConversion::from_config(config),
+            estimator,
+            controller,
+            dt_s,
+            v_s_star_v,
+            applied_u: [0.0; 2],
+            tick: 0,
+            started: false,
+            was_flying: false,
+        })
+    }
+
+    /// The loop period, s.
+    pub fn period_s(&self) -> f64 {
+        self.dt_s
+    }
+
+    /// Ticks run so far.
+    pub fn ticks(&self) -> u64 {
+        self.tick
+    }
+
+    /// The current state estimate.
+    pub fn estimate(&self) -> State {
+        self.estimator.estimate()
+    }
+
+    /// The controller (mode, integrators).
+    pub fn controller(&self) -> &Controller {
+        &self.controller
+    }
+
+    /// The conversion from counts.
+    pub fn conversion(&self) -> &EncoderConversion {
+        &self.conversion
+    }
+
+    /// One control period at loop time `time_s` with references `refs`.
+    ///
+    /// On a rig error the motors are stopped (best effort), the record carries
+    /// [`flags::HAL_ERROR`] and the error is returned in the outcome; the estimator is not
+    /// updated that tick. A non-finite control output has already become 0 V in the
+    /// controller's mixer and is flagged [`flags::NON_FINITE`].
+    pub fn tick<R: Rig + ?Sized, C: StageClock>(
+        &mut self,
+        rig: &mut R,
+        refs: &References,
+        time_s: f64,
+        drive: Drive,
+        clock: &mut C,
+    ) -> TickOutcome {
+        let t0 = clock.now_ns();
+        let mut record = TickRecord {
+            tick: self.tick,
+            time_s,
+            ..TickRecord::default()
+        };
+        self.tick += 1;
+        let sample = match rig.read() {
+            Ok(s) => s,
+            Err(e) => return self.fail(rig, record, e),
+        };
+        let t1 = clock.now_ns();
+        let measured = self.conversion.measure(sample.counts);
+        if !self.started {
+            self.estimator.reset(&measured);
+            self.started = true;
+        }
+        let x_hat = self.estimator.update(&measured, self.applied_u);
+        let t2 = clock.now_ns();
+        let flying = drive == Drive::Fly;
+        if flying && !self.was_flying {
+            // Integrators and references start from where the helicopter is.
+            self.controller.reset(&x_hat);
+        }
+        self.was_flying = flying;
+        let output = if flying {
+            self.controller.step(&x_hat, refs)
+        } else {
+            ControlOutput {
+                applied_v_s_tilde: -self.v_s_star_v,
+                ..ControlOutput::default()
+            }
+        };
+        let t3 = clock.now_ns();
+        let motors = output.motors;
+        let written = rig.write_motors(MotorCommand {
+            front_volts: motors.front,
+            back_volts: motors.back,
+        });
+        let t4 = clock.now_ns();
+        self.applied_u = output.applied_u();
+        record.counts = [
+            sample.counts.travel,
+            sample.counts.pitch,
+            sample.counts.elevation,
+        ];
+        record.measured = measured.as_array();
+        record.estimate.copy_from_slice(x_hat.as_slice());
+        record.reference = [
+            output.pitch_ref_rad,
+            output.elevation_rate_ref_rad_per_s,
+            output.elevation_ref_rad.unwrap_or(f64::NAN),
+            refs.travel_rate_rad_per_s,
+        ];
+        record.integrators = output.integrators;
+        record.v_s = output.v_s;
+        record.v_d = output.v_d;
+        record.v_f = motors.front;
+        record.v_b = motors.back;
+        record.flags |=
+            if output.saturated {
+                flags::SATURATED
+            } else {
+                0
+            } | if output.non_finite {
+                flags::NON_FINITE
+            } else {
+                0
+            } | if matches!(refs.elevation, heli_control::ElevationRef::Angle(_)) && flying {
+                flags::ELEVATION_HOLD
+            } else {
+                0
+            };
+        record.timing_ns = [
+            0,
+            elapsed(t0, t1),
+            elapsed(t1, t2),
+            elapsed(t2, t3),
+            elapsed(t3, t4),
+        ];
+        match written {
+            Ok(()) => TickOutcome {
+                record,
+                output,
+                hal_error: None,
+            },
+            Err(e) => self.fail(rig, record, e),
+        }
+    }
+
+    fn fail<R: Rig + ?Sized>(
+        &mut self,
+        rig: &mut R,
+        mut record: TickRecord,
+        e: HalError,
+    ) -> TickOutcome {
+        // Best effort: the link may be the thing that failed.
+        let _ = rig.stop_motors();
+        self.applied_u = [-self.v_s_star_v, 0.0];
+        record.flags |= flags::HAL_ERROR;
+        record
+            .estimate
+            .copy_from_slice(self.estimator.estimate().as_slice());
+        record.v_f = 0.0;
+        record.v_b = 0.0;
+        TickOutcome {
+            record,
+            output: ControlOutput::default(),
+            hal_error: Some(e),
+        }
+    }
+}
+
+fn elapsed(from: u64, to: u64) -> u32 {
+    u32::try_from(to.saturating_sub(from)).unwrap_or(u32::MAX)
+}

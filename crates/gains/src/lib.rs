@@ -291,3 +291,156 @@ fn travel(config: &Config, plant: &Plant) -> TravelGains {
         pole: Complex::new(-plant.derived().k3 * k_rp, 0.0),
     }
 }
+
+/// A discrete estimator for the loop: the model discretised (zero-order hold) at the loop
+/// period and a measurement-update gain, used as `x_bar = Ad x_hat + Bd u`,
+/// `x_hat = x_bar + L (y - C x_bar)`.
+#[derive(Debug, Clone, PartialEq)]
+pub struct DiscreteEstimatorGains {
+    /// 6x6.
+    pub ad: SMatrix<f64, 6, 6>,
+    /// 6x2.
+    pub bd: SMatrix<f64, 6, 2>,
+    /// Gain with one column per angle `[p, e, lambda]`; unmeasured columns are zero.
+    pub l: SMatrix<f64, 6, 3>,
+    /// Which of `[p, e, lambda]` are measured.
+    pub measured: [bool; 3],
+    /// Eigenvalues of the error dynamics `(I - L C) Ad` (inside the unit circle).
+    pub poles_z: Vec<Complex<f64>>,
+}
+
+/// The loop period of a configuration, s.
+pub fn loop_period_s(config: &Config) -> f64 {
+    1.0 / config.file.control_loop.rate_hz
+}
+
+fn discretise(config: &Config, gains: &Gains) -> Result<(DMatrix<f64>, DMatrix<f64>), ConfigError> {
+    let d = heli_design::c2d_zoh(
+        &to_dynamic(&gains.linear.a),
+        &to_dynamic(&gains.linear.b),
+        loop_period_s(config),
+    )
+    .map_err(|e| config.error("loop.rate_hz", format!("cannot discretise the model: {e}")))?;
+    Ok((d.ad, d.bd))
+}
+
+fn mask(measured: &[Angle]) -> [bool; 3] {
+    let mut m = [false; 3];
+    for a in measured {
+        m[output_column(*a)] = true;
+    }
+    m
+}
+
+fn output_column(a: Angle) -> usize {
+    match a {
+        Angle::P => 0,
+        Angle::E => 1,
+        Angle::Lambda => 2,
+    }
+}
+
+fn finish_estimator(
+    config: &Config,
+    key: &str,
+    ad: DMatrix<f64>,
+    bd: DMatrix<f64>,
+    l: &DMatrix<f64>,
+) -> Result<DiscreteEstimatorGains, ConfigError> {
+    let measured = &config.file.observer.measured;
+    let c = output_matrix(measured);
+    let mut l3 = SMatrix::<f64, 6, 3>::zeros();
+    for (j, angle) in measured.iter().enumerate() {
+        l3.set_column(output_column(*angle), &l.column(j));
+    }
+    let error = (DMatrix::identity(6, 6) - l * &c) * &ad;
+    let poles_z = heli_design::eigenvalues(&error).map_err(|e| config.error(key, e.to_string()))?;
+    if let Some(z) = poles_z.iter().find(|z| z.norm() >= 1.0) {
+        return Err(config.error(
+            key,
+            format!(
+                "the discrete estimator is unstable (pole |z| = {:.6})",
+                z.norm()
+            ),
+        ));
+    }
+    Ok(DiscreteEstimatorGains {
+        ad: to_fixed(&ad),
+        bd: to_fixed(&bd),
+        l: l3,
+        measured: mask(measured),
+        poles_z,
+    })
+}
+
+/// The Luenberger observer of `[observer]` at the loop period: each continuous pole `s` is
+/// mapped to `z = exp(s T)` and placed on the current-estimator error dynamics
+/// `(I - L C) Ad = Ad - L (C Ad)`.
+///
+/// # Errors
+/// Unobservable measured set, or poles that cannot be placed, naming the key.
+pub fn luenberger_discrete(
+    config: &Config,
+    gains: &Gains,
+) -> Result<DiscreteEstimatorGains, ConfigError> {
+    let (ad, bd) = discretise(config, gains)?;
+    let t = loop_period_s(config);
+    let poles: Vec<Pole> = config
+        .file
+        .observer
+        .poles
+        .iter()
+        .map(|s| match *s {
+            PoleSpec::Real(re) => Pole::Real((re * t).exp()),
+            PoleSpec::Pair([re, im]) => {
+                let z = Complex::new(re * t, im * t).exp();
+                Pole::Pair { re: z.re, im: z.im }
+            }
+        })
+        .collect();
+    let c = output_matrix(&config.file.observer.measured);
+    let l = heli_design::place_observer(&ad, &(&c * &ad), &poles).map_err(|e| match e {
+        DesignError::NotObservable { rank, n } => config.error(
+            "observer.measured",
+            format!("the measured set is not observable (rank {rank} of {n})"),
+        ),
+        other => config.error(
+            "observer.poles",
+            format!("cannot place the discrete observer poles: {other}"),
+        ),
+    })?;
+    finish_estimator(config, "observer.poles", ad, bd, &l)
+}
+
+/// The steady-state Kalman filter: `[kalman] q` per tick, `[kalman] r` for the measured
+/// angles of `[observer] measured`, gain from the discrete Riccati equation.
+///
+/// # Errors
+/// A Riccati equation without a stabilising solution, naming `kalman.q`.
+pub fn kalman_discrete(
+    config: &Config,
+    gains: &Gains,
+) -> Result<DiscreteEstimatorGains, ConfigError> {
+    let (ad, bd) = discretise(config, gains)?;
+    let measured = &config.file.observer.measured;
+    let c = output_matrix(measured);
+    let r: Vec<f64> = measured
+        .iter()
+        .map(|a| config.file.kalman.r[output_column(*a)])
+        .collect();
+    let k =
+        heli_design::kalman_gain_discrete(&ad, &c, &diagonal(&config.file.kalman.q), &diagonal(&r))
+            .map_err(|e| match e {
+                DesignError::NotDetectable | DesignError::NotObservable { .. } => config.error(
+                    "observer.measured",
+                    format!(
+                        "the Kalman filter cannot see every state with these measurements: {e}"
+                    ),
+                ),
+                other => config.error(
+                    "kalman.q",
+                    format!("cannot design the Kalman filter: {other}"),
+                ),
+            })?;
+    finish_estimator(config, "kalman.q", ad, bd, &k.l)
+}

@@ -1,0 +1,482 @@
+//! The control laws: joystick feedforward, PD/PID, travel-rate cascade, LQR and LQR-I.
+
+use heli_model::{MotorVolts, State, idx};
+use nalgebra::{SMatrix, SVector, Vector2, Vector3};
+
+use crate::error::{ConfigError, all_finite, finite, positive};
+use crate::mixer::{Mixed, Mixer};
+use crate::reference::{ElevationHold, ElevationHoldConfig, ElevationRef, References};
+
+/// Gains of the monovariable controllers (the report's Part 2).
+///
+/// Elevation PID, added to `V_s_star`:
+/// `V_s = V_s_star + K_ep (e_c - e) + K_ei * integral(e_c - e) - K_ed e_dot`
+/// (derivative on the measurement, so steps of `e_c` give no kick).
+/// Pitch PD: `V_d = K_pp (p_c - p) - K_pd p_dot`.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct PdGains {
+    /// Elevation proportional gain, V/rad.
+    pub k_ep: f64,
+    /// Elevation integral gain, V/(rad s).
+    pub k_ei: f64,
+    /// Elevation derivative gain, V/(rad/s).
+    pub k_ed: f64,
+    /// Pitch proportional gain, V/rad.
+    pub k_pp: f64,
+    /// Pitch derivative gain, V/(rad/s).
+    pub k_pd: f64,
+    /// Bound on the magnitude of the elevation integral term, V (`f64::INFINITY`: unbounded).
+    pub integral_limit_v: f64,
+}
+
+impl PdGains {
+    /// The lab's elevation PID (`K_ep = 15`, `K_ei = 5`, `K_ed = 12`) and the report's tuned
+    /// pitch PD (`K_pp = 4/K1`, `K_pd = 2/K1`; closed loop `s^2 + 2 s + 4`), with the integral
+    /// term bounded to 3 V. `k1` is the model's `K1` (rad/s^2 per V).
+    pub fn lab(k1: f64) -> Self {
+        Self {
+            k_ep: 15.0,
+            k_ei: 5.0,
+            k_ed: 12.0,
+            k_pp: 4.0 / k1,
+            k_pd: 2.0 / k1,
+            integral_limit_v: 3.0,
+        }
+    }
+
+    fn validate(&self) -> Result<(), ConfigError> {
+        for (field, v) in [
+            ("k_ep", self.k_ep),
+            ("k_ei", self.k_ei),
+            ("k_ed", self.k_ed),
+            ("k_pp", self.k_pp),
+            ("k_pd", self.k_pd),
+        ] {
+            crate::error::non_negative(field, v)?;
+        }
+        if self.integral_limit_v.is_nan() || self.integral_limit_v < 0.0 {
+            return Err(ConfigError::new("integral_limit_v", "must be >= 0"));
+        }
+        Ok(())
+    }
+}
+
+/// A control law with its gains.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Mode {
+    /// The report's Part 1, joystick straight to the motors:
+    /// `V_s = V_s_star + gain_s_v * y`, `V_d = gain_d_v * x` with `[x, y]` =
+    /// [`References::joystick_xy`] (shaped, dimensionless). Gains in V.
+    Feedforward {
+        /// V per unit of the shaped y axis.
+        gain_s_v: f64,
+        /// V per unit of the shaped x axis.
+        gain_d_v: f64,
+    },
+    /// Elevation PID and pitch PD ([`PdGains`]) on [`References::pitch_rad`] and
+    /// [`References::elevation`].
+    Pd(PdGains),
+    /// Travel-rate P cascaded onto [`Mode::Pd`]:
+    /// `p_c = clamp(K_rp (lambda_dot_c - lambda_dot), +-max_pitch_ref_rad)`, then the PD.
+    /// [`References::pitch_rad`] is ignored.
+    PdTravel {
+        /// The inner PD/PID gains.
+        pd: PdGains,
+        /// Travel-rate gain, rad per rad/s; must be `< 0` (positive pitch drives travel negative).
+        k_rp: f64,
+        /// Bound on the generated pitch reference, rad.
+        max_pitch_ref_rad: f64,
+    },
+    /// LQR with feedforward: `x3 = [p, p_dot, e_dot]`, `r = [p_c, e_dot_c]`,
+    /// `u = P r - K x3`, `V_s = V_s_star + u[0]`, `V_d = u[1]`.
+    Lqr {
+        /// State feedback, 2x3 (V per state unit).
+        k: SMatrix<f64, 2, 3>,
+        /// Reference feedforward, 2x2.
+        p: SMatrix<f64, 2, 2>,
+    },
+    /// LQR with integral action: `x5 = [p, p_dot, e_dot, gamma, zeta]`,
+    /// `gamma_dot = p - p_c`, `zeta_dot = e_dot - e_dot_c` (forward Euler each tick),
+    /// `u = P r - K x5`.
+    LqrI {
+        /// State feedback, 2x5.
+        k: SMatrix<f64, 2, 5>,
+        /// Reference feedforward, 2x2.
+        p: SMatrix<f64, 2, 2>,
+    },
+}
+
+impl Mode {
+    /// A short name for logs and telemetry.
+    pub fn name(&self) -> &'static str {
+        match self {
+            Mode::Feedforward { .. } => "feedforward",
+            Mode::Pd(_) => "pd",
+            Mode::PdTravel { .. } => "pd-travel",
+            Mode::Lqr { .. } => "lqr",
+            Mode::LqrI { .. } => "lqr-i",
+        }
+    }
+
+    /// Checks the gains (finite; PD gains `>= 0`; `k_rp < 0`; `max_pitch_ref_rad > 0`).
+    ///
+    /// # Errors
+    /// The first offending field.
+    pub fn validate(&self) -> Result<(), ConfigError> {
+        match self {
+            Mode::Feedforward { gain_s_v, gain_d_v } => {
+                finite("gain_s_v", *gain_s_v)?;
+                finite("gain_d_v", *gain_d_v)
+            }
+            Mode::Pd(g) => g.validate(),
+            Mode::PdTravel {
+                pd,
+                k_rp,
+                max_pitch_ref_rad,
+            } => {
+                pd.validate()?;
+                if !(k_rp.is_finite() && *k_rp < 0.0) {
+                    return Err(ConfigError::new(
+                        "k_rp",
+                        "must be finite and < 0 (positive pitch drives travel negative)",
+                    ));
+                }
+                positive("max_pitch_ref_rad", *max_pitch_ref_rad)
+            }
+            Mode::Lqr { k, p } => {
+                all_finite("k", k.as_slice())?;
+                all_finite("p", p.as_slice())
+            }
+            Mode::LqrI { k, p } => {
+                all_finite("k", k.as_slice())?;
+                all_finite("p", p.as_slice())
+            }
+        }
+    }
+}
+
+/// Settings shared by every mode.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct ControllerConfig {
+    /// Loop period, s.
+    pub dt_s: f64,
+    /// Hover voltage `V_s_star`, V (the model's, or the measured one).
+    pub v_s_star_v: f64,
+    /// Motor mixer and saturation.
+    pub mixer: Mixer,
+    /// The elevation-angle hold used for [`ElevationRef::Angle`].
+    pub elevation_hold: ElevationHoldConfig,
+    /// Bounds `[min, max]` on the PD modes' elevation angle command `e_c`, rad.
+    pub elevation_ref_limits_rad: [f64; 2],
+    /// Conditional integration (see [`Controller`]); `false` only for comparisons.
+    pub anti_windup: bool,
+}
+
+impl ControllerConfig {
+    /// Defaults around a loop period (s) and hover voltage (V): mixer `[-5, 5]` V per motor,
+    /// default elevation hold, `e_c` within `[-0.6, 0.6]` rad, anti-windup on.
+    pub fn new(dt_s: f64, v_s_star_v: f64) -> Self {
+        Self {
+            dt_s,
+            v_s_star_v,
+            mixer: Mixer::default(),
+            elevation_hold: ElevationHoldConfig::default(),
+            elevation_ref_limits_rad: [-0.6, 0.6],
+            anti_windup: true,
+        }
+    }
+
+    /// Checks the settings.
+    ///
+    /// # Errors
+    /// The first offending field.
+    pub fn validate(&self) -> Result<(), ConfigError> {
+        positive("dt_s", self.dt_s)?;
+        positive("v_s_star_v", self.v_s_star_v)?;
+        self.mixer.validate()?;
+        self.elevation_hold.validate()?;
+        let [lo, hi] = self.elevation_ref_limits_rad;
+        all_finite("elevation_ref_limits_rad", &[lo, hi])?;
+        if lo >= hi {
+            return Err(ConfigError::new(
+                "elevation_ref_limits_rad",
+                "min must be below max",
+            ));
+        }
+        Ok(())
+    }
+}
+
+/// One tick's result.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct ControlOutput {
+    /// Commanded `V_s` before saturation, V (may be non-finite on a fault).
+    pub v_s: f64,
+    /// Commanded `V_d` before saturation, V (may be non-finite on a fault).
+    pub v_d: f64,
+    /// The motor voltages to apply, after saturation (0 V on a fault).
+    pub motors: MotorVolts,
+    /// `V_f + V_b - V_s_star` of [`Self::motors`], V: the observer's first input.
+    pub applied_v_s_tilde: f64,
+    /// `V_f - V_b` of [`Self::motors`], V: the observer's second input.
+    pub applied_v_d: f64,
+    /// A motor was clipped.
+    pub saturated: bool,
+    /// A non-finite value: motors at 0 V and no internal state was updated this tick.
+    pub non_finite: bool,
+    /// Integrator states after this tick: `[gamma (rad s), zeta (rad)]` for `LqrI`,
+    /// `[elevation integral term (V), 0]` for `Pd`/`PdTravel`, zeros otherwise.
+    pub integrators: [f64; 2],
+    /// The pitch reference used, rad (generated by the travel loop in `PdTravel`; 0 in
+    /// `Feedforward`).
+    pub pitch_ref_rad: f64,
+    /// The elevation-rate reference used, rad/s (from the hold for angle references; the
+    /// rate of `e_c` in the PD modes; 0 in `Feedforward`).
+    pub elevation_rate_ref_rad_per_s: f64,
+    /// The elevation angle reference: `e_c` in the PD modes, the target of an angle reference
+    /// in the LQR modes, `None` otherwise.
+    pub elevation_ref_rad: Option<f64>,
+}
+
+impl ControlOutput {
+    /// `[V_s_tilde, V_d]` as applied (after saturation), V: the input to feed the estimator
+    /// on the next tick.
+    pub fn applied_u(&self) -> [f64; 2] {
+        [self.applied_v_s_tilde, self.applied_v_d]
+    }
+}
+
+/// A control law with its state (elevation command, integrators, elevation hold).
+///
+/// Elevation references: the LQR modes control the elevation rate, so a
+/// [`ElevationRef::Rate`] goes straight into `r`, and an [`ElevationRef::Angle`] goes through
+/// the [`ElevationHold`] on the estimated elevation. The PD modes control an angle command
+/// `e_c` (reset to the estimated elevation): a rate reference integrates into it
+/// (`e_c += e_dot_c dt`), an angle reference moves it towards the target at the hold's rate
+/// (the hold runs on `e_c`, as a rate- and slew-limited prefilter); `e_c` stays within
+/// [`ControllerConfig::elevation_ref_limits_rad`].
+///
+/// Anti-windup (when [`ControllerConfig::anti_windup`] is on) is conditional integration: each
+/// tick the output is computed with the current integrator values, mixed and saturated; then
+/// each integrator's forward-Euler increment is skipped if its effect on the motor voltages
+/// would push a clipped motor further into its saturation. The PD modes additionally clamp the
+/// elevation integral term to `+-integral_limit_v`. On a non-finite tick nothing integrates.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Controller {
+    mode: Mode,
+    config: ControllerConfig,
+    hold: ElevationHold,
+    /// PD modes' elevation angle command, rad.
+    e_c_rad: f64,
+    /// PD modes' elevation integral term, V.
+    pd_integral_v: f64,
+    /// LQR-I `[gamma, zeta]`.
+    lqr_integrators: [f64; 2],
+}
+
+impl Controller {
+    /// A controller in `mode`, with its state reset as for a helicopter at rest with zero
+    /// elevation (call [`Controller::reset`] with the first estimate before the first step).
+    ///
+    /// # Errors
+    /// Invalid gains or settings.
+    pub fn new(mode: Mode, config: ControllerConfig) -> Result<Self, ConfigError> {
+        config.validate()?;
+        mode.validate()?;
+        let hold = ElevationHold::new(config.elevation_hold, config.dt_s)?;
+        Ok(Self {
+            mode,
+            config,
+            hold,
+            e_c_rad: 0.0,
+            pd_integral_v: 0.0,
+            lqr_integrators: [0.0; 2],
+        })
+    }
+
+    /// The active mode.
+    pub fn mode(&self) -> &Mode {
+        &self.mode
+    }
+
+    /// The settings.
+    pub fn config(&self) -> &ControllerConfig {
+        &self.config
+    }
+
+    /// Switches mode and resets the state from the estimate `x_hat`.
+    ///
+    /// # Errors
+    /// Invalid gains; the controller is unchanged then.
+    pub fn set_mode(&mut self, mode: Mode, x_hat: &State) -> Result<(), ConfigError> {
+        mode.validate()?;
+        self.mode = mode;
+        self.reset(x_hat);
+        Ok(())
+    }
+
+    /// Resets integrators and the elevation hold to zero and the PD elevation command to the
+    /// estimated elevation (clamped to the limits; kept if non-finite).
+    pub fn reset(&mut self, x_hat: &State) {
+        let [lo, hi] = self.config.elevation_ref_limits_rad;
+        let e = x_hat[idx::E];
+        if e.is_finite() {
+            self.e_c_rad = e.clamp(lo, hi);
+        }
+        self.pd_integral_v = 0.0;
+        self.lqr_integrators = [0.0; 2];
+        self.hold.reset();
+    }
+
+    /// The integrator states, as in [`ControlOutput::integrators`].
+    pub fn integrators(&self) -> [f64; 2] {
+        match self.mode {
+            Mode::Pd(_) | Mode::PdTravel { .. } => [self.pd_integral_v, 0.0],
+            Mode::LqrI { .. } => self.lqr_integrators,
+            Mode::Feedforward { .. } | Mode::Lqr { .. } => [0.0; 2],
+        }
+    }
+
+    /// The PD modes' elevation angle command `e_c`, rad.
+    pub fn elevation_command_rad(&self) -> f64 {
+        self.e_c_rad
+    }
+
+    /// One tick on the state estimate `x_hat` with the references `refs`.
+    pub fn step(&mut self, x_hat: &State, refs: &References) -> ControlOutput {
+        match self.mode {
+            Mode::Feedforward { gain_s_v, gain_d_v } => {
+                let v_s = self.config.v_s_star_v + gain_s_v * refs.joystick_xy[1];
+                let v_d = gain_d_v * refs.joystick_xy[0];
+                let mixed = self.config.mixer.mix(v_s, v_d);
+                self.output(v_s, v_d, &mixed, 0.0, 0.0, None)
+            }
+            Mode::Pd(gains) => self.step_pd(&gains, x_hat, refs.pitch_rad, refs.elevation),
+            Mode::PdTravel {
+                pd,
+                k_rp,
+                max_pitch_ref_rad,
+            } => {
+                let p_c = (k_rp * (refs.travel_rate_rad_per_s - x_hat[idx::LAMBDA_DOT]))
+                    .clamp(-max_pitch_ref_rad, max_pitch_ref_rad);
+                self.step_pd(&pd, x_hat, p_c, refs.elevation)
+            }
+            Mode::Lqr { k, p } => {
+                let (e_dot_c, e_ref) = self.lqr_elevation_rate(x_hat, refs.elevation);
+                let x3 = Vector3::new(x_hat[idx::P], x_hat[idx::P_DOT], x_hat[idx::E_DOT]);
+                let r = Vector2::new(refs.pitch_rad, e_dot_c);
+                let u = p * r - k * x3;
+                let v_s = self.config.v_s_star_v + u[0];
+                let v_d = u[1];
+                let mixed = self.config.mixer.mix(v_s, v_d);
+                if !mixed.non_finite {
+                    self.hold.set_rate_command(e_dot_c);
+                }
+                self.output(v_s, v_d, &mixed, refs.pitch_rad, e_dot_c, e_ref)
+            }
+            Mode::LqrI { k, p } => {
+                let (e_dot_c, e_ref) = self.lqr_elevation_rate(x_hat, refs.elevation);
+                let p_c = refs.pitch_rad;
+                let [gamma, zeta] = self.lqr_integrators;
+                let x5 = SVector::<f64, 5>::from([
+                    x_hat[idx::P],
+                    x_hat[idx::P_DOT],
+                    x_hat[idx::E_DOT],
+                    gamma,
+                    zeta,
+                ]);
+                let r = Vector2::new(p_c, e_dot_c);
+                let u = p * r - k * x5;
+                let v_s = self.config.v_s_star_v + u[0];
+                let v_d = u[1];
+                let mixed = self.config.mixer.mix(v_s, v_d);
+                if !mixed.non_finite {
+                    self.hold.set_rate_command(e_dot_c);
+                    let dt = self.config.dt_s;
+                    let increments = [
+                        (x_hat[idx::P] - p_c) * dt,
+                        (x_hat[idx::E_DOT] - e_dot_c) * dt,
+                    ];
+                    for (j, d) in increments.into_iter().enumerate() {
+                        // Effect of this increment on u = P r - K x5.
+                        let du_s = -k[(0, 3 + j)] * d;
+                        let du_d = -k[(1, 3 + j)] * d;
+                        let blocked = self.config.anti_windup && mixed.blocks(du_s, du_d);
+                        let next = self.lqr_integrators[j] + d;
+                        if !blocked && next.is_finite() {
+                            self.lqr_integrators[j] = next;
+                        }
+                    }
+                }
+                self.output(v_s, v_d, &mixed, p_c, e_dot_c, e_ref)
+            }
+        }
+    }
+
+    /// The LQR modes' elevation-rate reference and (for angle references) the target.
+    fn lqr_elevation_rate(&self, x_hat: &State, elevation: ElevationRef) -> (f64, Option<f64>) {
+        match elevation {
+            ElevationRef::Rate(rate) => (rate, None),
+            ElevationRef::Angle(target) => (self.hold.command(target, x_hat[idx::E]), Some(target)),
+        }
+    }
+
+    fn step_pd(
+        &mut self,
+        gains: &PdGains,
+        x_hat: &State,
+        p_c: f64,
+        elevation: ElevationRef,
+    ) -> ControlOutput {
+        let dt = self.config.dt_s;
+        let [lo, hi] = self.config.elevation_ref_limits_rad;
+        // Rate references integrate into e_c; angle references move e_c towards the target
+        // through the elevation hold (a rate- and slew-limited reference prefilter).
+        let rate = match elevation {
+            ElevationRef::Rate(rate) => rate,
+            ElevationRef::Angle(target) => self.hold.command(target, self.e_c_rad),
+        };
+        let e_c = (self.e_c_rad + rate * dt).clamp(lo, hi);
+        let e_dot_c = (e_c - self.e_c_rad) / dt;
+        let error = e_c - x_hat[idx::E];
+        let v_s = self.config.v_s_star_v + gains.k_ep * error + self.pd_integral_v
+            - gains.k_ed * x_hat[idx::E_DOT];
+        let v_d = gains.k_pp * (p_c - x_hat[idx::P]) - gains.k_pd * x_hat[idx::P_DOT];
+        let mixed = self.config.mixer.mix(v_s, v_d);
+        if !mixed.non_finite && e_c.is_finite() {
+            self.e_c_rad = e_c;
+            self.hold.set_rate_command(rate);
+            let delta_v = gains.k_ei * error * dt;
+            let blocked = self.config.anti_windup && mixed.blocks(delta_v, 0.0);
+            let next = self.pd_integral_v + delta_v;
+            if !blocked && next.is_finite() {
+                self.pd_integral_v = next.clamp(-gains.integral_limit_v, gains.integral_limit_v);
+            }
+        }
+        self.output(v_s, v_d, &mixed, p_c, e_dot_c, Some(e_c))
+    }
+
+    fn output(
+        &self,
+        v_s: f64,
+        v_d: f64,
+        mixed: &Mixed,
+        pitch_ref_rad: f64,
+        elevation_rate_ref_rad_per_s: f64,
+        elevation_ref_rad: Option<f64>,
+    ) -> ControlOutput {
+        ControlOutput {
+            v_s,
+            v_d,
+            motors: mixed.motors,
+            applied_v_s_tilde: mixed.motors.sum() - self.config.v_s_star_v,
+            applied_v_d: mixed.motors.diff(),
+            saturated: mixed.saturated(),
+            non_finite: mixed.non_finite,
+            integrators: self.integrators(),
+            pitch_ref_rad,
+            elevation_rate_ref_rad_per_s,
+            elevation_ref_rad,
+        }
+    }
+}

@@ -1,0 +1,315 @@
+//! State estimators: filtered derivative, Luenberger observer, steady-state Kalman filter.
+
+use heli_model::{State, idx};
+use nalgebra::{SMatrix, Vector2, Vector3};
+
+use crate::error::{ConfigError, all_finite, positive};
+
+/// The encoder angles of one tick, rad.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct Measurement {
+    /// Pitch, rad.
+    pub p_rad: f64,
+    /// Elevation, rad.
+    pub e_rad: f64,
+    /// Travel, rad (continuous, not wrapped).
+    pub lambda_rad: f64,
+}
+
+impl Measurement {
+    /// `y = [p, e, lambda]`, rad.
+    pub fn as_array(&self) -> [f64; 3] {
+        [self.p_rad, self.e_rad, self.lambda_rad]
+    }
+
+    /// The measured angles of a state (for simulation).
+    pub fn from_state(x: &State) -> Self {
+        Self {
+            p_rad: x[idx::P],
+            e_rad: x[idx::E],
+            lambda_rad: x[idx::LAMBDA],
+        }
+    }
+}
+
+/// The state indices of `y = [p, e, lambda]`.
+const OUTPUT_STATE: [usize; 3] = [idx::P, idx::E, idx::LAMBDA];
+
+/// Angles from the measurement and rates from a filtered derivative `w s / (s + w)` per angle
+/// (the lab's Simulink template, `w = 50 rad/s`).
+///
+/// Discretised with Tustin (bilinear, no prewarp):
+/// `r_k = a r_{k-1} + b (y_k - y_{k-1})`, `a = (2 - w T)/(2 + w T)`, `b = 2 w/(2 + w T)`.
+/// Tustin is chosen over the ZOH equivalent because it is exact for ramps: the rate of a
+/// ramp of slope `s` converges to `s` exactly (the ZOH equivalent converges to
+/// `s w T / (1 - exp(-w T))`, 2.5 % high at 50 rad/s and 1 kHz).
+///
+/// A non-finite angle is not used: that channel holds its angle and rate for the tick.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct DerivativeFilter {
+    cutoff_rad_per_s: f64,
+    a: f64,
+    b: f64,
+    angles: [f64; 3],
+    rates: [f64; 3],
+    rejected: u64,
+}
+
+impl DerivativeFilter {
+    /// The lab's default cutoff, rad/s.
+    pub const DEFAULT_CUTOFF_RAD_PER_S: f64 = 50.0;
+
+    /// A filter with cutoff `w` (rad/s) at period `dt_s` (s), reset to zero angles.
+    ///
+    /// # Errors
+    /// Non-positive or non-finite cutoff or period.
+    pub fn new(cutoff_rad_per_s: f64, dt_s: f64) -> Result<Self, ConfigError> {
+        positive("cutoff_rad_per_s", cutoff_rad_per_s)?;
+        positive("dt_s", dt_s)?;
+        let wt = cutoff_rad_per_s * dt_s;
+        Ok(Self {
+            cutoff_rad_per_s,
+            a: (2.0 - wt) / (2.0 + wt),
+            b: 2.0 * cutoff_rad_per_s / (2.0 + wt),
+            angles: [0.0; 3],
+            rates: [0.0; 3],
+            rejected: 0,
+        })
+    }
+
+    /// The cutoff, rad/s.
+    pub fn cutoff_rad_per_s(&self) -> f64 {
+        self.cutoff_rad_per_s
+    }
+
+    /// Angles from `measured` (non-finite ones 0), rates 0.
+    pub fn reset(&mut self, measured: &Measurement) {
+        for (angle, y) in self.angles.iter_mut().zip(measured.as_array()) {
+            *angle = if y.is_finite() { y } else { 0.0 };
+        }
+        self.rates = [0.0; 3];
+    }
+
+    /// One tick: the angles of `measured` and their filtered rates.
+    pub fn update(&mut self, measured: &Measurement) -> State {
+        for (i, y) in measured.as_array().into_iter().enumerate() {
+            if y.is_finite() {
+                self.rates[i] = self.a * self.rates[i] + self.b * (y - self.angles[i]);
+                self.angles[i] = y;
+            } else {
+                self.rejected += 1;
+            }
+        }
+        self.estimate()
+    }
+
+    /// The current estimate.
+    pub fn estimate(&self) -> State {
+        let [p, e, lambda] = self.angles;
+        let [p_dot, e_dot, lambda_dot] = self.rates;
+        State::new(p, p_dot, e, e_dot, lambda, lambda_dot)
+    }
+
+    /// Count of non-finite angle samples skipped since construction.
+    pub fn rejected_samples(&self) -> u64 {
+        self.rejected
+    }
+}
+
+/// A discrete linear observer on the 6-state model about the equilibrium, in the
+/// current-estimator (filtered) form, which uses the newest measurement:
+/// ```text
+/// x_bar_k = Ad x_hat_{k-1} + Bd u_{k-1}          (predict with the input applied last tick)
+/// x_hat_k = x_bar_k + L (y_k - C x_bar_k)        (correct with this tick's measurement)
+/// ```
+/// with `y = [p, e, lambda]`, `C` selecting those states, and `u = [V_s - V_s_star, V_d]`
+/// as actually applied (after saturation). The estimation error obeys
+/// `e_k = (I - L C) Ad e_{k-1}`: `L` must make that matrix stable (for a prediction-form gain
+/// `L_p` with stable `Ad - L_p C`, `L = Ad^-1 L_p` gives the same poles). For a steady-state
+/// Kalman filter `L` is the measurement-update gain `P C^T (C P C^T + R)^-1`.
+///
+/// `measured` masks `y`: components marked `false` are never used (their innovation is 0, so
+/// their columns of `L` do not matter). A non-finite measured value is skipped for that tick
+/// (prediction only for that channel), a non-finite input component is taken as 0; both are
+/// counted in [`LinearObserver::rejected_samples`].
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct LinearObserver {
+    ad: SMatrix<f64, 6, 6>,
+    bd: SMatrix<f64, 6, 2>,
+    l: SMatrix<f64, 6, 3>,
+    measured: [bool; 3],
+    x_hat: State,
+    rejected: u64,
+}
+
+impl LinearObserver {
+    /// An observer from the discretised model (`Ad`, `Bd` at the loop period), the gain `L`
+    /// (columns for `[p, e, lambda]`) and the mask of measured outputs. The estimate starts at
+    /// zero.
+    ///
+    /// # Errors
+    /// Non-finite matrix entries or an empty mask.
+    pub fn new(
+        ad: SMatrix<f64, 6, 6>,
+        bd: SMatrix<f64, 6, 2>,
+        l: SMatrix<f64, 6, 3>,
+        measured: [bool; 3],
+    ) -> Result<Self, ConfigError> {
+        all_finite("ad", ad.as_slice())?;
+        all_finite("bd", bd.as_slice())?;
+        all_finite("l", l.as_slice())?;
+        if !measured.iter().any(|&m| m) {
+            return Err(ConfigError::new(
+                "measured",
+                "at least one output must be measured",
+            ));
+        }
+        // Unmeasured outputs never contribute; zero their columns so `gain()` says so.
+        let mut l = l;
+        for (j, &m) in measured.iter().enumerate() {
+            if !m {
+                l.set_column(j, &nalgebra::Vector6::zeros());
+            }
+        }
+        Ok(Self {
+            ad,
+            bd,
+            l,
+            measured,
+            x_hat: State::zeros(),
+            rejected: 0,
+        })
+    }
+
+    /// The mask of measured outputs `[p, e, lambda]`.
+    pub fn measured(&self) -> [bool; 3] {
+        self.measured
+    }
+
+    /// The gain in use (unmeasured columns zeroed).
+    pub fn gain(&self) -> &SMatrix<f64, 6, 3> {
+        &self.l
+    }
+
+    /// The error-dynamics matrix `(I - L C) Ad` (its eigenvalues are the observer poles).
+    pub fn error_dynamics(&self) -> SMatrix<f64, 6, 6> {
+        let mut c = SMatrix::<f64, 3, 6>::zeros();
+        for (row, &state) in OUTPUT_STATE.iter().enumerate() {
+            c[(row, state)] = 1.0;
+        }
+        (SMatrix::<f64, 6, 6>::identity() - self.l * c) * self.ad
+    }
+
+    /// Estimate = the measured angles (unmeasured or non-finite ones 0), rates 0.
+    pub fn reset(&mut self, measured: &Measurement) {
+        self.x_hat = State::zeros();
+        for ((&m, &state), y) in self
+            .measured
+            .iter()
+            .zip(OUTPUT_STATE.iter())
+            .zip(measured.as_array())
+        {
+            if m && y.is_finite() {
+                self.x_hat[state] = y;
+            }
+        }
+    }
+
+    /// Overwrites the estimate (e.g. to hand over from another estimator); ignored unless
+    /// every entry is finite.
+    pub fn set_estimate(&mut self, x_hat: &State) {
+        if x_hat.iter().all(|v| v.is_finite()) {
+            self.x_hat = *x_hat;
+        }
+    }
+
+    /// The current estimate.
+    pub fn estimate(&self) -> State {
+        self.x_hat
+    }
+
+    /// Count of skipped non-finite measurements and inputs since construction.
+    pub fn rejected_samples(&self) -> u64 {
+        self.rejected
+    }
+
+    /// One tick: predict with `applied_u = [V_s_tilde, V_d]` (V, applied last tick), correct
+    /// with `measured`.
+    pub fn update(&mut self, measured: &Measurement, applied_u: [f64; 2]) -> State {
+        let mut u = Vector2::zeros();
+        for (ui, a) in u.iter_mut().zip(applied_u) {
+            if a.is_finite() {
+                *ui = a;
+            } else {
+                self.rejected += 1;
+            }
+        }
+        let x_bar = self.ad * self.x_hat + self.bd * u;
+        let mut innovation = Vector3::zeros();
+        for (j, y) in measured.as_array().into_iter().enumerate() {
+            if !self.measured[j] {
+                continue;
+            }
+            if y.is_finite() {
+                innovation[j] = y - x_bar[OUTPUT_STATE[j]];
+            } else {
+                self.rejected += 1;
+            }
+        }
+        let next = x_bar + self.l * innovation;
+        if next.iter().all(|v| v.is_finite()) {
+            self.x_hat = next;
+        } else {
+            self.rejected += 1;
+        }
+        self.x_hat
+    }
+}
+
+/// The estimator in use.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Estimator {
+    /// Measured angles, rates by filtered derivative.
+    FilteredDerivative(DerivativeFilter),
+    /// Observer with a gain from pole placement.
+    Luenberger(LinearObserver),
+    /// Observer with the steady-state Kalman (measurement-update) gain; same update as
+    /// [`Estimator::Luenberger`].
+    Kalman(LinearObserver),
+}
+
+impl Estimator {
+    /// A short name for logs and telemetry.
+    pub fn name(&self) -> &'static str {
+        match self {
+            Estimator::FilteredDerivative(_) => "filtered-derivative",
+            Estimator::Luenberger(_) => "luenberger",
+            Estimator::Kalman(_) => "kalman",
+        }
+    }
+
+    /// One tick: the state estimate from this tick's measurement and the input
+    /// `[V_s_tilde, V_d]` (V) applied on the previous tick (ignored by the filtered derivative).
+    pub fn update(&mut self, measured: &Measurement, applied_u: [f64; 2]) -> State {
+        match self {
+            Estimator::FilteredDerivative(f) => f.update(measured),
+            Estimator::Luenberger(o) | Estimator::Kalman(o) => o.update(measured, applied_u),
+        }
+    }
+
+    /// Resets to the measured angles with zero rates.
+    pub fn reset(&mut self, measured: &Measurement) {
+        match self {
+            Estimator::FilteredDerivative(f) => f.reset(measured),
+            Estimator::Luenberger(o) | Estimator::Kalman(o) => o.reset(measured),
+        }
+    }
+
+    /// The current estimate.
+    pub fn estimate(&self) -> State {
+        match self {
+            Estimator::FilteredDerivative(f) => f.estimate(),
+            Estimator::Luenberger(o) | Estimator::Kalman(o) => o.estimate(),
+        }
+    }
+}

@@ -1,0 +1,168 @@
+//! No allocation in `step`, `update` or `reset`: a counting global allocator (in its own test
+//! binary so it does not affect the others) around 10 000 ticks of every mode and estimator.
+
+// A `GlobalAlloc` implementation is necessarily `unsafe`; this test binary is the only place
+// the crate needs it, and it only forwards to the system allocator.
+#![allow(unsafe_code)]
+
+mod common;
+
+use std::alloc::{GlobalAlloc, Layout, System};
+use std::cell::Cell;
+use std::sync::atomic::{AtomicU64, Ordering};
+
+use common::{DT_S, Sim, kalman_gain, lqr_i_reference, lqr3, plant, zoh};
+use heli_control::{
+    Controller, ControllerConfig, DerivativeFilter, ElevationRef, Estimator, JoystickShaping,
+    LinearObserver, Measurement, Mode, PdGains, References,
+};
+use heli_model::State;
+
+struct Counting;
+
+static ALLOCATIONS: AtomicU64 = AtomicU64::new(0);
+
+thread_local! {
+    /// Counts only on the thread under test (the harness may allocate on others).
+    static COUNTING: Cell<bool> = const { Cell::new(false) };
+}
+
+fn note() {
+    if COUNTING.with(Cell::get) {
+        ALLOCATIONS.fetch_add(1, Ordering::Relaxed);
+    }
+}
+
+// SAFETY: forwards every call unchanged to `System`, which upholds the contract.
+unsafe impl GlobalAlloc for Counting {
+    unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
+        note();
+        // SAFETY: same layout as given to us.
+        unsafe { System.alloc(layout) }
+    }
+    unsafe fn alloc_zeroed(&self, layout: Layout) -> *mut u8 {
+        note();
+        // SAFETY: same layout as given to us.
+        unsafe { System.alloc_zeroed(layout) }
+    }
+    unsafe fn realloc(&self, ptr: *mut u8, layout: Layout, new_size: usize) -> *mut u8 {
+        note();
+        // SAFETY: ptr was allocated by System with this layout.
+        unsafe { System.realloc(ptr, layout, new_size) }
+    }
+    unsafe fn dealloc(&self, ptr: *mut u8, layout: Layout) {
+        // SAFETY: ptr was allocated by System with this layout.
+        unsafe { System.dealloc(ptr, layout) }
+    }
+}
+
+#[global_allocator]
+static GLOBAL: Counting = Counting;
+
+/// Allocations made by `f` on this thread.
+fn allocations_in(f: impl FnOnce()) -> u64 {
+    let before = ALLOCATIONS.load(Ordering::Relaxed);
+    COUNTING.with(|c| c.set(true));
+    f();
+    COUNTING.with(|c| c.set(false));
+    ALLOCATIONS.load(Ordering::Relaxed) - before
+}
+
+#[test]
+fn the_counter_sees_allocations() {
+    let n = allocations_in(|| {
+        let v: Vec<u8> = Vec::with_capacity(std::hint::black_box(16));
+        std::hint::black_box(v);
+    });
+    assert_eq!(n, 1);
+}
+
+#[test]
+fn no_mode_or_estimator_allocates_per_tick() {
+    let plant = plant();
+    let k1 = plant.derived().k1;
+    let (k3, p3) = lqr3(&plant, [10.0, 1.0, 1000.0], [0.5, 0.1]);
+    let (k5, p5) = lqr_i_reference(&plant);
+    let (ad, bd) = zoh(&plant, DT_S);
+    let l_full = kalman_gain(&ad, [true; 3], [1e-9, 1e-5, 1e-9, 1e-5, 1e-9, 1e-5], 1e-6);
+    let l_red = kalman_gain(
+        &ad,
+        [false, true, true],
+        [1e-9, 1e-3, 1e-9, 1e-5, 1e-9, 1e-5],
+        1e-6,
+    );
+    let modes = [
+        Mode::Feedforward {
+            gain_s_v: 3.0,
+            gain_d_v: 2.0,
+        },
+        Mode::Pd(PdGains::lab(k1)),
+        Mode::PdTravel {
+            pd: PdGains::lab(k1),
+            k_rp: -1.6,
+            max_pitch_ref_rad: 0.5,
+        },
+        Mode::Lqr { k: k3, p: p3 },
+        Mode::LqrI { k: k5, p: p5 },
+    ];
+    let mut estimators = None;
+    let mut controllers = None;
+    // Construction allocates nothing either.
+    let n = allocations_in(|| {
+        estimators = Some([
+            Estimator::FilteredDerivative(DerivativeFilter::new(50.0, DT_S).unwrap()),
+            Estimator::Luenberger(LinearObserver::new(ad, bd, l_full, [true; 3]).unwrap()),
+            Estimator::Kalman(LinearObserver::new(ad, bd, l_red, [false, true, true]).unwrap()),
+        ]);
+        controllers =
+            Some(modes.map(|m| Controller::new(m, ControllerConfig::new(DT_S, 7.3)).unwrap()));
+        // Rejections too: the error type holds only static strings.
+        std::hint::black_box(Controller::new(modes[0], ControllerConfig::new(0.0, 7.3)).is_err());
+    });
+    assert_eq!(n, 0, "construction allocated {n} times");
+    let (estimators, controllers) = (estimators.unwrap(), controllers.unwrap());
+    let shaping = JoystickShaping::with_scale(0.3, true);
+    for ctrl0 in controllers {
+        for est0 in estimators {
+            let mut ctrl = ctrl0;
+            let mut est = est0;
+            let mut sim = Sim::new(State::zeros());
+            let n = allocations_in(|| {
+                let m = Measurement::from_state(&sim.x);
+                est.reset(&m);
+                ctrl.reset(&est.estimate());
+                let mut u = [0.0; 2];
+                for i in 0..10_000 {
+                    let t = i as f64 * DT_S;
+                    let raw = (0.7 * t).sin();
+                    let refs = References {
+                        pitch_rad: 0.1 * shaping.shape(raw),
+                        elevation: if i < 5_000 {
+                            ElevationRef::Angle(0.1)
+                        } else {
+                            ElevationRef::Rate(shaping.shape(-raw))
+                        },
+                        travel_rate_rad_per_s: shaping.shape(raw),
+                        joystick_xy: [shaping.shape(raw), 0.1 * shaping.shape(-raw)],
+                    };
+                    let x_hat = est.update(&Measurement::from_state(&sim.x), u);
+                    let out = ctrl.step(&x_hat, &refs);
+                    u = out.applied_u();
+                    sim.advance(out.motors);
+                    if i == 7_000 {
+                        ctrl.reset(&x_hat);
+                        est.reset(&Measurement::from_state(&sim.x));
+                    }
+                }
+                std::hint::black_box(&sim.x);
+            });
+            assert_eq!(
+                n,
+                0,
+                "{} with {} allocated {n} times",
+                ctrl0.mode().name(),
+                est0.name()
+            );
+        }
+    }
+}
