@@ -38,12 +38,45 @@ enum Command {
         #[arg(long)]
         json: bool,
     },
+    /// Fly the closed loop against the simulated rig on a virtual clock (no sleeping) and
+    /// print the tracking summary.
+    Sim {
+        /// The configuration file (default: configs/sim.toml's built-in equivalent).
+        #[arg(long)]
+        config: Option<PathBuf>,
+        /// Simulated time, s (default: the scenario's duration).
+        #[arg(long)]
+        duration: Option<f64>,
+        /// A built-in scenario (steps, report, hover) or a scenario file (default: the
+        /// config's `[scenario] name`).
+        #[arg(long)]
+        scenario: Option<String>,
+        /// Write the telemetry of every tick to this CBOR log.
+        #[arg(long)]
+        log: Option<PathBuf>,
+        /// One JSON object instead of text.
+        #[arg(long)]
+        json: bool,
+    },
 }
 
 fn main() -> ExitCode {
     let cli = Cli::parse();
     let outcome = match cli.command {
         Command::Design { config, json } => cmd::design::run(config.as_deref(), json),
+        Command::Sim {
+            config,
+            duration,
+            scenario,
+            log,
+            json,
+        } => cmd::sim::run(&cmd::sim::SimArgs {
+            config: config.as_deref(),
+            duration_s: duration,
+            scenario: scenario.as_deref(),
+            log: log.as_deref(),
+            json,
+        }),
     };
     match outcome {
         Ok(()) => ExitCode::SUCCESS,

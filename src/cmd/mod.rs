@@ -1,6 +1,7 @@
 //! The subcommands.
 
 pub mod design;
+pub mod sim;
 
 use std::path::Path;
 

@@ -250,6 +250,26 @@ pub struct ControlSection {
     pub motor_min_v: f64,
     /// Highest command per motor, V (default 5).
     pub motor_max_v: f64,
+    /// `"clamp"` (default): integrate always, bound each integrator's share of the outputs;
+    /// `"conditional"`: also skip increments that push a clipped motor further; `"off"`.
+    pub anti_windup: AntiWindupMode,
+    /// Bound on each LQR-I integrator's share of `V_s` and `V_d`, V (default 2).
+    pub integrator_limit_v: f64,
+    /// LQR-I integrates the pitch error only within this band around the reference, rad
+    /// (default: no band, always integrate).
+    pub pitch_integral_band_rad: Option<f64>,
+}
+
+/// Anti-windup of the integrators.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum AntiWindupMode {
+    /// Bound each integrator's share of the outputs.
+    Clamp,
+    /// Bound, and skip increments that push a clipped motor further into saturation.
+    Conditional,
+    /// Plain integrators.
+    Off,
 }
 
 impl Default for ControlSection {
@@ -259,6 +279,9 @@ impl Default for ControlSection {
             lqr_i_feedforward: LqrIFeedforward::Own,
             motor_min_v: -5.0,
             motor_max_v: 5.0,
+            anti_windup: AntiWindupMode::Clamp,
+            integrator_limit_v: 2.0,
+            pitch_integral_band_rad: None,
         }
     }
 }
@@ -415,8 +438,9 @@ pub struct EncodersSection {
     pub elevation_sign: i8,
     /// Added to the pitch angle, rad (default 0).
     pub pitch_offset_rad: f64,
-    /// Added to the elevation angle, rad: the encoders read 0 on the table (default 0.5;
-    /// the report used 30 deg).
+    /// Added to the elevation angle, rad: the elevation the encoder's zero stands for. The
+    /// encoders are zeroed with the helicopter resting on the table, about 0.5 rad below
+    /// level (default -0.5; the report's offset was -30 deg).
     pub elevation_offset_rad: f64,
 }
 
@@ -430,7 +454,7 @@ impl Default for EncodersSection {
             pitch_sign: 1,
             elevation_sign: -1,
             pitch_offset_rad: 0.0,
-            elevation_offset_rad: 0.5,
+            elevation_offset_rad: -0.5,
         }
     }
 }

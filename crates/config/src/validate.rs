@@ -113,6 +113,11 @@ fn sections(problems: &mut Problems, file: &ConfigFile) {
         ));
     }
 
+    positive(problems, "control.integrator_limit_v", c.integrator_limit_v);
+    if let Some(band) = c.pitch_integral_band_rad {
+        positive(problems, "control.pitch_integral_band_rad", band);
+    }
+
     let cutoff = file.estimator.derivative_cutoff_rad_per_s;
     positive(problems, "estimator.derivative_cutoff_rad_per_s", cutoff);
     if rate.is_finite() && cutoff.is_finite() && cutoff >= std::f64::consts::PI * rate {

@@ -168,8 +168,33 @@ pub struct ControllerConfig {
     pub elevation_hold: ElevationHoldConfig,
     /// Bounds `[min, max]` on the PD modes' elevation angle command `e_c`, rad.
     pub elevation_ref_limits_rad: [f64; 2],
-    /// Conditional integration (see [`Controller`]); `false` only for comparisons.
-    pub anti_windup: bool,
+    /// How the integrators are kept from winding up (see [`AntiWindup`]).
+    pub anti_windup: AntiWindup,
+    /// Bound on each LQR-I integrator's share of `V_s` and of `V_d`, V (with
+    /// [`AntiWindup::Clamp`] and [`AntiWindup::Conditional`]).
+    pub integrator_limit_v: f64,
+    /// LQR-I integrates the pitch error only while `|p - p_c|` is within this band, rad
+    /// (`f64::INFINITY`: always). With the feed-forward `P` the steps are met without the
+    /// integrator; integrating the transient of a step only stores an error the integrator
+    /// must unwind later (overshoot, slow settling). Near the reference it removes the
+    /// constant errors (unequal motors) it is there for.
+    pub pitch_integral_band_rad: f64,
+}
+
+/// Anti-windup of the integrators.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum AntiWindup {
+    /// Integrate always and bound each integrator's share of the outputs to
+    /// [`ControllerConfig::integrator_limit_v`]. The integral of the elevation-rate error is the
+    /// elevation error: skipping ticks would forget elevation lost while the motors saturate,
+    /// and encoder noise that clips one motor more often than the other would bias it.
+    /// Bounding keeps the memory and stops the windup.
+    Clamp,
+    /// Skip an integrator's increment when it would push a clipped motor further into its
+    /// saturation (and bound as with `Clamp`).
+    Conditional,
+    /// Plain integrators, for comparisons.
+    Off,
 }
 
 impl ControllerConfig {
@@ -182,7 +207,9 @@ impl ControllerConfig {
             mixer: Mixer::default(),
             elevation_hold: ElevationHoldConfig::default(),
             elevation_ref_limits_rad: [-0.6, 0.6],
-            anti_windup: true,
+            anti_windup: AntiWindup::Clamp,
+            integrator_limit_v: 2.0,
+            pitch_integral_band_rad: f64::INFINITY,
         }
     }
 
@@ -193,6 +220,13 @@ impl ControllerConfig {
     pub fn validate(&self) -> Result<(), ConfigError> {
         positive("dt_s", self.dt_s)?;
         positive("v_s_star_v", self.v_s_star_v)?;
+        positive("integrator_limit_v", self.integrator_limit_v)?;
+        if self.pitch_integral_band_rad.is_nan() || self.pitch_integral_band_rad <= 0.0 {
+            return Err(ConfigError::new(
+                "pitch_integral_band_rad",
+                "must be > 0 (infinity: always integrate)",
+            ));
+        }
         self.mixer.validate()?;
         self.elevation_hold.validate()?;
         let [lo, hi] = self.elevation_ref_limits_rad;
@@ -272,6 +306,10 @@ pub struct Controller {
     pd_integral_v: f64,
     /// LQR-I `[gamma, zeta]`.
     lqr_integrators: [f64; 2],
+    /// Elevation estimate of the previous tick, rad: zeta integrates `e_dot - e_dot_c` as the
+    /// change of the elevation estimate, so it is exactly the elevation error whatever the
+    /// rate estimate's bias.
+    last_e_rad: f64,
 }
 
 impl Controller {
@@ -291,6 +329,7 @@ impl Controller {
             e_c_rad: 0.0,
             pd_integral_v: 0.0,
             lqr_integrators: [0.0; 2],
+            last_e_rad: 0.0,
         })
     }
 
@@ -325,6 +364,9 @@ impl Controller {
         }
         self.pd_integral_v = 0.0;
         self.lqr_integrators = [0.0; 2];
+        if e.is_finite() {
+            self.last_e_rad = e;
+        }
         self.hold.reset();
     }
 
@@ -393,16 +435,33 @@ impl Controller {
                 if !mixed.non_finite {
                     self.hold.set_rate_command(e_dot_c);
                     let dt = self.config.dt_s;
+                    // zeta_dot = e_dot - e_dot_c, integrated as the elevation's change: the same
+                    // state, without the bias a rate estimate has while the model is off
+                    // (lift falls with cos p; the linear model does not know it).
+                    let e_now = x_hat[idx::E];
                     let increments = [
                         (x_hat[idx::P] - p_c) * dt,
-                        (x_hat[idx::E_DOT] - e_dot_c) * dt,
+                        (e_now - self.last_e_rad) - e_dot_c * dt,
                     ];
+                    self.last_e_rad = e_now;
                     for (j, d) in increments.into_iter().enumerate() {
                         // Effect of this increment on u = P r - K x5.
                         let du_s = -k[(0, 3 + j)] * d;
                         let du_d = -k[(1, 3 + j)] * d;
-                        let blocked = self.config.anti_windup && mixed.blocks(du_s, du_d);
-                        let next = self.lqr_integrators[j] + d;
+                        let blocked = match self.config.anti_windup {
+                            AntiWindup::Conditional => mixed.blocks(du_s, du_d),
+                            AntiWindup::Clamp | AntiWindup::Off => false,
+                        } || (j == 0
+                            && (x_hat[idx::P] - p_c).abs() > self.config.pitch_integral_band_rad);
+                        let mut next = self.lqr_integrators[j] + d;
+                        if self.config.anti_windup != AntiWindup::Off {
+                            // Bound the integrator's share of each output to the limit.
+                            let gain = k[(0, 3 + j)].abs().max(k[(1, 3 + j)].abs());
+                            if gain > 0.0 {
+                                let bound = self.config.integrator_limit_v / gain;
+                                next = next.clamp(-bound, bound);
+                            }
+                        }
                         if !blocked && next.is_finite() {
                             self.lqr_integrators[j] = next;
                         }
@@ -447,7 +506,8 @@ impl Controller {
             self.e_c_rad = e_c;
             self.hold.set_rate_command(rate);
             let delta_v = gains.k_ei * error * dt;
-            let blocked = self.config.anti_windup && mixed.blocks(delta_v, 0.0);
+            let blocked =
+                self.config.anti_windup == AntiWindup::Conditional && mixed.blocks(delta_v, 0.0);
             let next = self.pd_integral_v + delta_v;
             if !blocked && next.is_finite() {
                 self.pd_integral_v = next.clamp(-gains.integral_limit_v, gains.integral_limit_v);

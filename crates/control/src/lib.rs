@@ -36,7 +36,7 @@ mod joystick;
 mod mixer;
 mod reference;
 
-pub use controller::{ControlOutput, Controller, ControllerConfig, Mode, PdGains};
+pub use controller::{AntiWindup, ControlOutput, Controller, ControllerConfig, Mode, PdGains};
 pub use error::ConfigError;
 pub use estimator::{DerivativeFilter, Estimator, LinearObserver, Measurement};
 pub use joystick::JoystickShaping;

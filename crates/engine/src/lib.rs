@@ -10,10 +10,12 @@
 
 #![deny(unsafe_code)]
 
-use heli_config::{Config, ConfigError, ControlMode, EstimatorKind, LqrIFeedforward};
+use heli_config::{
+    AntiWindupMode, Config, ConfigError, ControlMode, EstimatorKind, LqrIFeedforward,
+};
 use heli_control::{
-    ControlOutput, Controller, ControllerConfig, DerivativeFilter, ElevationHoldConfig, Estimator,
-    LinearObserver, Measurement, Mixer, Mode, PdGains, References,
+    AntiWindup, ControlOutput, Controller, ControllerConfig, DerivativeFilter, ElevationHoldConfig,
+    Estimator, LinearObserver, Measurement, Mixer, Mode, PdGains, References,
 };
 use heli_gains::Gains;
 use heli_hal::{EncoderCounts, HalError, MotorCommand, Rig};
@@ -180,6 +182,14 @@ impl ControlLoop {
             max_rate_rad_per_s: f.elevation_hold.max_rate_rad_per_s,
             max_accel_rad_per_s2: f.elevation_hold.max_accel_rad_per_s2,
         };
+        settings.anti_windup = match f.control.anti_windup {
+            AntiWindupMode::Clamp => AntiWindup::Clamp,
+            AntiWindupMode::Conditional => AntiWindup::Conditional,
+            AntiWindupMode::Off => AntiWindup::Off,
+        };
+        settings.integrator_limit_v = f.control.integrator_limit_v;
+        settings.pitch_integral_band_rad =
+            f.control.pitch_integral_band_rad.unwrap_or(f64::INFINITY);
         let controller =
             Controller::new(mode, settings).map_err(|e| gain_error(config, "control.mode", &e))?;
         Ok(Self {

@@ -399,7 +399,7 @@ pub fn luenberger_discrete(
         })
         .collect();
     let c = output_matrix(&config.file.observer.measured);
-    let l = heli_design::place_observer(&ad, &(&c * &ad), &poles).map_err(|e| match e {
+    let l = place_observer_min_gain(&ad, &(&c * &ad), &poles).map_err(|e| match e {
         DesignError::NotObservable { rank, n } => config.error(
             "observer.measured",
             format!("the measured set is not observable (rank {rank} of {n})"),
@@ -443,4 +443,89 @@ pub fn kalman_discrete(
                 ),
             })?;
     finish_estimator(config, "kalman.q", ad, bd, &k.l)
+}
+
+/// Observer placement that does not depend on the order the poles are listed in.
+///
+/// With several outputs the gain for a set of poles is not unique, and the eigenvector
+/// assignment behind [`heli_design::place_observer`] settles on different gains for different
+/// orderings of the same poles. On this plant, whose elevation and pitch-travel parts are
+/// decoupled, some orderings give a decoupled gain and others a gain a thousand times larger
+/// that couples them (and amplifies encoder noise by as much). So every ordering of the
+/// requested poles is tried (a complex pair moves as one) and the gain with the smallest
+/// Frobenius norm is kept: for a decoupled plant that is the decoupled gain, with the slow
+/// poles on the chain whose gain grows fastest with pole speed.
+///
+/// # Errors
+/// As [`heli_design::place_observer`], when no ordering can be placed.
+pub fn place_observer_min_gain(
+    a: &DMatrix<f64>,
+    c: &DMatrix<f64>,
+    poles: &[Pole],
+) -> Result<DMatrix<f64>, DesignError> {
+    let mut order: Vec<usize> = (0..poles.len()).collect();
+    let mut best: Option<(f64, DMatrix<f64>)> = None;
+    let mut first_error = None;
+    let mut seen: Vec<Vec<(u64, u64)>> = Vec::new();
+    loop {
+        let candidate: Vec<Pole> = order.iter().map(|&i| poles[i]).collect();
+        let key: Vec<(u64, u64)> = candidate
+            .iter()
+            .map(|p| match *p {
+                Pole::Real(re) => (re.to_bits(), 0),
+                Pole::Pair { re, im } => (re.to_bits(), im.to_bits()),
+            })
+            .collect();
+        if !seen.contains(&key) {
+            match heli_design::place_observer(a, c, &candidate) {
+                Ok(l) => {
+                    let norm = l.norm();
+                    if best.as_ref().is_none_or(|(b, _)| norm < *b) {
+                        best = Some((norm, l));
+                    }
+                }
+                Err(
+                    e @ (DesignError::NotObservable { .. }
+                    | DesignError::DimensionMismatch { .. }
+                    | DesignError::NonFinite { .. }),
+                ) => {
+                    return Err(e);
+                }
+                Err(e) => {
+                    first_error.get_or_insert(e);
+                }
+            }
+            seen.push(key);
+        }
+        if !next_permutation(&mut order) {
+            break;
+        }
+    }
+    match (best, first_error) {
+        (Some((_, l)), _) => Ok(l),
+        (None, Some(e)) => Err(e),
+        (None, None) => heli_design::place_observer(a, c, poles),
+    }
+}
+
+/// Lexicographic next permutation; false after the last.
+fn next_permutation(v: &mut [usize]) -> bool {
+    let n = v.len();
+    if n < 2 {
+        return false;
+    }
+    let mut i = n - 1;
+    while i > 0 && v[i - 1] >= v[i] {
+        i -= 1;
+    }
+    if i == 0 {
+        return false;
+    }
+    let mut j = n - 1;
+    while v[j] <= v[i - 1] {
+        j -= 1;
+    }
+    v.swap(i - 1, j);
+    v[i..].reverse();
+    true
 }

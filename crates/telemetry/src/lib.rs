@@ -304,12 +304,14 @@ impl<W: Write> LogWriter<W> {
     /// # Errors
     /// Writing fails.
     pub fn write_tick(&mut self, t: &TickRecord) -> io::Result<()> {
-        let e = &mut Encoder::from(&mut self.out);
-        e.push(Header::Array(Some(COLUMNS.len())))?;
-        e.push(Header::Positive(t.tick))?;
-        e.push(Header::Float(t.time_s))?;
+        // One record is encoded into a stack buffer and written once: ~40 small writes into
+        // the BufWriter cost as much as the rest of a simulated tick.
+        let mut buf = TickBuf::new();
+        buf.header(4, COLUMNS.len() as u64);
+        buf.header(0, t.tick);
+        buf.float(t.time_s);
         for c in t.counts {
-            push_int(e, i64::from(c))?;
+            buf.int(i64::from(c));
         }
         for v in t
             .measured
@@ -319,20 +321,20 @@ impl<W: Write> LogWriter<W> {
             .chain(&t.reference)
             .chain(&t.integrators)
         {
-            e.push(Header::Float(*v))?;
+            buf.float(*v);
         }
         for v in [t.v_s, t.v_d, t.v_f, t.v_b] {
-            e.push(Header::Float(v))?;
+            buf.float(v);
         }
-        e.push(Header::Positive(u64::from(t.flags)))?;
-        e.push(Header::Positive(u64::from(t.state)))?;
+        buf.header(0, u64::from(t.flags));
+        buf.header(0, u64::from(t.state));
         for v in t.timing_ns {
-            e.push(Header::Positive(u64::from(v)))?;
+            buf.header(0, u64::from(v));
         }
         for _ in 37..COLUMNS.len() {
-            e.push(Header::Positive(0))?;
+            buf.header(0, 0);
         }
-        Ok(())
+        self.out.write_all(buf.bytes())
     }
 
     /// Appends an event.
@@ -374,11 +376,73 @@ impl<W: Write> LogWriter<W> {
     }
 }
 
-fn push_int<W: Write>(e: &mut Encoder<&mut io::BufWriter<W>>, v: i64) -> io::Result<()> {
-    if v >= 0 {
-        e.push(Header::Positive(v.unsigned_abs()))
-    } else {
-        e.push(Header::Negative(v.unsigned_abs() - 1))
+/// A tick record's CBOR bytes: at most 9 bytes per item, 45 items.
+struct TickBuf {
+    bytes: [u8; 9 * (COLUMNS.len() + 1)],
+    len: usize,
+}
+
+impl TickBuf {
+    fn new() -> Self {
+        Self {
+            bytes: [0; 9 * (COLUMNS.len() + 1)],
+            len: 0,
+        }
+    }
+
+    fn bytes(&self) -> &[u8] {
+        &self.bytes[..self.len]
+    }
+
+    fn put(&mut self, b: &[u8]) {
+        self.bytes[self.len..self.len + b.len()].copy_from_slice(b);
+        self.len += b.len();
+    }
+
+    /// A major type with its argument, in the shortest form (RFC 8949 section 3).
+    fn header(&mut self, major: u8, v: u64) {
+        let m = major << 5;
+        if v < 24 {
+            self.put(&[m | v as u8]);
+        } else if let Ok(v) = u8::try_from(v) {
+            self.put(&[m | 24, v]);
+        } else if let Ok(v) = u16::try_from(v) {
+            self.put(&[m | 25]);
+            self.put(&v.to_be_bytes());
+        } else if let Ok(v) = u32::try_from(v) {
+            self.put(&[m | 26]);
+            self.put(&v.to_be_bytes());
+        } else {
+            self.put(&[m | 27]);
+            self.put(&v.to_be_bytes());
+        }
+    }
+
+    fn int(&mut self, v: i64) {
+        if v >= 0 {
+            self.header(0, v.unsigned_abs());
+        } else {
+            self.header(1, v.unsigned_abs() - 1);
+        }
+    }
+
+    /// The shortest of half, single and double precision that holds `v` bit for bit (as
+    /// ciborium writes floats), so the reader gets back exactly what was written.
+    fn float(&mut self, v: f64) {
+        let h = half::f16::from_f64(v);
+        if f64::from(h).to_bits() == v.to_bits() {
+            self.put(&[0xf9]);
+            self.put(&h.to_be_bytes());
+            return;
+        }
+        let s = v as f32;
+        if f64::from(s).to_bits() == v.to_bits() {
+            self.put(&[0xfa]);
+            self.put(&s.to_be_bytes());
+        } else {
+            self.put(&[0xfb]);
+            self.put(&v.to_be_bytes());
+        }
     }
 }
 

@@ -1,0 +1,153 @@
+//! `heli sim`: the closed loop against the simulated rig on a virtual clock.
+
+use std::fmt::Write as _;
+use std::path::Path;
+
+use heli_scenario::Scenario;
+use heli_sim::{RunOptions, SimError, Summary, Tracking};
+use heli_telemetry::{LogWriter, RunInfo};
+
+use crate::Failure;
+
+/// The command's arguments.
+#[derive(Debug)]
+pub struct SimArgs<'a> {
+    /// `--config`.
+    pub config: Option<&'a Path>,
+    /// `--duration`, s.
+    pub duration_s: Option<f64>,
+    /// `--scenario`.
+    pub scenario: Option<&'a str>,
+    /// `--log`.
+    pub log: Option<&'a Path>,
+    /// `--json`.
+    pub json: bool,
+}
+
+/// The scenario a command was asked for: `--scenario`, else the config's `[scenario] name`.
+pub fn load_scenario(arg: Option<&str>, config: &heli_config::Config) -> Result<Scenario, Failure> {
+    let name = arg.unwrap_or(&config.file.scenario.name);
+    Scenario::load(name).map_err(|e| Failure {
+        message: e.to_string(),
+        exit_code: crate::EXIT_CONFIG,
+    })
+}
+
+/// The header facts of a log written by this program.
+pub fn run_info(source: &'static str, config: &heli_config::Config) -> RunInfo {
+    RunInfo {
+        source,
+        program: format!("heli {}", env!("CARGO_PKG_VERSION")),
+        loop_rate_hz: config.file.control_loop.rate_hz,
+    }
+}
+
+/// Runs `heli sim`.
+pub fn run(args: &SimArgs<'_>) -> Result<(), Failure> {
+    let config = super::load_config(args.config)?;
+    let scenario = load_scenario(args.scenario, &config)?;
+    let duration_s = args.duration_s.unwrap_or(scenario.duration_s);
+    if !(duration_s.is_finite() && duration_s > 0.0) {
+        return Err(Failure {
+            message: format!("--duration must be a positive number of seconds, got {duration_s}"),
+            exit_code: crate::EXIT_CONFIG,
+        });
+    }
+    // Refuse a config that cannot be flown before creating any file.
+    let prepared = heli_sim::prepare(&config, &scenario).map_err(sim_failure)?;
+    let mut log = match args.log {
+        Some(path) => Some(
+            LogWriter::create(path, &run_info("sim", &config), &config).map_err(|e| {
+                Failure::internal(format!("{}: cannot create the log: {e}", path.display()))
+            })?,
+        ),
+        None => None,
+    };
+    let summary = heli_sim::run_prepared(
+        prepared,
+        &config,
+        RunOptions {
+            scenario: &scenario,
+            duration_s,
+            log: log.as_mut(),
+        },
+    )
+    .map_err(sim_failure)?;
+    if let Some(log) = log {
+        log.finish()
+            .map_err(|e| Failure::internal(format!("cannot finish the log: {e}")))?;
+    }
+    if args.json {
+        let text = serde_json::to_string_pretty(&summary)
+            .map_err(|e| Failure::internal(format!("cannot encode the summary: {e}")))?;
+        println!("{text}");
+    } else {
+        print!("{}", to_text(&summary));
+    }
+    Ok(())
+}
+
+fn sim_failure(e: SimError) -> Failure {
+    match e {
+        SimError::Config(_) => Failure {
+            message: e.to_string(),
+            exit_code: crate::EXIT_CONFIG,
+        },
+        SimError::Log(_) => Failure::internal(e.to_string()),
+    }
+}
+
+fn tracking_text(out: &mut String, name: &str, unit: &str, t: &Tracking) {
+    let _ = writeln!(out, "  {name}: rms error {:.4} {unit}", t.rms);
+    for s in &t.steps {
+        let rise = s.rise_s.map_or("   n/a".to_owned(), |r| format!("{r:6.3}"));
+        let _ = writeln!(
+            out,
+            "    step at {:6.2} s  {:+.3} -> {:+.3} {unit}  rise {rise} s  overshoot {:5.1} %  final error {:.4} {unit}",
+            s.t0,
+            s.from,
+            s.target,
+            100.0 * s.overshoot,
+            s.final_error
+        );
+    }
+}
+
+/// The summary as text.
+pub fn to_text(s: &Summary) -> String {
+    let mut out = String::new();
+    let _ = writeln!(
+        out,
+        "heli sim: {} with {}, scenario {}, {:.1} s simulated ({} ticks) in {:.3} s wall: {:.0}x real time",
+        s.mode, s.estimator, s.scenario, s.duration_s, s.ticks, s.wall_s, s.speed
+    );
+    let _ = writeln!(out, "tracking (true state against the references used):");
+    tracking_text(&mut out, "pitch", "rad", &s.tracking.pitch);
+    tracking_text(
+        &mut out,
+        "elevation rate",
+        "rad/s",
+        &s.tracking.elevation_rate,
+    );
+    let _ = writeln!(
+        out,
+        "max |pitch| {:.3} rad, max |elevation| {:.3} rad ({:.3} rad once level), saturated {:.1} % of ticks",
+        s.max_abs_pitch,
+        s.max_abs_elevation,
+        s.max_abs_elevation_after_level,
+        100.0 * s.saturated_fraction
+    );
+    let x = s.final_state;
+    let _ = writeln!(
+        out,
+        "final state: p {:+.4} rad, p_dot {:+.4} rad/s, e {:+.4} rad, e_dot {:+.4} rad/s, lambda {:+.3} rad, lambda_dot {:+.4} rad/s{}",
+        x[0],
+        x[1],
+        x[2],
+        x[3],
+        x[4],
+        x[5],
+        if s.diverged { "  (DIVERGED)" } else { "" }
+    );
+    out
+}
