@@ -3,6 +3,9 @@
 //! Fixture numbers: the project's reference design cases (MATLAB's `lqr` and a second
 //! control library on the consistent model), copied here so the tests stand alone.
 
+// Reference numbers are kept exactly as the independent tools printed them.
+#![allow(clippy::excessive_precision)]
+
 mod common;
 
 use common::{heli, scratch, stderr, stdout, write_config};

@@ -184,14 +184,15 @@ pub struct ControllerConfig {
 /// Anti-windup of the integrators.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum AntiWindup {
-    /// Integrate always and bound each integrator's share of the outputs to
+    /// LQR-I: integrate always and bound each integrator's share of the outputs to
     /// [`ControllerConfig::integrator_limit_v`]. The integral of the elevation-rate error is the
     /// elevation error: skipping ticks would forget elevation lost while the motors saturate,
     /// and encoder noise that clips one motor more often than the other would bias it.
     /// Bounding keeps the memory and stops the windup.
     Clamp,
-    /// Skip an integrator's increment when it would push a clipped motor further into its
-    /// saturation (and bound as with `Clamp`).
+    /// LQR-I: skip an integrator's increment when it would push a clipped motor further into
+    /// its saturation (and bound as with `Clamp`). The PD modes' elevation integral (of the
+    /// angle error) is conditional under both `Clamp` and `Conditional`.
     Conditional,
     /// Plain integrators, for comparisons.
     Off,
@@ -506,8 +507,10 @@ impl Controller {
             self.e_c_rad = e_c;
             self.hold.set_rate_command(rate);
             let delta_v = gains.k_ei * error * dt;
-            let blocked =
-                self.config.anti_windup == AntiWindup::Conditional && mixed.blocks(delta_v, 0.0);
+            // The PD integral is of the angle error, which persists while the motors saturate:
+            // skipping increments loses nothing, so the PD modes integrate conditionally
+            // under either anti-windup mode (and clamp to `integral_limit_v`).
+            let blocked = self.config.anti_windup != AntiWindup::Off && mixed.blocks(delta_v, 0.0);
             let next = self.pd_integral_v + delta_v;
             if !blocked && next.is_finite() {
                 self.pd_integral_v = next.clamp(-gains.integral_limit_v, gains.integral_limit_v);

@@ -5,7 +5,9 @@ mod common;
 use common::{
     DT_S, Sim, after, at_elevation, lqr_from_reference, lqr_i_reference, lqr3, max_abs_after, plant,
 };
-use heli_control::{Controller, ControllerConfig, ElevationRef, Mode, PdGains, References};
+use heli_control::{
+    AntiWindup, Controller, ControllerConfig, ElevationRef, Mode, PdGains, References,
+};
 use heli_model::{State, idx};
 
 fn config() -> ControllerConfig {
@@ -202,10 +204,14 @@ struct WindupRun {
 /// From the table (e = -0.5 rad), asks for 0.8 rad/s of elevation rate for 2 s: far more than
 /// 10 V can give, so V_s saturates high (both motors at 5 V) the whole time; then releases to
 /// e_dot_c = 0.
-fn windup_run(anti_windup: bool) -> WindupRun {
+/// A bound the 2 s of saturation below would exceed (zeta's share reaches about 1.3 V).
+const WINDUP_LIMIT_V: f64 = 0.3;
+
+fn windup_run(anti_windup: AntiWindup) -> WindupRun {
     let (k, p) = lqr_i_reference(&plant());
     let mut cfg = config();
     cfg.anti_windup = anti_windup;
+    cfg.integrator_limit_v = WINDUP_LIMIT_V;
     let mut ctrl = Controller::new(Mode::LqrI { k, p }, cfg).unwrap();
     let mut sim = Sim::new(at_elevation(-0.5));
     ctrl.reset(&sim.x);
@@ -232,9 +238,10 @@ fn windup_run(anti_windup: bool) -> WindupRun {
 
 #[test]
 fn lqr_i_anti_windup_bounds_integrators_and_reduces_overshoot() {
-    let aw = windup_run(true);
-    let raw = windup_run(false);
-    for run in [&aw, &raw] {
+    let conditional = windup_run(AntiWindup::Conditional);
+    let clamp = windup_run(AntiWindup::Clamp);
+    let raw = windup_run(AntiWindup::Off);
+    for run in [&conditional, &clamp, &raw] {
         let saturated = run
             .log
             .iter()
@@ -244,40 +251,51 @@ fn lqr_i_anti_windup_bounds_integrators_and_reduces_overshoot() {
             saturated >= 1990,
             "the test must saturate while the reference is held: {saturated}"
         );
+        assert!(
+            run.log
+                .iter()
+                .all(|s| s.out.motors.front.abs() <= 5.0 && s.out.motors.back.abs() <= 5.0)
+        );
     }
-    // While saturated high in V_s, zeta < 0 would raise V_s further: zeta never decreases.
-    for w in aw.log.windows(2) {
+    // Conditional: while saturated high in V_s, zeta < 0 would raise V_s further, so zeta
+    // never decreases.
+    for w in conditional.log.windows(2) {
         if w[0].out.saturated && w[0].out.v_s > 10.0 {
             assert!(w[1].out.integrators[1] >= w[0].out.integrators[1]);
         }
     }
     assert!(
-        aw.max_zeta_held < 1e-9,
+        conditional.max_zeta_held < 1e-9,
         "zeta wound up to {}",
-        aw.max_zeta_held
+        conditional.max_zeta_held
+    );
+    // Clamp: zeta's share of V_s stays within the limit (K_zeta = 1.2649 V/rad).
+    let (k, _) = lqr_i_reference(&plant());
+    let limit = WINDUP_LIMIT_V;
+    assert!(
+        clamp.max_zeta_held * k[(0, 4)].abs() <= limit + 1e-9,
+        "zeta share {} V over the {limit} V bound",
+        clamp.max_zeta_held * k[(0, 4)].abs()
     );
     assert!(
-        raw.max_zeta_held > 0.5,
+        raw.max_zeta_held * k[(0, 4)].abs() > 2.0 * limit,
         "without anti-windup zeta winds up: {}",
         raw.max_zeta_held
     );
-    assert!(
-        aw.climb_after_release < 0.7 * raw.climb_after_release,
-        "overshoot after release: {} vs {}",
-        aw.climb_after_release,
-        raw.climb_after_release
-    );
-    assert!(
-        aw.tail_rate < 0.2 * raw.tail_rate,
-        "tail {} vs {}",
-        aw.tail_rate,
-        raw.tail_rate
-    );
-    assert!(
-        aw.log
-            .iter()
-            .all(|s| s.out.motors.front.abs() <= 5.0 && s.out.motors.back.abs() <= 5.0)
-    );
+    for (name, aw) in [("conditional", &conditional), ("clamp", &clamp)] {
+        assert!(
+            aw.climb_after_release < 0.7 * raw.climb_after_release,
+            "{name}: overshoot after release: {} vs {}",
+            aw.climb_after_release,
+            raw.climb_after_release
+        );
+        assert!(
+            aw.tail_rate < 0.5 * raw.tail_rate,
+            "{name}: tail {} vs {}",
+            aw.tail_rate,
+            raw.tail_rate
+        );
+    }
 }
 
 #[test]

@@ -220,6 +220,9 @@ pub struct Event {
 }
 
 /// Anything that goes into the log after the header.
+// Entries cross the real-time loop's lock-free ring by value: boxing the large variant would
+// allocate on the tick path, which is what the fixed size is there to avoid.
+#[allow(clippy::large_enum_variant)]
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub enum Entry {
     /// A control period.

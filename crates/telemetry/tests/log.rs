@@ -28,7 +28,11 @@ fn record(i: u64) -> TickRecord {
         counts: [i as i32 * 3, -(i as i32), i32::MIN + i as i32],
         measured: [0.1 * x, -0.5 + 1e-3 * x, 1.0 / (x + 1.0)],
         estimate: [x.sin(), x.cos(), 1e-300, -1e300, f64::MIN_POSITIVE, 0.1],
-        truth: if i % 2 == 0 { [f64::NAN; 6] } else { [1.5; 6] },
+        truth: if i.is_multiple_of(2) {
+            [f64::NAN; 6]
+        } else {
+            [1.5; 6]
+        },
         reference: [0.3, -0.1, f64::NAN, 0.0],
         integrators: [1e-7 * x, -2.0],
         v_s: 7.3,
@@ -50,7 +54,7 @@ fn write_all(n: u64) -> Vec<u8> {
     let mut w = LogWriter::new(Vec::new(), &info(), &cfg).unwrap();
     for i in 0..n {
         w.write(&Entry::Tick(record(i))).unwrap();
-        if i % 10 == 0 {
+        if i.is_multiple_of(10) {
             w.write(&Entry::Event(Event {
                 tick: i,
                 time_s: i as f64 * 1e-3,

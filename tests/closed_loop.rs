@@ -1,0 +1,198 @@
+//! The closed loop on the nonlinear simulated rig (realism on unless said): the requirements
+//! a control engineer checks before flying.
+
+mod common;
+
+use common::configs::shipped_with;
+use heli_config::Config;
+use heli_scenario::Scenario;
+use heli_sim::{RunOptions, Summary};
+
+fn fly(config: &Config, scenario: &Scenario, duration_s: f64) -> Summary {
+    heli_sim::run::<std::io::Sink>(
+        config,
+        RunOptions {
+            scenario,
+            duration_s,
+            log: None,
+        },
+    )
+    .unwrap_or_else(|e| panic!("{}: {e}", config.source))
+}
+
+/// `(section, key, value)` edits of a shipped config.
+type Edits = Vec<(&'static str, &'static str, Option<&'static str>)>;
+
+const REDUCED_OBSERVER: [(&str, &str, Option<&str>); 2] = [
+    ("observer", "measured", Some(r#"["e", "lambda"]"#)),
+    // The alternative sim.toml documents for elevation and travel only.
+    (
+        "observer",
+        "poles",
+        Some("[-8.0, -9.0, -10.0, -11.0, -30.0, -35.0]"),
+    ),
+];
+
+/// Pitch steps of +-0.3 rad and elevation-rate steps of +-0.1 rad/s (the `steps` scenario).
+fn assert_tracks(s: &Summary, what: &str, pitch_final: f64, rate_final: f64, strict: bool) {
+    let pitch = &s.tracking.pitch.steps;
+    let rate = &s.tracking.elevation_rate.steps;
+    assert_eq!(pitch.len(), 3, "{what}: pitch steps {pitch:?}");
+    assert_eq!(rate.len(), 4, "{what}: rate steps {rate:?}");
+    for step in pitch {
+        assert!(step.final_error < pitch_final, "{what}: pitch {step:?}");
+        if strict {
+            let rise = step.rise_s.unwrap_or(f64::INFINITY);
+            assert!(rise < 1.5, "{what}: pitch rise {step:?}");
+            assert!(step.overshoot < 0.15, "{what}: pitch overshoot {step:?}");
+        }
+    }
+    for step in rate {
+        assert!(
+            step.final_error < rate_final,
+            "{what}: elevation rate {step:?}"
+        );
+    }
+    assert!(!s.diverged, "{what}: diverged");
+}
+
+#[test]
+fn sim_toml_lqr_i_meets_the_step_requirements_with_every_velocity_source() {
+    let steps = Scenario::steps();
+    let variants: [(&str, Edits); 3] = [
+        ("observer y = [p, e, lambda]", vec![]),
+        ("observer y = [e, lambda]", REDUCED_OBSERVER.to_vec()),
+        (
+            "filtered derivative",
+            vec![("estimator", "kind", Some("\"derivative\""))],
+        ),
+    ];
+    for (what, edits) in variants {
+        let config = shipped_with("sim.toml", &edits);
+        let s = fly(&config, &steps, steps.duration_s);
+        assert_tracks(&s, what, 0.02, 0.02, true);
+        // The elevation rate is the reference, so the elevation goes where the commanded
+        // rates put it (+0.3 rad and back): it must not stray from that by 0.15 rad.
+        assert!(
+            s.max_elevation_drift < 0.15,
+            "{what}: elevation drift {}",
+            s.max_elevation_drift
+        );
+        assert!(
+            s.max_abs_pitch < 0.45,
+            "{what}: max pitch {}",
+            s.max_abs_pitch
+        );
+    }
+}
+
+#[test]
+fn sim_toml_lqr_i_does_not_diverge_over_120_s() {
+    let steps = Scenario::steps();
+    for edits in [
+        vec![],
+        REDUCED_OBSERVER.to_vec(),
+        vec![("estimator", "kind", Some("\"derivative\""))],
+    ] {
+        let config = shipped_with("sim.toml", &edits);
+        let s = fly(&config, &steps, 120.0);
+        assert!(!s.diverged, "{:?}", s.final_state);
+        // After the last step (26 s) the references are zero for 94 s: the rig must be calm.
+        let [p, p_dot, _, e_dot, _, _] = s.final_state;
+        assert!(
+            p.abs() < 0.02 && p_dot.abs() < 0.05 && e_dot.abs() < 0.02,
+            "{:?}",
+            s.final_state
+        );
+        assert!(
+            s.max_elevation_drift < 0.15,
+            "drift {}",
+            s.max_elevation_drift
+        );
+    }
+}
+
+#[test]
+fn report_toml_is_stable_and_tracks() {
+    let steps = Scenario::steps();
+    for (what, edits) in [
+        ("eq. 52 observer", vec![]),
+        (
+            "filtered derivative",
+            vec![("estimator", "kind", Some("\"derivative\""))],
+        ),
+    ] {
+        let config = shipped_with("report.toml", &edits);
+        let s = fly(&config, &steps, steps.duration_s);
+        assert_tracks(&s, what, 0.05, 0.05, false);
+    }
+    // The report's Figure 14 observer (elevation and travel only) was "stable, if only
+    // barely": it must stay stable here too, with the pitch within reach of its references.
+    let config = shipped_with(
+        "report.toml",
+        &[
+            ("observer", "measured", Some(r#"["e", "lambda"]"#)),
+            (
+                "observer",
+                "poles",
+                Some("[-130.0, -150.0, -100.0, -60.0, -7.0, -0.5]"),
+            ),
+        ],
+    );
+    let s = fly(&config, &steps, 60.0);
+    assert!(!s.diverged && s.max_abs_pitch < 0.5, "{s:?}");
+    assert!(
+        s.tracking.pitch.steps.iter().all(|st| st.final_error < 0.1),
+        "{:?}",
+        s.tracking.pitch
+    );
+}
+
+#[test]
+fn every_closed_loop_mode_lifts_off_from_the_table_and_levels_out() {
+    let report = Scenario::report();
+    for mode in ["lqr", "lqr-i", "pd", "pd-travel"] {
+        let config = shipped_with(
+            "sim.toml",
+            &[("control", "mode", Some(&format!("\"{mode}\"")))],
+        );
+        assert_eq!(config.file.sim.start, heli_config::SimStart::Rest);
+        let s = fly(&config, &report, report.duration_s);
+        assert!(
+            s.level_at_s < 10.0,
+            "{mode}: never came level ({})",
+            s.level_at_s
+        );
+        let [_, _, e, e_dot, _, _] = s.final_state;
+        assert!(
+            e.abs() < 0.05 && e_dot.abs() < 0.05,
+            "{mode}: ends at e {e}, e_dot {e_dot}"
+        );
+        assert!(!s.diverged, "{mode}");
+    }
+}
+
+#[test]
+fn a_weak_back_motor_leaves_a_pitch_error_that_only_integral_action_removes() {
+    // The report saw a constant pitch with zero V_d: unequal motors. Back motor 10 % weaker,
+    // hovering with p_c = 0 for 40 s.
+    let hover = Scenario::hover();
+    let weak = |mode: &str| {
+        let config = shipped_with(
+            "sim.toml",
+            &[
+                ("control", "mode", Some(&format!("\"{mode}\""))),
+                ("sim", "thrust_back", Some("0.9")),
+                ("sim", "start", Some("\"hover\"")),
+            ],
+        );
+        fly(&config, &hover, 40.0).final_state[0]
+    };
+    let p_lqr = weak("lqr");
+    let p_lqr_i = weak("lqr-i");
+    // LQR: holding the torque of the weak motor takes V_d = V_f - V_b with V_f = 0.9 V_b,
+    // about -0.38 V at hover, which K_pp = 10 V/rad only gives with a steady pitch error of
+    // about 0.04 rad (measured 0.043); LQR-I integrates it away.
+    assert!((0.02..0.06).contains(&p_lqr), "lqr pitch error {p_lqr}");
+    assert!(p_lqr_i.abs() < 0.003, "lqr-i pitch error {p_lqr_i}");
+}
