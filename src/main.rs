@@ -31,7 +31,7 @@ enum Command {
     /// Print the design a configuration implies: plant constants, linear model, LQR and
     /// LQR-I gains with their poles, feed-forward, observer gain, PD and travel gains.
     Design {
-        /// The configuration file (default: the built-in report tuning).
+        /// The configuration file (default: configs/sim.toml, built in).
         #[arg(long)]
         config: Option<PathBuf>,
         /// One JSON object instead of tables.
@@ -41,7 +41,7 @@ enum Command {
     /// Fly the closed loop against the simulated rig on a virtual clock (no sleeping) and
     /// print the tracking summary.
     Sim {
-        /// The configuration file (default: configs/sim.toml's built-in equivalent).
+        /// The configuration file (default: configs/sim.toml, built in).
         #[arg(long)]
         config: Option<PathBuf>,
         /// Simulated time, s (default: the scenario's duration).

@@ -9,10 +9,17 @@ use heli_config::Config;
 
 use crate::Failure;
 
-/// Loads the configuration a command was given, or the built-in defaults.
+/// The program's default configuration: `configs/sim.toml`, built into the binary so that
+/// an installed `heli` has it too.
+pub const DEFAULT_CONFIG: &str = include_str!("../../configs/sim.toml");
+
+/// How messages name the built-in default configuration.
+pub const DEFAULT_CONFIG_NAME: &str = "configs/sim.toml (built in)";
+
+/// Loads the configuration a command was given, or the program's default.
 pub fn load_config(path: Option<&Path>) -> Result<Config, Failure> {
     match path {
         Some(path) => Config::load(path).map_err(|e| Failure::config(&e)),
-        None => Ok(Config::builtin()),
+        None => Config::parse(DEFAULT_CONFIG, DEFAULT_CONFIG_NAME).map_err(|e| Failure::config(&e)),
     }
 }

@@ -445,38 +445,35 @@ pub fn kalman_discrete(
     finish_estimator(config, "kalman.q", ad, bd, &k.l)
 }
 
-/// Observer placement that does not depend on the order the poles are listed in.
+/// Observer placement that depends as little as it can on the order the poles are listed in.
 ///
 /// With several outputs the gain for a set of poles is not unique, and the eigenvector
 /// assignment behind [`heli_design::place_observer`] settles on different gains for different
 /// orderings of the same poles. On this plant, whose elevation and pitch-travel parts are
 /// decoupled, some orderings give a decoupled gain and others a gain a thousand times larger
-/// that couples them (and amplifies encoder noise by as much). So every ordering of the
-/// requested poles is tried (a complex pair moves as one) and the gain with the smallest
-/// Frobenius norm is kept: for a decoupled plant that is the decoupled gain, with the slow
-/// poles on the chain whose gain grows fastest with pole speed.
+/// that couples them (and amplifies encoder noise by as much). So the requested order, the
+/// poles sorted by speed both ways, and every rotation of those three are tried (18 orderings
+/// for six poles; a complex pair moves as one), and the gain with the smallest Frobenius norm
+/// is kept. (All 720 orderings would cost 40 times the placements, at every start.)
 ///
 /// # Errors
 /// As [`heli_design::place_observer`], when no ordering can be placed.
-pub fn place_observer_min_gain(
-    a: &DMatrix<f64>,
-    c: &DMatrix<f64>,
-    poles: &[Pole],
-) -> Result<DMatrix<f64>, DesignError> {
-    let mut order: Vec<usize> = (0..poles.len()).collect();
+pub fn place_observer_min_gain(a: &DMatrix<f64>, c: &DMatrix<f64>, poles: &[Pole]) -> Result<DMatrix<f64>, DesignError> {
+    let speed = |p: &Pole| match *p {
+        Pole::Real(re) => re.abs(),
+        Pole::Pair { re, im } => re.hypot(im),
+    };
+    let given: Vec<Pole> = poles.to_vec();
+    let mut ascending = given.clone();
+    ascending.sort_by(|x, y| speed(x).total_cmp(&speed(y)));
+    let mut descending = ascending.clone();
+    descending.reverse();
     let mut best: Option<(f64, DMatrix<f64>)> = None;
     let mut first_error = None;
-    let mut seen: Vec<Vec<(u64, u64)>> = Vec::new();
-    loop {
-        let candidate: Vec<Pole> = order.iter().map(|&i| poles[i]).collect();
-        let key: Vec<(u64, u64)> = candidate
-            .iter()
-            .map(|p| match *p {
-                Pole::Real(re) => (re.to_bits(), 0),
-                Pole::Pair { re, im } => (re.to_bits(), im.to_bits()),
-            })
-            .collect();
-        if !seen.contains(&key) {
+    for base in [given, ascending, descending] {
+        for shift in 0..base.len().max(1) {
+            let mut candidate = base.clone();
+            candidate.rotate_left(shift);
             match heli_design::place_observer(a, c, &candidate) {
                 Ok(l) => {
                     let norm = l.norm();
@@ -484,21 +481,13 @@ pub fn place_observer_min_gain(
                         best = Some((norm, l));
                     }
                 }
-                Err(
-                    e @ (DesignError::NotObservable { .. }
-                    | DesignError::DimensionMismatch { .. }
-                    | DesignError::NonFinite { .. }),
-                ) => {
+                Err(e @ (DesignError::NotObservable { .. } | DesignError::DimensionMismatch { .. } | DesignError::NonFinite { .. })) => {
                     return Err(e);
                 }
                 Err(e) => {
                     first_error.get_or_insert(e);
                 }
             }
-            seen.push(key);
-        }
-        if !next_permutation(&mut order) {
-            break;
         }
     }
     match (best, first_error) {
@@ -506,26 +495,4 @@ pub fn place_observer_min_gain(
         (None, Some(e)) => Err(e),
         (None, None) => heli_design::place_observer(a, c, poles),
     }
-}
-
-/// Lexicographic next permutation; false after the last.
-fn next_permutation(v: &mut [usize]) -> bool {
-    let n = v.len();
-    if n < 2 {
-        return false;
-    }
-    let mut i = n - 1;
-    while i > 0 && v[i - 1] >= v[i] {
-        i -= 1;
-    }
-    if i == 0 {
-        return false;
-    }
-    let mut j = n - 1;
-    while v[j] <= v[i - 1] {
-        j -= 1;
-    }
-    v.swap(i - 1, j);
-    v[i..].reverse();
-    true
 }

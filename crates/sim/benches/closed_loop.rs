@@ -1,0 +1,54 @@
+//! `cargo bench -p heli-sim`: how much faster than real time the lockstep simulation runs.
+//!
+//! The case the closed-loop issue names: 60 s of `lqr-i` with the `[e, lambda]` observer at
+//! 1 kHz, from the table through the `report` scenario, every tick logged to a CBOR file.
+//! Seven runs; the median and the best are printed (one core: the loop is single-threaded).
+
+use std::time::Instant;
+
+use heli_config::Config;
+use heli_scenario::Scenario;
+use heli_sim::RunOptions;
+use heli_telemetry::{LogWriter, RunInfo};
+
+fn config() -> Config {
+    let path = concat!(env!("CARGO_MANIFEST_DIR"), "/../../configs/sim.toml");
+    let text = std::fs::read_to_string(path).expect("configs/sim.toml");
+    let mut table: toml::Table = toml::from_str(&text).expect("TOML");
+    let observer = table.get_mut("observer").and_then(toml::Value::as_table_mut).expect("[observer]");
+    observer.insert("measured".into(), toml::Value::try_from(["e", "lambda"]).expect("array"));
+    observer.insert("poles".into(), toml::Value::try_from([-8.0, -9.0, -10.0, -11.0, -30.0, -35.0]).expect("array"));
+    Config::parse(&toml::to_string(&table).expect("TOML"), "sim.toml with y = [e, lambda]").expect("valid")
+}
+
+fn main() {
+    let config = config();
+    let scenario = Scenario::report();
+    let duration_s = 60.0;
+    let log_path = std::env::temp_dir().join(format!("heli-bench-{}.cbor", std::process::id()));
+    let info = RunInfo { source: "sim", program: "heli bench".into(), loop_rate_hz: config.file.control_loop.rate_hz };
+    let mut speeds = Vec::new();
+    let mut bytes = 0;
+    for _ in 0..7 {
+        let started = Instant::now();
+        let mut log = LogWriter::create(&log_path, &info, &config).expect("log file");
+        let summary = heli_sim::run(&config, RunOptions { scenario: &scenario, duration_s, log: Some(&mut log) })
+            .expect("flies");
+        log.finish().expect("log written");
+        let wall_s = started.elapsed().as_secs_f64();
+        assert!(!summary.diverged);
+        bytes = std::fs::metadata(&log_path).map(|m| m.len()).unwrap_or(0);
+        // Wall time of the whole run: design, loop, log written and closed.
+        speeds.push(duration_s / wall_s);
+    }
+    let _ = std::fs::remove_file(&log_path);
+    speeds.sort_by(|a, b| a.total_cmp(b));
+    println!(
+        "closed_loop/lqr-i [e, lambda] 60 s logged: median {:.0}x real time, best {:.0}x, worst {:.0}x ({} runs, log {:.1} MB)",
+        speeds[speeds.len() / 2],
+        speeds[speeds.len() - 1],
+        speeds[0],
+        speeds.len(),
+        bytes as f64 / 1e6
+    );
+}
