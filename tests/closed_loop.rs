@@ -196,3 +196,142 @@ fn a_weak_back_motor_leaves_a_pitch_error_that_only_integral_action_removes() {
     assert!((0.02..0.06).contains(&p_lqr), "lqr pitch error {p_lqr}");
     assert!(p_lqr_i.abs() < 0.003, "lqr-i pitch error {p_lqr_i}");
 }
+
+#[test]
+fn the_kalman_filter_flies_the_steps_too() {
+    let config = shipped_with("sim.toml", &[("estimator", "kind", Some("\"kalman\""))]);
+    let steps = Scenario::steps();
+    let s = fly(&config, &steps, steps.duration_s);
+    assert_eq!(s.estimator, "kalman");
+    assert_tracks(&s, "kalman, y = [p, e, lambda]", 0.02, 0.02, true);
+}
+
+/// Runs with the log in memory and reads it back.
+fn fly_logged(
+    config: &Config,
+    scenario: &Scenario,
+    duration_s: f64,
+) -> (Summary, heli_telemetry::Log) {
+    let info = heli_telemetry::RunInfo {
+        source: "sim",
+        program: "test".into(),
+        loop_rate_hz: 1000.0,
+    };
+    let mut log = heli_telemetry::LogWriter::new(Vec::new(), &info, config).unwrap();
+    let s = heli_sim::run(
+        config,
+        RunOptions {
+            scenario,
+            duration_s,
+            log: Some(&mut log),
+        },
+    )
+    .unwrap();
+    let bytes = log.finish().unwrap();
+    let mut reader = heli_telemetry::LogReader::new(&bytes[..]).unwrap();
+    let mut ticks = Vec::new();
+    let mut events = Vec::new();
+    while let Some(entry) = reader.next_entry().unwrap() {
+        match entry {
+            heli_telemetry::ReadEntry::Tick(t) => ticks.push(t),
+            heli_telemetry::ReadEntry::Event(e) => events.push(e),
+        }
+    }
+    let header = reader.header().clone();
+    (
+        s,
+        heli_telemetry::Log {
+            header,
+            ticks,
+            events,
+            truncated: false,
+        },
+    )
+}
+
+#[test]
+fn faults_in_the_config_reach_the_simulated_rig() {
+    let hover = Scenario::hover();
+    let config = shipped_with("sim.toml", &[("sim", "start", Some("\"hover\""))]);
+    let mut with_faults = config.clone();
+    with_faults.file.sim.faults = vec![
+        heli_config::SimFault::EncoderFreeze {
+            at_s: 2.0,
+            axis: heli_config::AxisName::Pitch,
+        },
+        heli_config::SimFault::EncoderJump {
+            at_s: 3.0,
+            axis: heli_config::AxisName::Travel,
+            counts: 500,
+        },
+    ];
+    let (_, log) = fly_logged(&with_faults, &hover, 4.0);
+    let pitch_counts: Vec<i32> = log
+        .ticks
+        .iter()
+        .filter(|t| t.time_s >= 2.01)
+        .map(|t| t.counts[1])
+        .collect();
+    assert!(
+        pitch_counts.windows(2).all(|w| w[0] == w[1]),
+        "the pitch encoder froze at 2 s"
+    );
+    let travel = |t: f64| log.ticks.iter().find(|r| r.time_s >= t).unwrap().counts[0];
+    assert!(
+        travel(3.0) - travel(2.998) > 450,
+        "travel jumped by 500 counts at 3 s"
+    );
+
+    // A motor losing thrust (the report saw sudden losses). At 80 % the back motor needs
+    // 3.65 / 0.8 = 4.6 V to hover, within the 5 V limit: the loop drives it harder and holds.
+    let with_loss = |factor: f64| {
+        let mut c = config.clone();
+        c.file.sim.faults = vec![heli_config::SimFault::ThrustLoss {
+            at_s: 5.0,
+            motor: heli_config::MotorName::Back,
+            factor,
+        }];
+        fly_logged(&c, &hover, 12.0)
+    };
+    let (held, log) = with_loss(0.8);
+    let before = log.ticks.iter().find(|t| t.time_s >= 4.9).unwrap();
+    let after = log.ticks.last().unwrap();
+    assert!(
+        after.v_b - after.v_f > before.v_b - before.v_f + 0.5,
+        "the back motor is driven harder: {before:?} {after:?}"
+    );
+    assert!(
+        held.final_state[2].abs() < 0.05 && held.final_state[0].abs() < 0.05,
+        "{:?}",
+        held.final_state
+    );
+    // At 50 % it would need 7.3 V: beyond the limit, the arm pitches to its stop and falls to
+    // the table. (Landing it is the supervisor's job.)
+    let (fell, _) = with_loss(0.5);
+    assert!(
+        fell.final_state[2] < -0.45 && fell.max_abs_pitch > 0.5,
+        "{:?}",
+        fell.final_state
+    );
+}
+
+#[test]
+fn feedforward_mode_flies_the_joystick_straight_to_the_motors() {
+    // No joystick in a scenario: both axes at 0, so V_s = V_s_star and V_d = 0 every tick.
+    let config = shipped_with(
+        "sim.toml",
+        &[
+            ("control", "mode", Some("\"feedforward\"")),
+            ("sim", "start", Some("\"hover\"")),
+        ],
+    );
+    let (s, log) = fly_logged(&config, &Scenario::hover(), 2.0);
+    assert_eq!(s.mode, "feedforward");
+    assert!(
+        log.ticks
+            .iter()
+            .all(|t| (t.v_f - 3.65).abs() < 1e-9 && (t.v_b - 3.65).abs() < 1e-9),
+        "{:?}",
+        log.ticks[0]
+    );
+}

@@ -173,11 +173,12 @@ pub struct ControllerConfig {
     /// Bound on each LQR-I integrator's share of `V_s` and of `V_d`, V (with
     /// [`AntiWindup::Clamp`] and [`AntiWindup::Conditional`]).
     pub integrator_limit_v: f64,
-    /// LQR-I integrates the pitch error only while `|p - p_c|` is within this band, rad
-    /// (`f64::INFINITY`: always). With the feed-forward `P` the steps are met without the
-    /// integrator; integrating the transient of a step only stores an error the integrator
-    /// must unwind later (overshoot, slow settling). Near the reference it removes the
-    /// constant errors (unequal motors) it is there for.
+    /// LQR-I does not integrate the pitch error while the pitch is farther than this from its
+    /// reference and moving toward it, rad (`f64::INFINITY`: always integrate). With the
+    /// feed-forward `P` the steps are met without the integrator; integrating a step's
+    /// transient only stores an error the integrator must unwind later (overshoot, slow
+    /// settling). A standing error, near the reference or far from it, is integrated: that
+    /// is the constant torque of unequal motors the integrator is there for.
     pub pitch_integral_band_rad: f64,
 }
 
@@ -440,6 +441,13 @@ impl Controller {
                     // state, without the bias a rate estimate has while the model is off
                     // (lift falls with cos p; the linear model does not know it).
                     let e_now = x_hat[idx::E];
+                    // Far from the pitch reference and moving toward it: a step's transient,
+                    // which the feed-forward answers. A standing error far from the
+                    // reference (no motion) is integrated like any other.
+                    let pitch_error = p_c - x_hat[idx::P];
+                    let approaching_pitch_ref = pitch_error.abs()
+                        > self.config.pitch_integral_band_rad
+                        && pitch_error * x_hat[idx::P_DOT] > 0.0;
                     let increments = [
                         (x_hat[idx::P] - p_c) * dt,
                         (e_now - self.last_e_rad) - e_dot_c * dt,
@@ -452,8 +460,7 @@ impl Controller {
                         let blocked = match self.config.anti_windup {
                             AntiWindup::Conditional => mixed.blocks(du_s, du_d),
                             AntiWindup::Clamp | AntiWindup::Off => false,
-                        } || (j == 0
-                            && (x_hat[idx::P] - p_c).abs() > self.config.pitch_integral_band_rad);
+                        } || (j == 0 && approaching_pitch_ref);
                         let mut next = self.lqr_integrators[j] + d;
                         if self.config.anti_windup != AntiWindup::Off {
                             // Bound the integrator's share of each output to the limit.

@@ -49,11 +49,22 @@ fn steady_state_ticks_allocate_nothing() {
     COUNTING.store(true, Ordering::SeqCst);
     let v: Vec<u64> = std::hint::black_box(vec![1, 2, 3]);
     COUNTING.store(false, Ordering::SeqCst);
-    assert!(ALLOCATIONS.load(Ordering::SeqCst) > 0, "the counter missed {v:?}");
+    assert!(
+        ALLOCATIONS.load(Ordering::SeqCst) > 0,
+        "the counter missed {v:?}"
+    );
     let mut checked = 0;
     for mode in ["feedforward", "pd", "pd-travel", "lqr", "lqr-i"] {
-        for (kind, measured) in [("derivative", "[\"p\", \"e\", \"lambda\"]"), ("luenberger", "[\"e\", \"lambda\"]"), ("kalman", "[\"p\", \"e\", \"lambda\"]")] {
-            let poles = if measured.contains('p') { "[-150, -155, -130, -135, -140, -145]" } else { "[-8, -9, -10, -11, -30, -35]" };
+        for (kind, measured) in [
+            ("derivative", "[\"p\", \"e\", \"lambda\"]"),
+            ("luenberger", "[\"e\", \"lambda\"]"),
+            ("kalman", "[\"p\", \"e\", \"lambda\"]"),
+        ] {
+            let poles = if measured.contains('p') {
+                "[-150, -155, -130, -135, -140, -145]"
+            } else {
+                "[-8, -9, -10, -11, -30, -35]"
+            };
             let text = format!(
                 "[control]\nmode = \"{mode}\"\n[estimator]\nkind = \"{kind}\"\n[observer]\nmeasured = {measured}\npoles = {poles}\n"
             );
@@ -64,8 +75,16 @@ fn steady_state_ticks_allocate_nothing() {
             let mut clock = NoClock;
             let dt = control.period_s();
             let refs = [
-                References { elevation: ElevationRef::Angle(0.0), ..References::default() },
-                References { pitch_rad: 0.2, elevation: ElevationRef::Rate(0.05), travel_rate_rad_per_s: 0.1, joystick_xy: [0.1, 0.2] },
+                References {
+                    elevation: ElevationRef::Angle(0.0),
+                    ..References::default()
+                },
+                References {
+                    pitch_rad: 0.2,
+                    elevation: ElevationRef::Rate(0.05),
+                    travel_rate_rad_per_s: 0.1,
+                    joystick_xy: [0.1, 0.2],
+                },
             ];
             // Warm up (lift-off, first reset) outside the count.
             for k in 0..500 {
@@ -76,7 +95,11 @@ fn steady_state_ticks_allocate_nothing() {
             COUNTING.store(true, Ordering::SeqCst);
             for k in 500..5500u32 {
                 let r = &refs[(k / 1000 % 2) as usize];
-                let drive = if k % 2000 == 1999 { Drive::Idle } else { Drive::Fly };
+                let drive = if k % 2000 == 1999 {
+                    Drive::Idle
+                } else {
+                    Drive::Fly
+                };
                 let outcome = control.tick(&mut rig, r, f64::from(k) * dt, drive, &mut clock);
                 std::hint::black_box(outcome);
                 rig.advance(dt);

@@ -458,7 +458,11 @@ pub fn kalman_discrete(
 ///
 /// # Errors
 /// As [`heli_design::place_observer`], when no ordering can be placed.
-pub fn place_observer_min_gain(a: &DMatrix<f64>, c: &DMatrix<f64>, poles: &[Pole]) -> Result<DMatrix<f64>, DesignError> {
+pub fn place_observer_min_gain(
+    a: &DMatrix<f64>,
+    c: &DMatrix<f64>,
+    poles: &[Pole],
+) -> Result<DMatrix<f64>, DesignError> {
     let speed = |p: &Pole| match *p {
         Pole::Real(re) => re.abs(),
         Pole::Pair { re, im } => re.hypot(im),
@@ -481,7 +485,11 @@ pub fn place_observer_min_gain(a: &DMatrix<f64>, c: &DMatrix<f64>, poles: &[Pole
                         best = Some((norm, l));
                     }
                 }
-                Err(e @ (DesignError::NotObservable { .. } | DesignError::DimensionMismatch { .. } | DesignError::NonFinite { .. })) => {
+                Err(
+                    e @ (DesignError::NotObservable { .. }
+                    | DesignError::DimensionMismatch { .. }
+                    | DesignError::NonFinite { .. }),
+                ) => {
                     return Err(e);
                 }
                 Err(e) => {

@@ -15,10 +15,23 @@ fn config() -> Config {
     let path = concat!(env!("CARGO_MANIFEST_DIR"), "/../../configs/sim.toml");
     let text = std::fs::read_to_string(path).expect("configs/sim.toml");
     let mut table: toml::Table = toml::from_str(&text).expect("TOML");
-    let observer = table.get_mut("observer").and_then(toml::Value::as_table_mut).expect("[observer]");
-    observer.insert("measured".into(), toml::Value::try_from(["e", "lambda"]).expect("array"));
-    observer.insert("poles".into(), toml::Value::try_from([-8.0, -9.0, -10.0, -11.0, -30.0, -35.0]).expect("array"));
-    Config::parse(&toml::to_string(&table).expect("TOML"), "sim.toml with y = [e, lambda]").expect("valid")
+    let observer = table
+        .get_mut("observer")
+        .and_then(toml::Value::as_table_mut)
+        .expect("[observer]");
+    observer.insert(
+        "measured".into(),
+        toml::Value::try_from(["e", "lambda"]).expect("array"),
+    );
+    observer.insert(
+        "poles".into(),
+        toml::Value::try_from([-8.0, -9.0, -10.0, -11.0, -30.0, -35.0]).expect("array"),
+    );
+    Config::parse(
+        &toml::to_string(&table).expect("TOML"),
+        "sim.toml with y = [e, lambda]",
+    )
+    .expect("valid")
 }
 
 fn main() {
@@ -26,14 +39,25 @@ fn main() {
     let scenario = Scenario::report();
     let duration_s = 60.0;
     let log_path = std::env::temp_dir().join(format!("heli-bench-{}.cbor", std::process::id()));
-    let info = RunInfo { source: "sim", program: "heli bench".into(), loop_rate_hz: config.file.control_loop.rate_hz };
+    let info = RunInfo {
+        source: "sim",
+        program: "heli bench".into(),
+        loop_rate_hz: config.file.control_loop.rate_hz,
+    };
     let mut speeds = Vec::new();
     let mut bytes = 0;
     for _ in 0..7 {
         let started = Instant::now();
         let mut log = LogWriter::create(&log_path, &info, &config).expect("log file");
-        let summary = heli_sim::run(&config, RunOptions { scenario: &scenario, duration_s, log: Some(&mut log) })
-            .expect("flies");
+        let summary = heli_sim::run(
+            &config,
+            RunOptions {
+                scenario: &scenario,
+                duration_s,
+                log: Some(&mut log),
+            },
+        )
+        .expect("flies");
         log.finish().expect("log written");
         let wall_s = started.elapsed().as_secs_f64();
         assert!(!summary.diverged);
