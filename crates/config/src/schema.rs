@@ -255,8 +255,8 @@ pub struct ControlSection {
     pub anti_windup: AntiWindupMode,
     /// Bound on each LQR-I integrator's share of `V_s` and `V_d`, V (default 2).
     pub integrator_limit_v: f64,
-    /// LQR-I integrates the pitch error only within this band around the reference, rad
-    /// (default: no band, always integrate).
+    /// LQR-I pauses the pitch integrator while the pitch is farther than this from its
+    /// reference and moving toward it (a step's transient), rad (default: never pause).
     pub pitch_integral_band_rad: Option<f64>,
 }
 
