@@ -7,8 +7,6 @@
 
 #![deny(unsafe_code)]
 
-pub mod metrics;
-
 use std::io::Write;
 use std::time::Instant;
 
@@ -21,7 +19,7 @@ use heli_scenario::{Scenario, StartPose};
 use heli_telemetry::{Entry, Event, EventKind, LogWriter, flags};
 use serde::Serialize;
 
-pub use metrics::{StepMetrics, Tracking, tracking};
+pub use heli_telemetry::{StepMetrics, Tracking, tracking};
 
 /// The simulated rig's settings from `[sim]` and `[encoders]` (the simulated encoders are the
 /// ones the config says the rig has), with the start pose the scenario asks for.

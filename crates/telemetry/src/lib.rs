@@ -450,5 +450,7 @@ impl TickBuf {
 }
 
 mod read;
+pub mod tracking;
 
 pub use read::{EventRecord, Log, LogError, LogHeader, LogReader, ReadEntry, read_log};
+pub use tracking::{StepMetrics, Tracking, tracking};
