@@ -10,6 +10,8 @@
 
 #![deny(unsafe_code)]
 
+pub mod supervisor;
+
 use heli_config::{
     AntiWindupMode, Config, ConfigError, ControlMode, EstimatorKind, LqrIFeedforward,
 };
@@ -86,11 +88,22 @@ pub struct TickOutcome {
     pub hal_error: Option<HalError>,
 }
 
-/// Whether the loop drives the motors this tick or keeps them at 0 V (disarmed, faulted).
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+/// What drives the motors this tick (the supervisor decides).
+#[derive(Debug, Clone, Copy, PartialEq)]
 pub enum Drive {
     /// Run the controller and write its output.
     Fly,
+    /// Run the controller and write its output scaled by the factor (0..1): the motors
+    /// ramping down after touchdown.
+    Scaled(f64),
+    /// Write these `V_s`, `V_d` (V), mixed and saturated, without the controller: a landing
+    /// ramp when the estimates cannot be trusted.
+    Open {
+        /// Sum voltage, V.
+        v_s: f64,
+        /// Difference voltage, V.
+        v_d: f64,
+    },
     /// Estimate and record, but write 0 V and keep the controller reset.
     Idle,
 }
@@ -263,19 +276,43 @@ impl ControlLoop {
         }
         let x_hat = self.estimator.update(&measured, self.applied_u);
         let t2 = clock.now_ns();
-        let flying = drive == Drive::Fly;
+        let flying = matches!(drive, Drive::Fly | Drive::Scaled(_));
         if flying && !self.was_flying {
             // Integrators and references start from where the helicopter is.
             self.controller.reset(&x_hat);
         }
         self.was_flying = flying;
-        let output = if flying {
-            self.controller.step(&x_hat, refs)
-        } else {
-            ControlOutput {
+        let output = match drive {
+            Drive::Fly => self.controller.step(&x_hat, refs),
+            Drive::Scaled(factor) => {
+                let mut out = self.controller.step(&x_hat, refs);
+                let factor = if factor.is_finite() {
+                    factor.clamp(0.0, 1.0)
+                } else {
+                    0.0
+                };
+                out.motors.front *= factor;
+                out.motors.back *= factor;
+                self.applied_from_motors(&mut out);
+                out
+            }
+            Drive::Open { v_s, v_d } => {
+                let mixed = self.controller.config().mixer.mix(v_s, v_d);
+                let mut out = ControlOutput {
+                    v_s,
+                    v_d,
+                    motors: mixed.motors,
+                    saturated: mixed.saturated(),
+                    non_finite: mixed.non_finite,
+                    ..ControlOutput::default()
+                };
+                self.applied_from_motors(&mut out);
+                out
+            }
+            Drive::Idle => ControlOutput {
                 applied_v_s_tilde: -self.v_s_star_v,
                 ..ControlOutput::default()
-            }
+            },
         };
         let t3 = clock.now_ns();
         let motors = output.motors;
@@ -332,6 +369,11 @@ impl ControlLoop {
             },
             Err(e) => self.fail(rig, record, e),
         }
+    }
+
+    fn applied_from_motors(&self, out: &mut ControlOutput) {
+        out.applied_v_s_tilde = out.motors.front + out.motors.back - self.v_s_star_v;
+        out.applied_v_d = out.motors.front - out.motors.back;
     }
 
     fn fail<R: Rig + ?Sized>(

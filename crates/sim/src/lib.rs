@@ -14,12 +14,12 @@ use heli_config::{AxisName, Config, ConfigError, MotorName, SimFault, SimStart};
 use heli_engine::{ControlLoop, Drive, NoClock};
 use heli_gains::Gains;
 use heli_hal_sim::{Axis, Fault, FaultKind, Motor, SimRig, SimSettings, Start};
-use heli_model::{State, idx};
+
 use heli_scenario::{Scenario, StartPose};
-use heli_telemetry::{Entry, Event, EventKind, LogWriter, flags};
+use heli_telemetry::{Entry, Event, EventKind, LogWriter};
 use serde::Serialize;
 
-pub use heli_telemetry::{StepMetrics, Tracking, tracking};
+pub use heli_telemetry::{FlightMetrics, StepMetrics, Tracking, TrackingSummary, tracking};
 
 /// The simulated rig's settings from `[sim]` and `[encoders]` (the simulated encoders are the
 /// ones the config says the rig has), with the start pose the scenario asks for.
@@ -141,15 +141,6 @@ pub struct Summary {
     pub seed: u64,
 }
 
-/// Tracking of the two references the lab's controllers follow.
-#[derive(Debug, Clone, PartialEq, Serialize)]
-pub struct TrackingSummary {
-    /// Pitch, rad.
-    pub pitch: Tracking,
-    /// Elevation rate, rad/s.
-    pub elevation_rate: Tracking,
-}
-
 /// What a run needs besides the configuration.
 #[derive(Debug)]
 pub struct RunOptions<'a, W: Write> {
@@ -242,11 +233,8 @@ pub fn run_prepared<W: Write>(
     let dt = control.period_s();
     let ticks = (options.duration_s / dt).round().max(0.0) as u64;
     let n = usize::try_from(ticks).unwrap_or(usize::MAX);
-    let mut series = Series::with_capacity(n);
+    let mut stats = heli_telemetry::FlightStats::with_capacity(n);
     let mut log = options.log;
-    let mut saturated = 0u64;
-    let mut non_finite = 0u64;
-    let mut diverged = false;
     let started = Instant::now();
     for k in 0..ticks {
         let t = k as f64 * dt;
@@ -254,16 +242,7 @@ pub fn run_prepared<W: Write>(
         let mut outcome = control.tick(&mut rig, &refs, t, Drive::Fly, &mut NoClock);
         let x = rig.state();
         outcome.record.truth.copy_from_slice(x.as_slice());
-        if outcome.record.flags & flags::SATURATED != 0 {
-            saturated += 1;
-        }
-        if outcome.record.flags & flags::NON_FINITE != 0 {
-            non_finite += 1;
-        }
-        if !x.iter().all(|v| v.is_finite()) {
-            diverged = true;
-        }
-        series.push(t, &outcome.record.reference, &x);
+        stats.push(&outcome.record);
         if let Some(log) = log.as_deref_mut() {
             log.write(&Entry::Tick(outcome.record))
                 .map_err(SimError::Log)?;
@@ -282,8 +261,9 @@ pub fn run_prepared<W: Write>(
         .map_err(SimError::Log)?;
         log.flush().map_err(SimError::Log)?;
     }
-    let final_state = rig.state();
     let duration_s = ticks as f64 * dt;
+    let pitch_steps = config.file.control.mode != heli_config::ControlMode::PdTravel;
+    let m = stats.finish(pitch_steps);
     Ok(Summary {
         duration_s,
         ticks,
@@ -293,29 +273,16 @@ pub fn run_prepared<W: Write>(
         } else {
             f64::INFINITY
         },
-        tracking: TrackingSummary {
-            // In pd-travel the pitch reference is the travel loop's output, not a script.
-            pitch: tracking(
-                &series.t,
-                &series.ref_p,
-                &series.p,
-                if config.file.control.mode == heli_config::ControlMode::PdTravel {
-                    f64::INFINITY
-                } else {
-                    0.01
-                },
-            ),
-            elevation_rate: tracking(&series.t, &series.ref_e_dot, &series.e_dot, 0.01),
-        },
-        max_abs_pitch: series.p.iter().fold(0.0, |m, v| m.max(v.abs())),
-        max_abs_elevation: series.e.iter().fold(0.0, |m, v| m.max(v.abs())),
-        max_abs_elevation_after_level: series.max_abs_elevation_after_level(),
-        level_at_s: series.level_at_s(),
-        max_elevation_drift: series.max_elevation_drift(dt),
-        saturated_fraction: ratio(saturated, ticks),
-        non_finite_fraction: ratio(non_finite, ticks),
-        final_state: state_array(&final_state),
-        diverged: diverged || final_state[idx::E].abs() > 1.5,
+        tracking: m.tracking,
+        max_abs_pitch: m.max_abs_pitch,
+        max_abs_elevation: m.max_abs_elevation,
+        max_abs_elevation_after_level: m.max_abs_elevation_after_level,
+        level_at_s: m.level_at_s,
+        max_elevation_drift: m.max_elevation_drift,
+        saturated_fraction: m.saturated_fraction,
+        non_finite_fraction: m.non_finite_fraction,
+        final_state: m.final_state,
+        diverged: m.diverged,
         mode: control.controller().mode().name(),
         estimator: estimator_name(config),
         scenario: options.scenario.name.clone(),
@@ -325,84 +292,4 @@ pub fn run_prepared<W: Write>(
 
 fn estimator_name(config: &Config) -> &'static str {
     config.file.estimator.kind.name()
-}
-
-fn ratio(a: u64, b: u64) -> f64 {
-    if b == 0 { 0.0 } else { a as f64 / b as f64 }
-}
-
-fn state_array(x: &State) -> [f64; 6] {
-    let mut a = [0.0; 6];
-    a.copy_from_slice(x.as_slice());
-    a
-}
-
-/// The time series the summary is computed from.
-#[derive(Debug, Default)]
-struct Series {
-    t: Vec<f64>,
-    ref_p: Vec<f64>,
-    ref_e_dot: Vec<f64>,
-    p: Vec<f64>,
-    e: Vec<f64>,
-    e_dot: Vec<f64>,
-}
-
-impl Series {
-    fn with_capacity(n: usize) -> Self {
-        Self {
-            t: Vec::with_capacity(n),
-            ref_p: Vec::with_capacity(n),
-            ref_e_dot: Vec::with_capacity(n),
-            p: Vec::with_capacity(n),
-            e: Vec::with_capacity(n),
-            e_dot: Vec::with_capacity(n),
-        }
-    }
-
-    fn push(&mut self, t: f64, reference: &[f64; 4], x: &State) {
-        self.t.push(t);
-        self.ref_p.push(reference[0]);
-        self.ref_e_dot.push(reference[1]);
-        self.p.push(x[idx::P]);
-        self.e.push(x[idx::E]);
-        self.e_dot.push(x[idx::E_DOT]);
-    }
-
-    fn max_elevation_drift(&self, dt: f64) -> f64 {
-        let Some(&e0) = self.e.first() else {
-            return 0.0;
-        };
-        let mut commanded = e0;
-        let mut worst = 0.0f64;
-        for (e, r) in self.e.iter().zip(&self.ref_e_dot) {
-            worst = worst.max((e - commanded).abs());
-            if r.is_finite() {
-                commanded += r * dt;
-            }
-        }
-        worst
-    }
-
-    fn level_index(&self) -> Option<usize> {
-        self.e.iter().position(|e| e.abs() < 0.05)
-    }
-
-    fn level_at_s(&self) -> f64 {
-        self.level_index().map_or(f64::NAN, |i| self.t[i])
-    }
-
-    fn max_abs_elevation_after_level(&self) -> f64 {
-        match self.level_index() {
-            Some(i) => {
-                let from = self.t[i] + 1.0;
-                self.t
-                    .iter()
-                    .zip(&self.e)
-                    .filter(|(t, _)| **t >= from)
-                    .fold(0.0, |m, (_, e)| m.max(e.abs()))
-            }
-            None => f64::NAN,
-        }
-    }
 }

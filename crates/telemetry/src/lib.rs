@@ -450,7 +450,9 @@ impl TickBuf {
 }
 
 mod read;
+pub mod stats;
 pub mod tracking;
 
 pub use read::{EventRecord, Log, LogError, LogHeader, LogReader, ReadEntry, read_log};
+pub use stats::{FlightMetrics, FlightStats, TrackingSummary};
 pub use tracking::{StepMetrics, Tracking, tracking};

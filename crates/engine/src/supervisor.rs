@@ -1,0 +1,651 @@
+//! The safety supervisor: what state the rig is in, what drives the motors, and which
+//! failsafe wins when something goes wrong.
+//!
+//! States: `Disarmed` (motors 0) -> `Armed` -> `Flying` -> `Landing` -> `Disarmed`, and
+//! `Fault` (latched, motors 0, until the daemon is restarted). Failsafe actions are ordered by
+//! severity and the most severe active one wins: `Hold` (references to zero), `Land` (descend
+//! with the elevation-angle loop at a controlled rate, then ramp the motors down; where the
+//! estimates cannot be trusted, ramp `V_s` down open loop instead), `Cut` (0 V now, latched).
+//!
+//! Pure and deterministic like the rest of the engine: the caller passes the time, the
+//! measurements and the events (signals, overrun streaks, the joystick's age). Nothing here
+//! allocates after construction.
+
+use heli_control::{ElevationRef, Measurement, References};
+use heli_hal::ErrorKind;
+use heli_model::{State, idx};
+
+use crate::Drive;
+
+/// Supervisor state; the code is what telemetry records.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum SupervisorState {
+    /// Motors at 0 V, waiting to arm.
+    Disarmed = 0,
+    /// Armed: checks passed, motors still at 0 V for the arming delay.
+    Armed = 1,
+    /// The controller flies.
+    Flying = 2,
+    /// Coming down to the table, then ramping the motors to 0.
+    Landing = 3,
+    /// Latched fault: motors at 0 V until restart.
+    Fault = 4,
+}
+
+impl SupervisorState {
+    /// The name used in logs and status lines.
+    pub fn name(self) -> &'static str {
+        match self {
+            SupervisorState::Disarmed => "disarmed",
+            SupervisorState::Armed => "armed",
+            SupervisorState::Flying => "flying",
+            SupervisorState::Landing => "landing",
+            SupervisorState::Fault => "fault",
+        }
+    }
+    /// The code telemetry records.
+    pub fn code(self) -> u8 {
+        self as u8
+    }
+}
+
+/// A failsafe action; the order is the severity.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord)]
+pub enum Failsafe {
+    /// Nothing to do.
+    None,
+    /// References to zero.
+    Hold,
+    /// Land.
+    Land,
+    /// Motors at 0 V now; latched.
+    Cut,
+}
+
+/// Why the supervisor acted.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Trigger {
+    /// The checks passed and the rig armed.
+    Armed,
+    /// The arming delay passed: flying.
+    TakeOff,
+    /// The rig reported an error (`Cut`).
+    HalError,
+    /// The link to the rig was lost (`Cut`).
+    LinkLost,
+    /// The rig's sample was stale (`Cut`).
+    StaleSample,
+    /// An encoder moved farther in one tick than the rig can (`Cut`).
+    EncoderJump,
+    /// Pitch and travel disagree: travel accelerates as no measured pitch explains (a frozen
+    /// pitch encoder) (`Cut`).
+    EncoderImplausible,
+    /// The controller produced a non-finite value (`Cut`).
+    NonFinite,
+    /// The flight envelope (pitch, elevation) was left (`Land`).
+    Envelope,
+    /// Too many missed deadlines in a row (`Land`).
+    OverrunStreak,
+    /// The joystick went quiet (`Hold`, then `Land`).
+    JoystickLost,
+    /// A stop was asked for (a signal) (`Land`).
+    StopRequested,
+    /// A second stop request: cut now (`Cut`).
+    ForcedStop,
+    /// The run's time is up: land so that it ends on time (`Land`).
+    TimeUp,
+    /// The landing finished: motors at 0.
+    Landed,
+}
+
+impl Trigger {
+    /// The name used in logs.
+    pub fn name(self) -> &'static str {
+        match self {
+            Trigger::Armed => "armed",
+            Trigger::TakeOff => "take-off",
+            Trigger::HalError => "rig error",
+            Trigger::LinkLost => "link lost",
+            Trigger::StaleSample => "stale sample",
+            Trigger::EncoderJump => "encoder jump",
+            Trigger::EncoderImplausible => "encoders implausible (pitch vs travel)",
+            Trigger::NonFinite => "non-finite control output",
+            Trigger::Envelope => "flight envelope",
+            Trigger::OverrunStreak => "overrun streak",
+            Trigger::JoystickLost => "joystick lost",
+            Trigger::StopRequested => "stop requested",
+            Trigger::ForcedStop => "second stop request",
+            Trigger::TimeUp => "duration reached",
+            Trigger::Landed => "landed",
+        }
+    }
+
+    /// Whether this trigger is a fault of the rig (as opposed to an operator's or the
+    /// schedule's decision).
+    pub fn is_fault(self) -> bool {
+        !matches!(
+            self,
+            Trigger::Armed
+                | Trigger::TakeOff
+                | Trigger::StopRequested
+                | Trigger::ForcedStop
+                | Trigger::TimeUp
+                | Trigger::Landed
+        )
+    }
+}
+
+/// Thresholds and timings, from the config's `[supervisor]`.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct SupervisorSettings {
+    /// Loop period, s.
+    pub dt_s: f64,
+    /// Arm by itself once the checks pass (the simulated rig, scripted runs).
+    pub auto_arm: bool,
+    /// How long the encoders must be still and plausible before arming, s.
+    pub arm_window_s: f64,
+    /// Largest angle change over the arming window that still counts as at rest, rad.
+    pub at_rest_motion_rad: f64,
+    /// From armed to flying, s.
+    pub arm_delay_s: f64,
+    /// Fastest physically possible rate per axis `[travel, pitch, elevation]`, rad/s: a larger
+    /// change in one tick is an encoder jump.
+    pub max_rate_rad_per_s: [f64; 3],
+    /// Pitch envelope, rad.
+    pub envelope_pitch_rad: f64,
+    /// Highest allowed elevation, rad.
+    pub envelope_elevation_max_rad: f64,
+    /// Window of the pitch-travel consistency check, s.
+    pub consistency_window_s: f64,
+    /// Largest disagreement of travel rate with the measured pitch over the window, rad/s.
+    pub consistency_threshold_rad_per_s: f64,
+    /// `L4 / J_lambda` of the plant: travel acceleration per volt of `V_s` and unit
+    /// `cos(e) sin(p)`, rad/s^2 per V.
+    pub travel_accel_per_v: f64,
+    /// Joystick silence before `Hold`, s.
+    pub joystick_hold_after_s: f64,
+    /// Joystick silence before `Land`, s.
+    pub joystick_land_after_s: f64,
+    /// Missed deadlines in a row that make a fault (`Land`).
+    pub overrun_streak_limit: u32,
+    /// The table's elevation (where landing ends), rad.
+    pub table_elevation_rad: f64,
+    /// Descent rate while landing, rad/s.
+    pub landing_rate_rad_per_s: f64,
+    /// Touchdown: within this of the table and slower than `touchdown_rate`, rad.
+    pub touchdown_margin_rad: f64,
+    /// Touchdown rate bound, rad/s.
+    pub touchdown_rate_rad_per_s: f64,
+    /// Motor ramp to 0 after touchdown, s.
+    pub motor_ramp_s: f64,
+    /// Open-loop `V_s` ramp to 0 when the estimates cannot be trusted, s.
+    pub blind_ramp_s: f64,
+    /// Hover voltage, V (the open-loop ramp starts there at most).
+    pub v_s_star_v: f64,
+}
+
+impl SupervisorSettings {
+    /// Time a landing from elevation `e_rad` needs, s: the descent, settling, the ramp.
+    pub fn landing_time_s(&self, e_rad: f64) -> f64 {
+        let descent = (e_rad - self.table_elevation_rad).max(0.0) / self.landing_rate_rad_per_s;
+        descent + 1.0 + self.motor_ramp_s
+    }
+}
+
+/// What the supervisor is told each tick.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct SupervisorInputs {
+    /// Loop time, s.
+    pub time_s: f64,
+    /// This tick's measured angles (NaN when the read failed).
+    pub measured: Measurement,
+    /// The state estimate.
+    pub estimate: State,
+    /// The rig's error this tick, if any.
+    pub hal_error: Option<ErrorKind>,
+    /// Whether the last control output was non-finite.
+    pub non_finite: bool,
+    /// `V_s` actually applied last tick, V.
+    pub applied_v_s: f64,
+    /// Missed deadlines in a row.
+    pub overrun_streak: u32,
+    /// Stop requests so far (signals).
+    pub stop_requests: u32,
+    /// How long since the joystick's last sample, s (`None`: no joystick in use).
+    pub joystick_silence_s: Option<f64>,
+    /// Time left in a bounded run, s (`None`: runs until stopped).
+    pub remaining_s: Option<f64>,
+}
+
+/// A state change.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Transition {
+    /// Before.
+    pub from: SupervisorState,
+    /// After.
+    pub to: SupervisorState,
+    /// Why.
+    pub trigger: Trigger,
+}
+
+/// The supervisor's decision for one tick.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Decision {
+    /// The state after this tick's checks.
+    pub state: SupervisorState,
+    /// What drives the motors.
+    pub drive: Drive,
+    /// References to use instead of the scenario's or the joystick's (`Hold`, landing).
+    pub references: Option<References>,
+    /// The state change this tick, if any.
+    pub transition: Option<Transition>,
+}
+
+/// Fixed-capacity ring of recent values (allocated once).
+#[derive(Debug, Clone)]
+struct Window {
+    values: Box<[f64]>,
+    next: usize,
+    filled: bool,
+}
+
+impl Window {
+    fn new(len: usize) -> Self {
+        Self {
+            values: vec![0.0; len.max(1)].into_boxed_slice(),
+            next: 0,
+            filled: false,
+        }
+    }
+    /// Pushes a value and returns the one it replaces (the value `len` ticks ago), if full.
+    fn push(&mut self, v: f64) -> Option<f64> {
+        let old = self.filled.then(|| self.values[self.next]);
+        self.values[self.next] = v;
+        self.next += 1;
+        if self.next == self.values.len() {
+            self.next = 0;
+            self.filled = true;
+        }
+        old
+    }
+    fn clear(&mut self) {
+        self.next = 0;
+        self.filled = false;
+    }
+}
+
+#[derive(Debug, Clone, Copy, PartialEq)]
+enum LandingPhase {
+    /// Descending with the elevation-angle loop toward the table.
+    Descend { target_rad: f64 },
+    /// On the table: ramping the motors down from `since_s`.
+    Ramp { since_s: f64 },
+    /// Estimates untrusted: `V_s` ramps down open loop from `v_s` at `since_s`.
+    Blind { since_s: f64, v_s: f64 },
+}
+
+/// The supervisor.
+#[derive(Debug, Clone)]
+pub struct Supervisor {
+    settings: SupervisorSettings,
+    state: SupervisorState,
+    /// Why the flight ended or is ending (the most severe cause).
+    cause: Option<Trigger>,
+    since_s: f64,
+    rest_start: Option<(f64, Measurement)>,
+    landing: LandingPhase,
+    last_measured: Option<Measurement>,
+    /// `lambda_dot_hat - integral of modelled travel acceleration`, over the window.
+    consistency: Window,
+    modelled_travel_rate: f64,
+    stop_requests_seen: u32,
+}
+
+impl Supervisor {
+    /// A disarmed supervisor.
+    pub fn new(settings: SupervisorSettings) -> Self {
+        let window_ticks = (settings.consistency_window_s / settings.dt_s)
+            .round()
+            .max(1.0) as usize;
+        Self {
+            settings,
+            state: SupervisorState::Disarmed,
+            cause: None,
+            since_s: 0.0,
+            rest_start: None,
+            landing: LandingPhase::Descend { target_rad: 0.0 },
+            last_measured: None,
+            consistency: Window::new(window_ticks),
+            modelled_travel_rate: 0.0,
+            stop_requests_seen: 0,
+        }
+    }
+
+    /// The current state.
+    pub fn state(&self) -> SupervisorState {
+        self.state
+    }
+
+    /// The most severe reason the flight ended or is ending, if any.
+    pub fn cause(&self) -> Option<Trigger> {
+        self.cause
+    }
+
+    /// The settings.
+    pub fn settings(&self) -> &SupervisorSettings {
+        &self.settings
+    }
+
+    /// Whether the run is over: landed after a stop, the time up or a fault, or latched in
+    /// `Fault`.
+    pub fn finished(&self) -> bool {
+        self.state == SupervisorState::Fault
+            || (self.state == SupervisorState::Disarmed && self.cause.is_some())
+    }
+
+    fn go(&mut self, to: SupervisorState, trigger: Trigger, time_s: f64) -> Transition {
+        let t = Transition {
+            from: self.state,
+            to,
+            trigger,
+        };
+        self.state = to;
+        self.since_s = time_s;
+        t
+    }
+
+    fn note_cause(&mut self, trigger: Trigger) {
+        // Keep the first fault; a fault outranks an operator's or the schedule's reason.
+        match self.cause {
+            Some(c) if c.is_fault() => {}
+            Some(_) if !trigger.is_fault() => {}
+            _ => self.cause = Some(trigger),
+        }
+    }
+
+    /// The active failsafe and its trigger, most severe first.
+    fn failsafe(&mut self, i: &SupervisorInputs) -> (Failsafe, Option<Trigger>) {
+        let s = &self.settings;
+        let mut worst = (Failsafe::None, None);
+        let mut raise = |f: Failsafe, t: Trigger| {
+            if f > worst.0 {
+                worst = (f, Some(t));
+            }
+        };
+        match i.hal_error {
+            Some(ErrorKind::LinkLost) => raise(Failsafe::Cut, Trigger::LinkLost),
+            Some(ErrorKind::Stale) => raise(Failsafe::Cut, Trigger::StaleSample),
+            Some(_) => raise(Failsafe::Cut, Trigger::HalError),
+            None => {}
+        }
+        if i.non_finite {
+            raise(Failsafe::Cut, Trigger::NonFinite);
+        }
+        if i.stop_requests >= 2 {
+            raise(Failsafe::Cut, Trigger::ForcedStop);
+        } else if i.stop_requests == 1 {
+            raise(Failsafe::Land, Trigger::StopRequested);
+        }
+        if i.hal_error.is_none() {
+            let m = i.measured.as_array();
+            // [p, e, lambda] against max rates [travel, pitch, elevation].
+            let limits = [
+                s.max_rate_rad_per_s[1],
+                s.max_rate_rad_per_s[2],
+                s.max_rate_rad_per_s[0],
+            ];
+            if let Some(last) = self.last_measured {
+                let before = last.as_array();
+                for k in 0..3 {
+                    if (m[k] - before[k]).abs() > limits[k] * s.dt_s || !m[k].is_finite() {
+                        raise(Failsafe::Cut, Trigger::EncoderJump);
+                    }
+                }
+            }
+            if i.measured.p_rad.abs() > s.envelope_pitch_rad
+                || i.measured.e_rad > s.envelope_elevation_max_rad
+            {
+                raise(Failsafe::Land, Trigger::Envelope);
+            }
+        }
+        if i.overrun_streak >= s.overrun_streak_limit {
+            raise(Failsafe::Land, Trigger::OverrunStreak);
+        }
+        if let Some(silence) = i.joystick_silence_s {
+            if silence > s.joystick_land_after_s {
+                raise(Failsafe::Land, Trigger::JoystickLost);
+            } else if silence > s.joystick_hold_after_s {
+                raise(Failsafe::Hold, Trigger::JoystickLost);
+            }
+        }
+        if let Some(left) = i.remaining_s
+            && left <= s.landing_time_s(i.estimate[idx::E])
+        {
+            raise(Failsafe::Land, Trigger::TimeUp);
+        }
+        worst
+    }
+
+    /// Pitch-travel consistency while flying: travel's acceleration must be what the measured
+    /// pitch and elevation and the applied `V_s` give (`lambda_ddot = L4/J_lambda V_s cos e
+    /// sin p`). A frozen pitch encoder breaks it within the window.
+    fn consistent(&mut self, i: &SupervisorInputs) -> bool {
+        let s = &self.settings;
+        let a =
+            s.travel_accel_per_v * i.applied_v_s * i.measured.e_rad.cos() * i.measured.p_rad.sin();
+        if !a.is_finite() {
+            return true;
+        }
+        self.modelled_travel_rate += a * s.dt_s;
+        let residual = i.estimate[idx::LAMBDA_DOT] - self.modelled_travel_rate;
+        match self.consistency.push(residual) {
+            Some(old) => (residual - old).abs() <= s.consistency_threshold_rad_per_s,
+            None => true,
+        }
+    }
+
+    /// One tick: checks, state machine, what drives the motors.
+    pub fn step(&mut self, i: &SupervisorInputs) -> Decision {
+        let (failsafe, trigger) = self.failsafe(i);
+        let mut transition = None;
+        let flying = matches!(
+            self.state,
+            SupervisorState::Flying | SupervisorState::Landing
+        );
+        let mut failsafe = failsafe;
+        let mut trigger = trigger;
+        if flying
+            && self.state == SupervisorState::Flying
+            && failsafe < Failsafe::Cut
+            && !self.consistent(i)
+        {
+            failsafe = Failsafe::Cut;
+            trigger = Some(Trigger::EncoderImplausible);
+        }
+        if i.hal_error.is_none() && i.measured.as_array().iter().all(|v| v.is_finite()) {
+            self.last_measured = Some(i.measured);
+        }
+        if i.stop_requests > self.stop_requests_seen {
+            self.stop_requests_seen = i.stop_requests;
+        }
+
+        // Cut wins from any state but Fault.
+        if failsafe == Failsafe::Cut && self.state != SupervisorState::Fault {
+            let t = trigger.unwrap_or(Trigger::HalError);
+            self.note_cause(t);
+            transition = Some(self.go(SupervisorState::Fault, t, i.time_s));
+        }
+
+        match self.state {
+            SupervisorState::Fault => {}
+            SupervisorState::Disarmed => {
+                if self.cause.is_none()
+                    && self.settings.auto_arm
+                    && failsafe == Failsafe::None
+                    && self.at_rest(i)
+                {
+                    transition = Some(self.go(SupervisorState::Armed, Trigger::Armed, i.time_s));
+                } else if failsafe >= Failsafe::Land && self.cause.is_none() {
+                    // Asked to stop before flying: done.
+                    if let Some(t) = trigger {
+                        self.note_cause(t);
+                    }
+                }
+            }
+            SupervisorState::Armed => {
+                if failsafe >= Failsafe::Land {
+                    if let Some(t) = trigger {
+                        self.note_cause(t);
+                        transition = Some(self.go(SupervisorState::Disarmed, t, i.time_s));
+                    }
+                } else if i.time_s - self.since_s >= self.settings.arm_delay_s {
+                    self.consistency.clear();
+                    self.modelled_travel_rate = i.estimate[idx::LAMBDA_DOT];
+                    transition = Some(self.go(SupervisorState::Flying, Trigger::TakeOff, i.time_s));
+                }
+            }
+            SupervisorState::Flying => {
+                if failsafe == Failsafe::Land
+                    && let Some(t) = trigger
+                {
+                    self.note_cause(t);
+                    self.landing = self.landing_start(i);
+                    transition = Some(self.go(SupervisorState::Landing, t, i.time_s));
+                }
+            }
+            SupervisorState::Landing => {
+                if self.landing_step(i) {
+                    transition =
+                        Some(self.go(SupervisorState::Disarmed, Trigger::Landed, i.time_s));
+                }
+            }
+        }
+
+        let (drive, references) = self.output(i, failsafe);
+        Decision {
+            state: self.state,
+            drive,
+            references,
+            transition,
+        }
+    }
+
+    fn at_rest(&mut self, i: &SupervisorInputs) -> bool {
+        if i.hal_error.is_some() || !i.measured.as_array().iter().all(|v| v.is_finite()) {
+            self.rest_start = None;
+            return false;
+        }
+        let s = self.settings;
+        let plausible = i.measured.p_rad.abs() <= s.envelope_pitch_rad
+            && i.measured.e_rad >= s.table_elevation_rad - 0.2
+            && i.measured.e_rad <= s.envelope_elevation_max_rad;
+        if !plausible {
+            self.rest_start = None;
+            return false;
+        }
+        match self.rest_start {
+            None => {
+                self.rest_start = Some((i.time_s, i.measured));
+                s.arm_window_s <= 0.0
+            }
+            Some((since, at)) => {
+                let moved = at
+                    .as_array()
+                    .iter()
+                    .zip(i.measured.as_array())
+                    .any(|(a, b)| (a - b).abs() > s.at_rest_motion_rad);
+                if moved {
+                    self.rest_start = Some((i.time_s, i.measured));
+                    false
+                } else {
+                    i.time_s - since >= s.arm_window_s
+                }
+            }
+        }
+    }
+
+    fn landing_start(&self, i: &SupervisorInputs) -> LandingPhase {
+        let e = i.estimate[idx::E];
+        if i.estimate.iter().all(|v| v.is_finite()) && e.is_finite() {
+            LandingPhase::Descend {
+                target_rad: e.max(self.settings.table_elevation_rad),
+            }
+        } else {
+            LandingPhase::Blind {
+                since_s: i.time_s,
+                v_s: i.applied_v_s.clamp(0.0, self.settings.v_s_star_v),
+            }
+        }
+    }
+
+    /// Advances the landing; true once the motors are down.
+    fn landing_step(&mut self, i: &SupervisorInputs) -> bool {
+        let s = self.settings;
+        match self.landing {
+            LandingPhase::Descend { target_rad } => {
+                let target =
+                    (target_rad - s.landing_rate_rad_per_s * s.dt_s).max(s.table_elevation_rad);
+                self.landing = LandingPhase::Descend { target_rad: target };
+                let e = i.measured.e_rad;
+                let near = e.is_finite() && e - s.table_elevation_rad <= s.touchdown_margin_rad;
+                if near && i.estimate[idx::E_DOT].abs() <= s.touchdown_rate_rad_per_s {
+                    self.landing = LandingPhase::Ramp { since_s: i.time_s };
+                }
+                false
+            }
+            LandingPhase::Ramp { since_s } => i.time_s - since_s >= s.motor_ramp_s,
+            LandingPhase::Blind { since_s, .. } => i.time_s - since_s >= s.blind_ramp_s,
+        }
+    }
+
+    fn output(&self, i: &SupervisorInputs, failsafe: Failsafe) -> (Drive, Option<References>) {
+        let s = &self.settings;
+        match self.state {
+            SupervisorState::Disarmed | SupervisorState::Armed | SupervisorState::Fault => {
+                (Drive::Idle, None)
+            }
+            SupervisorState::Flying => {
+                if failsafe == Failsafe::Hold {
+                    (
+                        Drive::Fly,
+                        Some(References {
+                            elevation: ElevationRef::Rate(0.0),
+                            ..References::default()
+                        }),
+                    )
+                } else {
+                    (Drive::Fly, None)
+                }
+            }
+            SupervisorState::Landing => {
+                let level_pitch = References {
+                    elevation: ElevationRef::Angle(s.table_elevation_rad),
+                    ..References::default()
+                };
+                match self.landing {
+                    LandingPhase::Descend { target_rad } => (
+                        Drive::Fly,
+                        Some(References {
+                            elevation: ElevationRef::Angle(target_rad),
+                            ..References::default()
+                        }),
+                    ),
+                    LandingPhase::Ramp { since_s } => {
+                        let left = 1.0 - (i.time_s - since_s) / s.motor_ramp_s;
+                        (Drive::Scaled(left.clamp(0.0, 1.0)), Some(level_pitch))
+                    }
+                    LandingPhase::Blind { since_s, v_s } => {
+                        let left = 1.0 - (i.time_s - since_s) / s.blind_ramp_s;
+                        (
+                            Drive::Open {
+                                v_s: v_s * left.clamp(0.0, 1.0),
+                                v_d: 0.0,
+                            },
+                            None,
+                        )
+                    }
+                }
+            }
+        }
+    }
+}
