@@ -12,6 +12,8 @@ mod cmd;
 
 /// Exit status of a configuration or design error: nothing moved.
 pub const EXIT_CONFIG: u8 = 2;
+/// Exit status of a rig fault: a failsafe ended the flight, motors at 0 V.
+pub const EXIT_RIG_FAULT: u8 = 3;
 /// Exit status of an internal error (a bug or an I/O failure outside the rig).
 pub const EXIT_INTERNAL: u8 = 4;
 
@@ -58,10 +60,40 @@ enum Command {
         #[arg(long)]
         json: bool,
     },
+    /// Read a flight log back: a summary, CSV export, the report figure.
+    Log {
+        #[command(subcommand)]
+        command: cmd::log::LogCommand,
+    },
+    /// The daemon: the 1 kHz control loop with real-time priority, the supervisor, telemetry
+    /// to a log. Runs until SIGTERM or SIGINT (then lands and exits), or for --duration.
+    /// Exit status: 0 clean stop, 2 config error (nothing moved), 3 rig fault (motors cut or
+    /// a failsafe landing), 4 internal error.
+    Run {
+        /// The configuration file (default: configs/sim.toml, built in).
+        #[arg(long)]
+        config: Option<PathBuf>,
+        /// Run this long, landing included, s (default: until a signal).
+        #[arg(long)]
+        duration: Option<f64>,
+        /// Write the telemetry here (default: [realtime] log_dir with a timestamped name, or none).
+        #[arg(long)]
+        log: Option<PathBuf>,
+        /// References without a joystick: steps, report, hover or a scenario file.
+        #[arg(long)]
+        scenario: Option<String>,
+        /// One JSON summary at exit instead of text.
+        #[arg(long)]
+        json: bool,
+        /// Test hook: the logger thread stalls this long at the start.
+        #[arg(long, hide = true)]
+        stall_logger_ms: Option<u64>,
+    },
 }
 
 fn main() -> ExitCode {
     let cli = Cli::parse();
+    init_tracing();
     let outcome = match cli.command {
         Command::Design { config, json } => cmd::design::run(config.as_deref(), json),
         Command::Sim {
@@ -77,6 +109,22 @@ fn main() -> ExitCode {
             log: log.as_deref(),
             json,
         }),
+        Command::Log { command } => cmd::log::run(&command),
+        Command::Run {
+            config,
+            duration,
+            log,
+            scenario,
+            json,
+            stall_logger_ms,
+        } => cmd::run::run(&cmd::run::RunArgs {
+            config: config.as_deref(),
+            duration_s: duration,
+            log: log.as_deref(),
+            scenario: scenario.as_deref(),
+            json,
+            stall_logger_ms,
+        }),
     };
     match outcome {
         Ok(()) => ExitCode::SUCCESS,
@@ -85,6 +133,17 @@ fn main() -> ExitCode {
             ExitCode::from(failure.exit_code)
         }
     }
+}
+
+/// `tracing` to stderr; `RUST_LOG` filters (default: warnings, and the daemon's info).
+fn init_tracing() {
+    let filter = tracing_subscriber::EnvFilter::try_from_default_env()
+        .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("warn,heli_runtime=info"));
+    let _ = tracing_subscriber::fmt()
+        .with_env_filter(filter)
+        .with_writer(std::io::stderr)
+        .with_target(false)
+        .try_init();
 }
 
 /// Why a command did not succeed: what to print and the exit status.

@@ -216,6 +216,7 @@ fn fly_logged(
         source: "sim",
         program: "test".into(),
         loop_rate_hz: 1000.0,
+        realtime: None,
     };
     let mut log = heli_telemetry::LogWriter::new(Vec::new(), &info, config).unwrap();
     let s = heli_sim::run(

@@ -1,6 +1,8 @@
 //! The subcommands.
 
 pub mod design;
+pub mod log;
+pub mod run;
 pub mod sim;
 
 use std::path::Path;

@@ -39,6 +39,7 @@ pub fn run_info(source: &'static str, config: &heli_config::Config) -> RunInfo {
         source,
         program: format!("heli {}", env!("CARGO_PKG_VERSION")),
         loop_rate_hz: config.file.control_loop.rate_hz,
+        realtime: None,
     }
 }
 

@@ -42,6 +42,10 @@ pub struct ConfigFile {
     pub sim: SimSection,
     /// `[scenario]`: the references when no joystick flies.
     pub scenario: ScenarioSection,
+    /// `[supervisor]`: arming, failsafes, landing.
+    pub supervisor: SupervisorSection,
+    /// `[realtime]`: the daemon's thread setup, telemetry and logs.
+    pub realtime: RealtimeSection,
 }
 
 /// `[plant]`. Unset numbers come from the preset; set exactly one of `k_f` and `v_s_star`
@@ -588,6 +592,109 @@ impl Default for ScenarioSection {
     fn default() -> Self {
         Self {
             name: "report".to_owned(),
+        }
+    }
+}
+
+/// `[supervisor]`: arming, failsafe thresholds and landing.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct SupervisorSection {
+    /// Arm by itself once the encoders are still and plausible (default true; a real rig arms
+    /// from the joystick's arm button).
+    pub auto_arm: bool,
+    /// How long the encoders must be still before arming, s (default 0.1).
+    pub arm_window_s: f64,
+    /// Largest angle change over the arming window that counts as still, rad (default 0.02).
+    pub at_rest_motion_rad: f64,
+    /// From armed to flying, s (default 0).
+    pub arm_delay_s: f64,
+    /// Fastest possible rate `[travel, pitch, elevation]`, rad/s: a larger step in one tick is
+    /// an encoder jump, and cuts the motors (default `[6, 12, 6]`).
+    pub max_rate_rad_per_s: [f64; 3],
+    /// Pitch envelope, rad: beyond it the rig lands (default 0.5; the stops are at 0.56).
+    pub envelope_pitch_rad: f64,
+    /// Highest elevation before landing, rad (default 0.5; the stop is at 0.576).
+    pub envelope_elevation_max_rad: f64,
+    /// Window of the pitch-travel consistency check, s (default 1).
+    pub consistency_window_s: f64,
+    /// Travel-rate disagreement with the measured pitch over the window that cuts, rad/s
+    /// (default 0.15: a frozen pitch encoder at the stop gives about 0.3).
+    pub consistency_threshold_rad_per_s: f64,
+    /// Joystick silence before holding, s (default 0.5).
+    pub joystick_hold_after_s: f64,
+    /// Joystick silence before landing, s (default 3).
+    pub joystick_land_after_s: f64,
+    /// Missed deadlines in a row before landing (default 50).
+    pub overrun_streak_limit: u32,
+    /// Descent rate while landing, rad/s (default 0.15).
+    pub landing_rate_rad_per_s: f64,
+    /// Touchdown: this close to the table, rad (default 0.04).
+    pub touchdown_margin_rad: f64,
+    /// Touchdown: slower than this, rad/s (default 0.05).
+    pub touchdown_rate_rad_per_s: f64,
+    /// Motor ramp to 0 after touchdown, s (default 1).
+    pub motor_ramp_s: f64,
+    /// Open-loop `V_s` ramp to 0 when the estimates cannot be trusted, s (default 3).
+    pub blind_ramp_s: f64,
+}
+
+impl Default for SupervisorSection {
+    fn default() -> Self {
+        Self {
+            auto_arm: true,
+            arm_window_s: 0.1,
+            at_rest_motion_rad: 0.02,
+            arm_delay_s: 0.0,
+            max_rate_rad_per_s: [6.0, 12.0, 6.0],
+            envelope_pitch_rad: 0.5,
+            envelope_elevation_max_rad: 0.5,
+            consistency_window_s: 1.0,
+            consistency_threshold_rad_per_s: 0.15,
+            joystick_hold_after_s: 0.5,
+            joystick_land_after_s: 3.0,
+            overrun_streak_limit: 50,
+            landing_rate_rad_per_s: 0.15,
+            touchdown_margin_rad: 0.04,
+            touchdown_rate_rad_per_s: 0.05,
+            motor_ramp_s: 1.0,
+            blind_ramp_s: 3.0,
+        }
+    }
+}
+
+/// `[realtime]`: how the daemon sets up its control thread, and where telemetry goes.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct RealtimeSection {
+    /// `SCHED_FIFO` priority of the control thread, 1..99; 0 keeps normal scheduling
+    /// (default 80).
+    pub priority: u8,
+    /// CPU to pin the control thread to (default: not pinned).
+    pub cpu: Option<usize>,
+    /// Lock all memory (`mlockall`) and pre-fault the stack (default true).
+    pub lock_memory: bool,
+    /// Stack the control thread pre-faults, bytes (default 262144).
+    pub prefault_stack_bytes: usize,
+    /// Telemetry ring capacity, records (default 8192: 8 s at 1 kHz).
+    pub ring_capacity: usize,
+    /// Directory for logs with timestamped names when `--log` is not given (default: none, no
+    /// log).
+    pub log_dir: Option<String>,
+    /// Live status line rate when stderr is a terminal, Hz (default 5).
+    pub status_hz: f64,
+}
+
+impl Default for RealtimeSection {
+    fn default() -> Self {
+        Self {
+            priority: 80,
+            cpu: None,
+            lock_memory: true,
+            prefault_stack_bytes: 256 * 1024,
+            ring_capacity: 8192,
+            log_dir: None,
+            status_hz: 5.0,
         }
     }
 }

@@ -46,6 +46,7 @@ pub(crate) fn check(file: &ConfigFile) -> Problems {
         file.travel.max_pitch_ref_rad,
     );
     sections(&mut problems, file);
+    supervisor(&mut problems, file);
     problems
 }
 
@@ -293,6 +294,113 @@ fn sections(problems: &mut Problems, file: &ConfigFile) {
         };
         non_negative(problems, "sim.faults.at_s", at_s);
     }
+}
+
+fn supervisor(problems: &mut Problems, file: &ConfigFile) {
+    let s = &file.supervisor;
+    non_negative(problems, "supervisor.arm_window_s", s.arm_window_s);
+    positive(
+        problems,
+        "supervisor.at_rest_motion_rad",
+        s.at_rest_motion_rad,
+    );
+    non_negative(problems, "supervisor.arm_delay_s", s.arm_delay_s);
+    for (i, &r) in s.max_rate_rad_per_s.iter().enumerate() {
+        if !(r.is_finite() && r > 0.0) {
+            problems.push((
+                "supervisor.max_rate_rad_per_s".to_owned(),
+                format!("entry {i} must be a positive rate, got {r}"),
+            ));
+        }
+    }
+    within(
+        problems,
+        "supervisor.envelope_pitch_rad",
+        s.envelope_pitch_rad,
+        0.05,
+        1.5,
+        "rad",
+    );
+    within(
+        problems,
+        "supervisor.envelope_elevation_max_rad",
+        s.envelope_elevation_max_rad,
+        0.0,
+        1.5,
+        "rad",
+    );
+    positive(
+        problems,
+        "supervisor.consistency_window_s",
+        s.consistency_window_s,
+    );
+    positive(
+        problems,
+        "supervisor.consistency_threshold_rad_per_s",
+        s.consistency_threshold_rad_per_s,
+    );
+    positive(
+        problems,
+        "supervisor.joystick_hold_after_s",
+        s.joystick_hold_after_s,
+    );
+    if !(s.joystick_land_after_s.is_finite() && s.joystick_land_after_s >= s.joystick_hold_after_s)
+    {
+        problems.push((
+            "supervisor.joystick_land_after_s".to_owned(),
+            format!(
+                "must be at least joystick_hold_after_s ({} s), got {}",
+                s.joystick_hold_after_s, s.joystick_land_after_s
+            ),
+        ));
+    }
+    if s.overrun_streak_limit == 0 {
+        problems.push((
+            "supervisor.overrun_streak_limit".to_owned(),
+            "must be at least 1".to_owned(),
+        ));
+    }
+    positive(
+        problems,
+        "supervisor.landing_rate_rad_per_s",
+        s.landing_rate_rad_per_s,
+    );
+    positive(
+        problems,
+        "supervisor.touchdown_margin_rad",
+        s.touchdown_margin_rad,
+    );
+    positive(
+        problems,
+        "supervisor.touchdown_rate_rad_per_s",
+        s.touchdown_rate_rad_per_s,
+    );
+    positive(problems, "supervisor.motor_ramp_s", s.motor_ramp_s);
+    positive(problems, "supervisor.blind_ramp_s", s.blind_ramp_s);
+
+    let r = &file.realtime;
+    if r.priority > 99 {
+        problems.push((
+            "realtime.priority".to_owned(),
+            format!("must be 0 (normal scheduling) or 1..99, got {}", r.priority),
+        ));
+    }
+    if !(16..=1 << 24).contains(&r.ring_capacity) {
+        problems.push((
+            "realtime.ring_capacity".to_owned(),
+            format!(
+                "must be within [16, 16777216] records, got {}",
+                r.ring_capacity
+            ),
+        ));
+    }
+    if r.prefault_stack_bytes > 64 << 20 {
+        problems.push((
+            "realtime.prefault_stack_bytes".to_owned(),
+            format!("must be at most 64 MiB, got {}", r.prefault_stack_bytes),
+        ));
+    }
+    within(problems, "realtime.status_hz", r.status_hz, 0.1, 50.0, "Hz");
 }
 
 fn weights(problems: &mut Problems, key: &str, values: &[f64], strictly_positive: bool) {

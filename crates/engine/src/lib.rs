@@ -77,6 +77,23 @@ impl StageClock for NoClock {
     }
 }
 
+/// What the first half of a period found: the measurement and the estimate.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Sensed {
+    /// Raw counts (zero when the read failed).
+    pub counts: EncoderCounts,
+    /// Measured angles (NaN when the read failed).
+    pub measured: Measurement,
+    /// The state estimate (the previous one when the read failed).
+    pub estimate: State,
+    /// The rig's error, if the read failed.
+    pub hal_error: Option<HalError>,
+    /// `[read, estimate]` compute times, ns.
+    pub stage_ns: [u32; 2],
+    /// Clock reading when sensing ended, ns.
+    pub started_ns: u64,
+}
+
 /// What one tick did.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct TickOutcome {
@@ -243,7 +260,8 @@ impl ControlLoop {
         &self.conversion
     }
 
-    /// One control period at loop time `time_s` with references `refs`.
+    /// One control period at loop time `time_s` with references `refs`: [`ControlLoop::sense`]
+    /// then [`ControlLoop::act`].
     ///
     /// On a rig error the motors are stopped (best effort), the record carries
     /// [`flags::HAL_ERROR`] and the error is returned in the outcome; the estimator is not
@@ -257,25 +275,72 @@ impl ControlLoop {
         drive: Drive,
         clock: &mut C,
     ) -> TickOutcome {
+        let sensed = self.sense(rig, clock);
+        self.act(rig, &sensed, refs, time_s, drive, clock)
+    }
+
+    /// The first half of a period: read the rig, convert, estimate. The real-time loop runs
+    /// the supervisor on what this returns before [`ControlLoop::act`].
+    pub fn sense<R: Rig + ?Sized, C: StageClock>(&mut self, rig: &mut R, clock: &mut C) -> Sensed {
         let t0 = clock.now_ns();
+        let sample = rig.read();
+        let t1 = clock.now_ns();
+        match sample {
+            Ok(sample) => {
+                let measured = self.conversion.measure(sample.counts);
+                if !self.started {
+                    self.estimator.reset(&measured);
+                    self.started = true;
+                }
+                let estimate = self.estimator.update(&measured, self.applied_u);
+                let t2 = clock.now_ns();
+                Sensed {
+                    counts: sample.counts,
+                    measured,
+                    estimate,
+                    hal_error: None,
+                    stage_ns: [elapsed(t0, t1), elapsed(t1, t2)],
+                    started_ns: t2,
+                }
+            }
+            Err(e) => Sensed {
+                counts: EncoderCounts::default(),
+                measured: Measurement {
+                    p_rad: f64::NAN,
+                    e_rad: f64::NAN,
+                    lambda_rad: f64::NAN,
+                },
+                estimate: self.estimator.estimate(),
+                hal_error: Some(e),
+                stage_ns: [elapsed(t0, t1), 0],
+                started_ns: t1,
+            },
+        }
+    }
+
+    /// The second half: control (as `drive` says), mix, write the motors, fill the record.
+    pub fn act<R: Rig + ?Sized, C: StageClock>(
+        &mut self,
+        rig: &mut R,
+        sensed: &Sensed,
+        refs: &References,
+        time_s: f64,
+        drive: Drive,
+        clock: &mut C,
+    ) -> TickOutcome {
         let mut record = TickRecord {
             tick: self.tick,
             time_s,
             ..TickRecord::default()
         };
         self.tick += 1;
-        let sample = match rig.read() {
-            Ok(s) => s,
-            Err(e) => return self.fail(rig, record, e),
-        };
-        let t1 = clock.now_ns();
-        let measured = self.conversion.measure(sample.counts);
-        if !self.started {
-            self.estimator.reset(&measured);
-            self.started = true;
+        if let Some(e) = sensed.hal_error {
+            record.timing_ns[1] = sensed.stage_ns[0];
+            return self.fail(rig, record, e);
         }
-        let x_hat = self.estimator.update(&measured, self.applied_u);
-        let t2 = clock.now_ns();
+        let x_hat = sensed.estimate;
+        // Control time runs from the end of sensing: in the daemon it includes the supervisor.
+        let t2 = sensed.started_ns;
         let flying = matches!(drive, Drive::Fly | Drive::Scaled(_));
         if flying && !self.was_flying {
             // Integrators and references start from where the helicopter is.
@@ -322,12 +387,9 @@ impl ControlLoop {
         });
         let t4 = clock.now_ns();
         self.applied_u = output.applied_u();
-        record.counts = [
-            sample.counts.travel,
-            sample.counts.pitch,
-            sample.counts.elevation,
-        ];
-        record.measured = measured.as_array();
+        let c = sensed.counts;
+        record.counts = [c.travel, c.pitch, c.elevation];
+        record.measured = sensed.measured.as_array();
         record.estimate.copy_from_slice(x_hat.as_slice());
         record.reference = [
             output.pitch_ref_rad,
@@ -340,24 +402,19 @@ impl ControlLoop {
         record.v_d = output.v_d;
         record.v_f = motors.front;
         record.v_b = motors.back;
-        record.flags |=
-            if output.saturated {
-                flags::SATURATED
-            } else {
-                0
-            } | if output.non_finite {
-                flags::NON_FINITE
-            } else {
-                0
-            } | if matches!(refs.elevation, heli_control::ElevationRef::Angle(_)) && flying {
-                flags::ELEVATION_HOLD
-            } else {
-                0
-            };
+        if output.saturated {
+            record.flags |= flags::SATURATED;
+        }
+        if output.non_finite {
+            record.flags |= flags::NON_FINITE;
+        }
+        if flying && matches!(refs.elevation, heli_control::ElevationRef::Angle(_)) {
+            record.flags |= flags::ELEVATION_HOLD;
+        }
         record.timing_ns = [
             0,
-            elapsed(t0, t1),
-            elapsed(t1, t2),
+            sensed.stage_ns[0],
+            sensed.stage_ns[1],
             elapsed(t2, t3),
             elapsed(t3, t4),
         ];
@@ -401,4 +458,34 @@ impl ControlLoop {
 
 fn elapsed(from: u64, to: u64) -> u32 {
     u32::try_from(to.saturating_sub(from)).unwrap_or(u32::MAX)
+}
+
+/// The supervisor's settings from `[supervisor]`, the loop rate and the plant (the table is
+/// where the elevation encoder's zero is, `encoders.elevation_offset_rad`).
+pub fn supervisor_settings(config: &Config, gains: &Gains) -> supervisor::SupervisorSettings {
+    let s = &config.file.supervisor;
+    let d = gains.plant.derived();
+    supervisor::SupervisorSettings {
+        dt_s: heli_gains::loop_period_s(config),
+        auto_arm: s.auto_arm,
+        arm_window_s: s.arm_window_s,
+        at_rest_motion_rad: s.at_rest_motion_rad,
+        arm_delay_s: s.arm_delay_s,
+        max_rate_rad_per_s: s.max_rate_rad_per_s,
+        envelope_pitch_rad: s.envelope_pitch_rad,
+        envelope_elevation_max_rad: s.envelope_elevation_max_rad,
+        consistency_window_s: s.consistency_window_s,
+        consistency_threshold_rad_per_s: s.consistency_threshold_rad_per_s,
+        travel_accel_per_v: d.l4 / d.j_lambda,
+        joystick_hold_after_s: s.joystick_hold_after_s,
+        joystick_land_after_s: s.joystick_land_after_s,
+        overrun_streak_limit: s.overrun_streak_limit,
+        table_elevation_rad: config.file.encoders.elevation_offset_rad,
+        landing_rate_rad_per_s: s.landing_rate_rad_per_s,
+        touchdown_margin_rad: s.touchdown_margin_rad,
+        touchdown_rate_rad_per_s: s.touchdown_rate_rad_per_s,
+        motor_ramp_s: s.motor_ramp_s,
+        blind_ramp_s: s.blind_ramp_s,
+        v_s_star_v: d.v_s_star,
+    }
 }

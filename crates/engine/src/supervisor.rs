@@ -188,7 +188,9 @@ impl SupervisorSettings {
     /// Time a landing from elevation `e_rad` needs, s: the descent, settling, the ramp.
     pub fn landing_time_s(&self, e_rad: f64) -> f64 {
         let descent = (e_rad - self.table_elevation_rad).max(0.0) / self.landing_rate_rad_per_s;
-        descent + 1.0 + self.motor_ramp_s
+        // The elevation-angle loop trails its target by about a second; touchdown then waits
+        // for the arm to settle. Generous: a bounded run idles out what is left.
+        descent + 2.5 + self.motor_ramp_s
     }
 }
 

@@ -43,6 +43,7 @@ fn main() {
         source: "sim",
         program: "heli bench".into(),
         loop_rate_hz: config.file.control_loop.rate_hz,
+        realtime: None,
     };
     let mut speeds = Vec::new();
     let mut bytes = 0;

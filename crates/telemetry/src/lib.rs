@@ -240,6 +240,9 @@ pub struct RunInfo {
     pub program: String,
     /// Control loop rate, Hz.
     pub loop_rate_hz: f64,
+    /// The daemon's real-time setup (`realtime: ok` or `realtime: degraded (...)`); `None`
+    /// for lockstep simulation.
+    pub realtime: Option<String>,
 }
 
 /// Writes a log. Buffered; call [`LogWriter::finish`] to flush and get the writer back (a
@@ -256,6 +259,8 @@ struct HeaderOut<'a, C: Serialize> {
     program: &'a str,
     source: &'a str,
     loop_rate_hz: f64,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    realtime: Option<&'a str>,
     columns: &'a [&'a str],
     config: &'a C,
 }
@@ -283,6 +288,7 @@ impl<W: Write> LogWriter<W> {
             program: &info.program,
             source: info.source,
             loop_rate_hz: info.loop_rate_hz,
+            realtime: info.realtime.as_deref(),
             columns: &COLUMNS,
             config,
         };

@@ -45,6 +45,8 @@ pub struct LogHeader {
     pub source: String,
     /// Control loop rate, Hz.
     pub loop_rate_hz: f64,
+    /// The daemon's real-time setup, if the writer was the daemon.
+    pub realtime: Option<String>,
     /// Tick record field names.
     pub columns: Vec<String>,
     /// The configuration used, as written.
@@ -178,6 +180,7 @@ impl<R: BufRead> LogReader<R> {
             loop_rate_hz: get("loop_rate_hz")
                 .and_then(Value::as_float)
                 .unwrap_or(f64::NAN),
+            realtime: text("realtime"),
             columns,
             config: get("config").cloned().unwrap_or(Value::Null),
         };

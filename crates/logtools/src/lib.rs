@@ -1,0 +1,18 @@
+//! Tools for heli flight logs: a summary (text or JSON), CSV export and import, and the
+//! figure a student puts in the report.
+//!
+//! Everything works on a [`heli_telemetry::Log`] read by [`heli_telemetry::read_log`], from
+//! `heli sim --log` and from the real-time daemon `heli run` alike. Fields a simulated log
+//! leaves empty (events, stage times, flags) are handled: the summary omits or zeroes them.
+
+#![deny(unsafe_code)]
+
+mod csv;
+mod plot;
+mod summary;
+
+pub use csv::{CsvError, EVENT_COLUMNS, read_csv, write_csv, write_events_csv};
+pub use plot::{MAX_POINTS_PER_SERIES, PlotError, plot};
+pub use summary::{
+    FaultMark, LogSummary, LogTracking, Percentiles, StageTimes, TransitionMark, summary,
+};

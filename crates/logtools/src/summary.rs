@@ -1,0 +1,448 @@
+//! What a log says about its run, in numbers: `heli log summary`.
+
+use std::fmt::Write as _;
+
+use ciborium::Value;
+use heli_telemetry::{Log, TickRecord, Tracking, flags, tracking};
+use serde::Serialize;
+
+/// The smallest one-tick change of a reference that counts as a step (as `heli sim` uses).
+const JUMP: f64 = 0.01;
+
+/// The summary of a log (`heli log summary --json` prints it).
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct LogSummary {
+    /// Format version of the file.
+    pub version: u32,
+    /// Program and version that wrote it.
+    pub program: String,
+    /// `"sim"` or `"run"`.
+    pub source: String,
+    /// Control loop rate from the header, Hz.
+    pub loop_rate_hz: f64,
+    /// The daemon's real-time setup as its header says (`None` for a simulation).
+    pub realtime: Option<String>,
+    /// Time the ticks cover, s: from the first tick to the end of the last control period
+    /// (one period after the last tick's time; 0 without ticks).
+    pub duration_s: f64,
+    /// Tick records in the file.
+    pub ticks: u64,
+    /// The file ended inside an entry (the writer was cut off).
+    pub truncated: bool,
+    /// Ticks flagged [`flags::DEADLINE_MISSED`].
+    pub deadline_missed: u64,
+    /// Tick numbers absent from the sequence (records dropped or periods skipped).
+    pub tick_gaps: u64,
+    /// Records the writer said it dropped: the sum of the `dropout` events' values.
+    pub dropped_records: u64,
+    /// Control periods that did not run on time: `deadline_missed` plus the tick numbers
+    /// missing from the sequence that the dropout events do not account for.
+    pub missed_periods: u64,
+    /// Supervisor state changes, in order.
+    pub transitions: Vec<TransitionMark>,
+    /// Faults, in order.
+    pub faults: Vec<FaultMark>,
+    /// Why the run ended (the `end` event), if the log says.
+    pub end_reason: Option<String>,
+    /// Wake-up latency, us (absent when every record has 0, as a lockstep simulation writes).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub latency_us: Option<Percentiles>,
+    /// Compute time of each stage of the tick, us (absent when all are 0).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub stage_us: Option<StageTimes>,
+    /// Tracking of the references, by the true state where the log has it, else the
+    /// estimate.
+    pub tracking: LogTracking,
+    /// Which state the tracking and extremes use: `"truth"`, `"estimate"` or `"mixed"`.
+    pub state_source: &'static str,
+    /// Fraction of ticks with a motor command clipped.
+    pub saturated_fraction: f64,
+    /// Largest |pitch|, rad.
+    pub max_abs_pitch: f64,
+    /// Largest |elevation|, rad.
+    pub max_abs_elevation: f64,
+    /// State at the last tick `[p, p_dot, e, e_dot, lambda, lambda_dot]` (NaN without ticks).
+    pub final_state: [f64; 6],
+}
+
+/// A supervisor state change.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct TransitionMark {
+    /// Loop time, s.
+    pub time_s: f64,
+    /// The new state's name.
+    pub state: String,
+}
+
+/// A detected fault.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct FaultMark {
+    /// Loop time, s.
+    pub time_s: f64,
+    /// What it was.
+    pub detail: String,
+}
+
+/// Order statistics of a duration, us. Percentiles are nearest-rank: the p-quantile of n
+/// sorted values is the `ceil(p n)`-th smallest.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct Percentiles {
+    /// Smallest.
+    pub min: f64,
+    /// Median.
+    pub p50: f64,
+    /// 99th percentile.
+    pub p99: f64,
+    /// 99.9th percentile.
+    pub p999: f64,
+    /// Largest.
+    pub max: f64,
+}
+
+/// Compute time of the stages of a tick, us.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct StageTimes {
+    /// Reading the rig.
+    pub read: Percentiles,
+    /// The estimator.
+    pub estimate: Percentiles,
+    /// The controller.
+    pub control: Percentiles,
+    /// Writing the motor commands.
+    pub write: Percentiles,
+    /// The four together.
+    pub total: Percentiles,
+}
+
+/// Tracking of the three references a log can have.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct LogTracking {
+    /// Pitch, rad.
+    pub pitch: Tracking,
+    /// Elevation rate, rad/s.
+    pub elevation_rate: Tracking,
+    /// Travel rate, rad/s.
+    pub travel_rate: Tracking,
+}
+
+/// The state of a tick: the true state where it is finite, else the estimate (per element).
+pub(crate) fn best_state(t: &TickRecord) -> [f64; 6] {
+    std::array::from_fn(|i| {
+        if t.truth[i].is_finite() {
+            t.truth[i]
+        } else {
+            t.estimate[i]
+        }
+    })
+}
+
+fn percentiles(mut v: Vec<u64>) -> Percentiles {
+    if v.is_empty() {
+        return Percentiles {
+            min: 0.0,
+            p50: 0.0,
+            p99: 0.0,
+            p999: 0.0,
+            max: 0.0,
+        };
+    }
+    v.sort_unstable();
+    let n = v.len();
+    // Nearest rank in integers: ceil(n num / den), at least 1.
+    let rank = |num: usize, den: usize| v[(n * num).div_ceil(den).clamp(1, n) - 1];
+    let us = |ns: u64| ns as f64 / 1000.0;
+    Percentiles {
+        min: us(v[0]),
+        p50: us(rank(1, 2)),
+        p99: us(rank(99, 100)),
+        p999: us(rank(999, 1000)),
+        max: us(v[n - 1]),
+    }
+}
+
+/// Percentiles of one `timing_ns` column, `None` if it is 0 throughout.
+fn timing_column(log: &Log, f: impl Fn(&TickRecord) -> u64) -> Option<Percentiles> {
+    let v: Vec<u64> = log.ticks.iter().map(f).collect();
+    if v.iter().all(|&x| x == 0) {
+        None
+    } else {
+        Some(percentiles(v))
+    }
+}
+
+/// The configured control mode, from the config the header carries.
+fn control_mode(config: &Value) -> Option<&str> {
+    fn field<'a>(v: &'a Value, k: &str) -> Option<&'a Value> {
+        v.as_map()?
+            .iter()
+            .find(|(key, _)| key.as_text() == Some(k))
+            .map(|(_, v)| v)
+    }
+    field(field(config, "control")?, "mode")?.as_text()
+}
+
+/// Summarises a log.
+pub fn summary(log: &Log) -> LogSummary {
+    let ticks = &log.ticks;
+    let n = ticks.len();
+    let period = if log.header.loop_rate_hz.is_finite() && log.header.loop_rate_hz > 0.0 {
+        1.0 / log.header.loop_rate_hz
+    } else if n >= 2 {
+        (ticks[n - 1].time_s - ticks[0].time_s) / (n - 1) as f64
+    } else {
+        0.0
+    };
+    let duration_s = match (ticks.first(), ticks.last()) {
+        (Some(a), Some(b)) => b.time_s - a.time_s + period,
+        _ => 0.0,
+    };
+
+    let deadline_missed = ticks
+        .iter()
+        .filter(|t| t.flags & flags::DEADLINE_MISSED != 0)
+        .count() as u64;
+    let tick_gaps: u64 = ticks
+        .windows(2)
+        .map(|w| w[1].tick.saturating_sub(w[0].tick).saturating_sub(1))
+        .sum();
+    let mut dropped_records = 0u64;
+    let mut transitions = Vec::new();
+    let mut faults = Vec::new();
+    let mut end_reason = None;
+    for e in &log.events {
+        match e.kind.as_str() {
+            "dropout" if e.value.is_finite() && e.value > 0.0 => {
+                dropped_records += e.value.round() as u64;
+            }
+            "transition" => transitions.push(TransitionMark {
+                time_s: e.time_s,
+                state: e.detail.clone(),
+            }),
+            "fault" => faults.push(FaultMark {
+                time_s: e.time_s,
+                detail: e.detail.clone(),
+            }),
+            "end" => end_reason = Some(e.detail.clone()),
+            _ => {}
+        }
+    }
+    let missed_periods = deadline_missed + tick_gaps.saturating_sub(dropped_records);
+
+    let latency_us = timing_column(log, |t| u64::from(t.timing_ns[0]));
+    let stages = [
+        timing_column(log, |t| u64::from(t.timing_ns[1])),
+        timing_column(log, |t| u64::from(t.timing_ns[2])),
+        timing_column(log, |t| u64::from(t.timing_ns[3])),
+        timing_column(log, |t| u64::from(t.timing_ns[4])),
+    ];
+    let stage_us = if stages.iter().all(Option::is_none) {
+        None
+    } else {
+        let zero = percentiles(Vec::new());
+        Some(StageTimes {
+            read: stages[0].unwrap_or(zero),
+            estimate: stages[1].unwrap_or(zero),
+            control: stages[2].unwrap_or(zero),
+            write: stages[3].unwrap_or(zero),
+            total: percentiles(
+                ticks
+                    .iter()
+                    .map(|t| t.timing_ns[1..].iter().map(|&x| u64::from(x)).sum())
+                    .collect(),
+            ),
+        })
+    };
+
+    let states: Vec<[f64; 6]> = ticks.iter().map(best_state).collect();
+    let has_truth = |t: &TickRecord| t.truth.iter().all(|v| v.is_finite());
+    let state_source = if ticks.iter().all(has_truth) && n > 0 {
+        "truth"
+    } else if ticks.iter().any(|t| t.truth.iter().any(|v| v.is_finite())) {
+        "mixed"
+    } else {
+        "estimate"
+    };
+    let time: Vec<f64> = ticks.iter().map(|t| t.time_s).collect();
+    let column = |f: &dyn Fn(usize) -> f64| -> Vec<f64> { (0..n).map(f).collect() };
+    // In pd-travel the pitch reference is the travel loop's output, not a script (as in
+    // `heli sim`): none of its moves is a step.
+    let pitch_jump = if control_mode(&log.header.config) == Some("pd-travel") {
+        f64::INFINITY
+    } else {
+        JUMP
+    };
+    let tracking_of = |r: usize, x: usize, jump: f64| {
+        tracking(
+            &time,
+            &column(&|i| ticks[i].reference[r]),
+            &column(&|i| states[i][x]),
+            jump,
+        )
+    };
+    let max_abs = |x: usize| {
+        states
+            .iter()
+            .map(|s| s[x].abs())
+            .filter(|v| v.is_finite())
+            .fold(0.0, f64::max)
+    };
+    let saturated = ticks
+        .iter()
+        .filter(|t| t.flags & flags::SATURATED != 0)
+        .count();
+
+    LogSummary {
+        version: log.header.version,
+        program: log.header.program.clone(),
+        source: log.header.source.clone(),
+        loop_rate_hz: log.header.loop_rate_hz,
+        realtime: log.header.realtime.clone(),
+        duration_s,
+        ticks: n as u64,
+        truncated: log.truncated,
+        deadline_missed,
+        tick_gaps,
+        dropped_records,
+        missed_periods,
+        transitions,
+        faults,
+        end_reason,
+        latency_us,
+        stage_us,
+        tracking: LogTracking {
+            pitch: tracking_of(0, 0, pitch_jump),
+            elevation_rate: tracking_of(1, 3, JUMP),
+            travel_rate: tracking_of(3, 5, JUMP),
+        },
+        state_source,
+        saturated_fraction: if n == 0 {
+            0.0
+        } else {
+            saturated as f64 / n as f64
+        },
+        max_abs_pitch: max_abs(0),
+        max_abs_elevation: max_abs(2),
+        final_state: states.last().copied().unwrap_or([f64::NAN; 6]),
+    }
+}
+
+fn tracking_text(out: &mut String, name: &str, unit: &str, t: &Tracking) {
+    if t.rms.is_nan() && t.steps.is_empty() {
+        let _ = writeln!(out, "  {name}: no reference");
+        return;
+    }
+    let _ = writeln!(out, "  {name}: rms error {:.4} {unit}", t.rms);
+    for s in &t.steps {
+        let rise = s.rise_s.map_or("   n/a".to_owned(), |r| format!("{r:6.3}"));
+        let _ = writeln!(
+            out,
+            "    step at {:6.2} s  {:+.3} -> {:+.3} {unit}  rise {rise} s  overshoot {:5.1} %  final error {:.4} {unit}",
+            s.t0,
+            s.from,
+            s.target,
+            100.0 * s.overshoot,
+            s.final_error
+        );
+    }
+}
+
+fn percentiles_text(out: &mut String, name: &str, p: &Percentiles) {
+    let _ = writeln!(
+        out,
+        "  {name:<14} min {:9.1}  p50 {:9.1}  p99 {:9.1}  p99.9 {:9.1}  max {:9.1}",
+        p.min, p.p50, p.p99, p.p999, p.max
+    );
+}
+
+impl LogSummary {
+    /// The summary as text for a person.
+    pub fn to_text(&self) -> String {
+        let mut out = String::new();
+        let _ = writeln!(
+            out,
+            "log from {} ({}), format {}: {} ticks at {} Hz, {:.3} s{}",
+            if self.program.is_empty() {
+                "an unnamed program"
+            } else {
+                &self.program
+            },
+            if self.source.is_empty() {
+                "unknown source"
+            } else {
+                &self.source
+            },
+            self.version,
+            self.ticks,
+            self.loop_rate_hz,
+            self.duration_s,
+            if self.truncated {
+                "  (TRUNCATED: the file ends inside a record)"
+            } else {
+                ""
+            }
+        );
+        if let Some(rt) = &self.realtime {
+            let _ = writeln!(out, "{rt}");
+        }
+        let _ = writeln!(
+            out,
+            "missed periods {} ({} deadlines missed, {} tick numbers absent), {} records dropped",
+            self.missed_periods, self.deadline_missed, self.tick_gaps, self.dropped_records
+        );
+        if let Some(reason) = &self.end_reason {
+            let _ = writeln!(out, "ended: {reason}");
+        }
+        if !self.transitions.is_empty() {
+            let _ = writeln!(out, "state transitions:");
+            for t in &self.transitions {
+                let _ = writeln!(out, "  {:9.3} s  {}", t.time_s, t.state);
+            }
+        }
+        if !self.faults.is_empty() {
+            let _ = writeln!(out, "faults:");
+            for f in &self.faults {
+                let _ = writeln!(out, "  {:9.3} s  {}", f.time_s, f.detail);
+            }
+        }
+        if self.latency_us.is_some() || self.stage_us.is_some() {
+            let _ = writeln!(out, "timing (us):");
+            if let Some(p) = &self.latency_us {
+                percentiles_text(&mut out, "wake latency", p);
+            }
+            if let Some(s) = &self.stage_us {
+                percentiles_text(&mut out, "read", &s.read);
+                percentiles_text(&mut out, "estimate", &s.estimate);
+                percentiles_text(&mut out, "control", &s.control);
+                percentiles_text(&mut out, "write", &s.write);
+                percentiles_text(&mut out, "compute total", &s.total);
+            }
+        }
+        let _ = writeln!(
+            out,
+            "tracking ({} state against the references):",
+            self.state_source
+        );
+        tracking_text(&mut out, "pitch", "rad", &self.tracking.pitch);
+        tracking_text(
+            &mut out,
+            "elevation rate",
+            "rad/s",
+            &self.tracking.elevation_rate,
+        );
+        tracking_text(&mut out, "travel rate", "rad/s", &self.tracking.travel_rate);
+        let _ = writeln!(
+            out,
+            "max |pitch| {:.3} rad, max |elevation| {:.3} rad, saturated {:.1} % of ticks",
+            self.max_abs_pitch,
+            self.max_abs_elevation,
+            100.0 * self.saturated_fraction
+        );
+        let x = self.final_state;
+        let _ = writeln!(
+            out,
+            "final state: p {:+.4} rad, p_dot {:+.4} rad/s, e {:+.4} rad, e_dot {:+.4} rad/s, lambda {:+.3} rad, lambda_dot {:+.4} rad/s",
+            x[0], x[1], x[2], x[3], x[4], x[5]
+        );
+        out
+    }
+}

@@ -1,0 +1,366 @@
+//! The control thread's loop: absolute deadlines, missed-period accounting, the supervisor
+//! wired to the engine, telemetry into the ring. Everything it needs is built before the
+//! first tick; the loop itself allocates nothing.
+
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, AtomicU32, Ordering};
+
+use heli_control::{ElevationRef, References};
+use heli_engine::supervisor::{Supervisor, SupervisorInputs, SupervisorState, Transition, Trigger};
+use heli_engine::{ControlLoop, StageClock};
+use heli_hal::Rig;
+use heli_model::idx;
+use heli_scenario::Scenario;
+use heli_telemetry::{Entry, Event, EventKind, flags};
+
+use crate::clock::Clock;
+use crate::histogram::Histogram;
+use crate::slot::{JoystickSlot, StatusBoard};
+
+/// Most transitions a run keeps for its summary (a run has a handful).
+pub const MAX_TRANSITIONS: usize = 64;
+
+/// A state change with its time.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct TimedTransition {
+    /// Loop time, s.
+    pub time_s: f64,
+    /// The change.
+    pub transition: Transition,
+}
+
+/// Per-stage compute-time histograms.
+#[derive(Debug, Clone, Default)]
+pub struct StageHistograms {
+    /// Reading the rig.
+    pub read: Histogram,
+    /// Converting and estimating.
+    pub estimate: Histogram,
+    /// Supervisor, controller and mixing.
+    pub control: Histogram,
+    /// Writing the motors.
+    pub write: Histogram,
+    /// The whole tick, wake to ring push.
+    pub tick: Histogram,
+}
+
+/// What the control thread hands back when it ends.
+#[derive(Debug, Clone)]
+pub struct ControlReport {
+    /// Ticks run.
+    pub ticks: u64,
+    /// Periods skipped because the loop woke too late for them.
+    pub missed_periods: u64,
+    /// Records the ring had no room for.
+    pub dropped_records: u64,
+    /// Wake-up latency (actual wake minus deadline).
+    pub wake_latency: Histogram,
+    /// Compute time per stage.
+    pub stages: StageHistograms,
+    /// State changes in order (at most [`MAX_TRANSITIONS`]).
+    pub transitions: Vec<TimedTransition>,
+    /// The final state.
+    pub final_state: SupervisorState,
+    /// The most severe reason the flight ended.
+    pub cause: Option<Trigger>,
+    /// The rig's `stop_motors` failed at the end.
+    pub stop_failed: bool,
+}
+
+/// A monotonic clock as the engine's stage clock.
+struct StageTimer<'a, C: Clock>(&'a C);
+
+impl<C: Clock> StageClock for StageTimer<'_, C> {
+    fn now_ns(&mut self) -> u64 {
+        self.0.now_ns()
+    }
+}
+
+/// The backend's hook after each tick: advance simulated time by the given seconds, return
+/// the true state if known.
+pub type AfterTick<R> = Box<dyn FnMut(&mut R, f64) -> Option<[f64; 6]> + Send>;
+
+/// The loop's statistics, allocated before the first tick so that the loop allocates nothing.
+#[derive(Debug, Clone)]
+pub struct LoopBuffers {
+    wake_latency: Histogram,
+    window_latency: Histogram,
+    stages: StageHistograms,
+    transitions: Vec<TimedTransition>,
+}
+
+impl Default for LoopBuffers {
+    fn default() -> Self {
+        Self {
+            wake_latency: Histogram::new(),
+            window_latency: Histogram::new(),
+            stages: StageHistograms::default(),
+            transitions: Vec::with_capacity(MAX_TRANSITIONS),
+        }
+    }
+}
+
+/// Everything the loop runs with, built before the first tick.
+pub struct ControlThread<R: Rig, C: Clock> {
+    /// The rig.
+    pub rig: R,
+    /// The engine.
+    pub control: ControlLoop,
+    /// The supervisor.
+    pub supervisor: Supervisor,
+    /// References when no joystick flies.
+    pub scenario: Scenario,
+    /// The time source.
+    pub clock: Arc<C>,
+    /// Telemetry out.
+    pub ring: rtrb::Producer<Entry>,
+    /// Live status out.
+    pub status: Arc<StatusBoard>,
+    /// Stop requests (signals) in.
+    pub stop_requests: Arc<AtomicU32>,
+    /// Set when the thread is done (the logger drains and closes then).
+    pub done: Arc<AtomicBool>,
+    /// The joystick, when one is in use.
+    pub joystick: Option<Arc<JoystickSlot>>,
+    /// How the joystick's shaped axes become references: `(x full scale, y full scale)`,
+    /// with `x` the pitch (or travel-rate) reference and `y` the elevation rate.
+    pub joystick_scale: [f64; 2],
+    /// The run's length, s (`None`: until stopped).
+    pub duration_s: Option<f64>,
+    /// Called after each tick with the simulated time to advance (s); returns the true state
+    /// where the backend knows it (the simulated rig).
+    pub after_tick: AfterTick<R>,
+    /// Status window for the live latency p99, ticks.
+    pub status_window_ticks: u64,
+    /// Histograms and the transition list.
+    pub buffers: LoopBuffers,
+}
+
+impl<R: Rig, C: Clock> std::fmt::Debug for ControlThread<R, C> {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("ControlThread")
+            .field("duration_s", &self.duration_s)
+            .finish_non_exhaustive()
+    }
+}
+
+fn push_entry(
+    ring: &mut rtrb::Producer<Entry>,
+    entry: Entry,
+    dropped: &mut u64,
+    pending: &mut u64,
+    time_s: f64,
+    tick: u64,
+) {
+    if *pending > 0 && ring.slots() >= 2 {
+        let marker = Entry::Event(Event {
+            tick,
+            time_s,
+            kind: EventKind::Dropout,
+            detail: "telemetry ring full: records dropped",
+            value: *pending as f64,
+        });
+        if ring.push(marker).is_ok() {
+            *pending = 0;
+        }
+    }
+    if ring.push(entry).is_err() {
+        *dropped += 1;
+        *pending += 1;
+    }
+}
+
+impl<R: Rig, C: Clock> ControlThread<R, C> {
+    /// Runs the loop until the supervisor says the run is over. Call on the thread that has
+    /// had its real-time setup.
+    pub fn run(mut self, rate_hz: f64) -> ControlReport {
+        let period_ns = (1e9 / rate_hz).round().max(1.0) as u64;
+        let dt_s = period_ns as f64 * 1e-9;
+        let clock = Arc::clone(&self.clock);
+        let mut timer = StageTimer(&*clock);
+        let LoopBuffers {
+            mut wake_latency,
+            mut window_latency,
+            mut stages,
+            mut transitions,
+        } = std::mem::take(&mut self.buffers);
+        let (mut dropped, mut pending, mut missed, mut streak) = (0u64, 0u64, 0u64, 0u32);
+        let mut applied_v_s = 0.0;
+        let mut non_finite = false;
+        let start_ns = clock.now_ns();
+        let mut deadline = start_ns;
+        let mut ticks = 0u64;
+        loop {
+            clock.sleep_until_ns(deadline);
+            let wake = clock.now_ns();
+            let latency = wake.saturating_sub(deadline);
+            // Never a burst of late ticks: skip to the deadline still ahead, count the rest.
+            let late_periods = latency / period_ns;
+            if late_periods > 0 {
+                missed += late_periods;
+                streak += 1;
+                deadline += late_periods * period_ns;
+            } else {
+                streak = 0;
+            }
+            let time_s = (deadline - start_ns) as f64 * 1e-9;
+            let sensed = self.control.sense(&mut self.rig, &mut timer);
+
+            let joystick = self.joystick.as_ref().map(|slot| slot.latest());
+            let joystick_silence_s = joystick.map(|latest| match latest {
+                Some((_, at)) => wake.saturating_sub(at) as f64 * 1e-9,
+                None => time_s,
+            });
+            let decision = self.supervisor.step(&SupervisorInputs {
+                time_s,
+                measured: sensed.measured,
+                estimate: sensed.estimate,
+                hal_error: sensed.hal_error.map(|e| e.kind),
+                non_finite,
+                applied_v_s,
+                overrun_streak: streak,
+                stop_requests: self.stop_requests.load(Ordering::Relaxed),
+                joystick_silence_s,
+                remaining_s: self.duration_s.map(|d| d - time_s),
+            });
+            if let Some(transition) = decision.transition {
+                if transitions.len() < MAX_TRANSITIONS {
+                    transitions.push(TimedTransition { time_s, transition });
+                }
+                let kind = if transition.to == SupervisorState::Fault {
+                    EventKind::Fault
+                } else {
+                    EventKind::Transition
+                };
+                let detail = if kind == EventKind::Fault {
+                    transition.trigger.name()
+                } else {
+                    transition.to.name()
+                };
+                push_entry(
+                    &mut self.ring,
+                    Entry::Event(Event {
+                        tick: ticks,
+                        time_s,
+                        kind,
+                        detail,
+                        value: f64::from(transition.to.code()),
+                    }),
+                    &mut dropped,
+                    &mut pending,
+                    time_s,
+                    ticks,
+                );
+            }
+            let refs = decision
+                .references
+                .unwrap_or_else(|| match joystick.flatten() {
+                    Some((j, _)) => References {
+                        pitch_rad: j.x * self.joystick_scale[0],
+                        travel_rate_rad_per_s: j.x * self.joystick_scale[0],
+                        elevation: ElevationRef::Rate(j.y * self.joystick_scale[1]),
+                        joystick_xy: [j.x, j.y],
+                    },
+                    None => self.scenario.references_at(time_s),
+                });
+            let mut outcome = self.control.act(
+                &mut self.rig,
+                &sensed,
+                &refs,
+                time_s,
+                decision.drive,
+                &mut timer,
+            );
+            applied_v_s = outcome.record.v_f + outcome.record.v_b;
+            non_finite = outcome.output.non_finite;
+            outcome.record.state = decision.state.code();
+            outcome.record.timing_ns[0] = u32::try_from(latency).unwrap_or(u32::MAX);
+            if late_periods > 0 {
+                outcome.record.flags |= flags::DEADLINE_MISSED;
+            }
+            if let Some(truth) = (self.after_tick)(&mut self.rig, (1 + late_periods) as f64 * dt_s)
+            {
+                outcome.record.truth = truth;
+            }
+            let t = outcome.record.timing_ns;
+            wake_latency.record(latency);
+            window_latency.record(latency);
+            stages.read.record(u64::from(t[1]));
+            stages.estimate.record(u64::from(t[2]));
+            stages.control.record(u64::from(t[3]));
+            stages.write.record(u64::from(t[4]));
+            stages.tick.record(clock.now_ns().saturating_sub(wake));
+            let x = outcome.record.estimate;
+            push_entry(
+                &mut self.ring,
+                Entry::Tick(outcome.record),
+                &mut dropped,
+                &mut pending,
+                time_s,
+                ticks,
+            );
+            ticks += 1;
+            self.status.publish_tick(
+                decision.state.code(),
+                x[idx::P],
+                x[idx::E],
+                x[idx::LAMBDA_DOT],
+                dropped,
+                missed,
+            );
+            if ticks.is_multiple_of(self.status_window_ticks.max(1)) {
+                self.status
+                    .publish_latency(window_latency.quantile_ns(0.99) as f64 / 1000.0);
+                window_latency.clear();
+            }
+            if self.supervisor.finished() {
+                // A bounded run that landed early idles (motors at 0) to its end, so that it
+                // lasts what was asked; a fault ends it now.
+                let fault = self.supervisor.cause().is_none_or(Trigger::is_fault);
+                let time_up = self
+                    .duration_s
+                    .is_none_or(|d| time_s + dt_s >= d - 0.5 * dt_s);
+                if fault || time_up {
+                    break;
+                }
+            }
+            deadline += period_ns;
+        }
+        let stop_failed = self.rig.stop_motors().is_err();
+        let end_s = (deadline - start_ns) as f64 * 1e-9;
+        let end = Entry::Event(Event {
+            tick: ticks,
+            time_s: end_s,
+            kind: EventKind::End,
+            detail: self.supervisor.cause().map_or("stopped", Trigger::name),
+            value: 0.0,
+        });
+        // The ring may be full: wait for the logger rather than lose the end marker (the
+        // loop is over; nothing is late any more).
+        let mut end = Some(end);
+        for _ in 0..1000 {
+            match end.take() {
+                Some(e) => match self.ring.push(e) {
+                    Ok(()) => break,
+                    Err(rtrb::PushError::Full(e)) => {
+                        end = Some(e);
+                        std::thread::sleep(std::time::Duration::from_millis(2));
+                    }
+                },
+                None => break,
+            }
+        }
+        self.done.store(true, Ordering::Release);
+        ControlReport {
+            ticks,
+            missed_periods: missed,
+            dropped_records: dropped,
+            wake_latency,
+            stages,
+            transitions,
+            final_state: self.supervisor.state(),
+            cause: self.supervisor.cause(),
+            stop_failed,
+        }
+    }
+}

@@ -1,0 +1,116 @@
+//! `heli log`: read a flight log back: a summary, CSV export, the report figure.
+
+use std::fs::File;
+use std::io;
+use std::path::{Path, PathBuf};
+
+use clap::Subcommand;
+use heli_telemetry::{Log, LogError};
+
+use crate::Failure;
+
+/// What to do with a log.
+#[derive(Debug, Subcommand)]
+pub enum LogCommand {
+    /// Print what a log says about its run: duration, missed periods, dropped records,
+    /// state transitions and faults, timing percentiles, tracking of the references.
+    Summary {
+        /// The CBOR log (`heli sim --log` or `heli run`).
+        file: PathBuf,
+        /// One JSON object instead of text.
+        #[arg(long)]
+        json: bool,
+    },
+    /// Write every tick record as CSV (one column per field, floats exact).
+    Csv {
+        /// The CBOR log.
+        file: PathBuf,
+        /// The CSV file to write (default: standard output).
+        #[arg(long)]
+        out: Option<PathBuf>,
+        /// Also write the events (transitions, faults, dropouts...) to this CSV file.
+        #[arg(long)]
+        events: Option<PathBuf>,
+    },
+    /// Draw the report figure: pitch, elevation rate, elevation, travel, motor voltages and
+    /// the estimates, stacked on one time axis, with state and fault markers, as a PNG.
+    Plot {
+        /// The CBOR log.
+        file: PathBuf,
+        /// The PNG file to write.
+        #[arg(long)]
+        out: PathBuf,
+        /// Width, pixels.
+        #[arg(long, default_value_t = 1400, value_parser = clap::value_parser!(u32).range(400..=16384))]
+        width: u32,
+        /// Height, pixels.
+        #[arg(long, default_value_t = 1800, value_parser = clap::value_parser!(u32).range(600..=16384))]
+        height: u32,
+    },
+}
+
+/// Runs `heli log ...`.
+pub fn run(cmd: &LogCommand) -> Result<(), Failure> {
+    match cmd {
+        LogCommand::Summary { file, json } => {
+            let summary = heli_logtools::summary(&read(file)?);
+            if *json {
+                let text = serde_json::to_string_pretty(&summary)
+                    .map_err(|e| Failure::internal(format!("cannot encode the summary: {e}")))?;
+                println!("{text}");
+            } else {
+                print!("{}", summary.to_text());
+            }
+            Ok(())
+        }
+        LogCommand::Csv { file, out, events } => {
+            let log = read(file)?;
+            match out {
+                Some(path) => heli_logtools::write_csv(&log, create(path)?)
+                    .map_err(|e| write_failure(path, &e))?,
+                None => match heli_logtools::write_csv(&log, io::stdout().lock()) {
+                    // `heli log csv x.cbor | head`: the reader had enough.
+                    Err(e) if e.kind() == io::ErrorKind::BrokenPipe => {}
+                    r => r.map_err(|e| write_failure(Path::new("<stdout>"), &e))?,
+                },
+            }
+            if let Some(path) = events {
+                heli_logtools::write_events_csv(&log, create(path)?)
+                    .map_err(|e| write_failure(path, &e))?;
+            }
+            Ok(())
+        }
+        LogCommand::Plot {
+            file,
+            out,
+            width,
+            height,
+        } => {
+            let log = read(file)?;
+            heli_logtools::plot(&log, out, *width, *height)
+                .map_err(|e| Failure::internal(format!("cannot draw the figure: {e}")))
+        }
+    }
+}
+
+/// Reads a whole log, naming the file in any error (exit 4).
+fn read(path: &Path) -> Result<Log, Failure> {
+    heli_telemetry::read_log(path).map_err(|e| match e {
+        LogError::Io(e) => {
+            Failure::internal(format!("{}: cannot read the log: {e}", path.display()))
+        }
+        LogError::Format(m) => Failure::internal(format!(
+            "{}: not a heli flight log (or a damaged one): {m}",
+            path.display()
+        )),
+    })
+}
+
+fn create(path: &Path) -> Result<File, Failure> {
+    File::create(path)
+        .map_err(|e| Failure::internal(format!("{}: cannot create the file: {e}", path.display())))
+}
+
+fn write_failure(path: &Path, e: &io::Error) -> Failure {
+    Failure::internal(format!("{}: cannot write: {e}", path.display()))
+}
