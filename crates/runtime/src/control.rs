@@ -65,6 +65,8 @@ pub struct ControlReport {
     pub cause: Option<Trigger>,
     /// The rig's `stop_motors` failed at the end.
     pub stop_failed: bool,
+    /// When the loop ended (wall clock; for tests that check it never waited).
+    pub ended_at: std::time::Instant,
 }
 
 /// A monotonic clock as the engine's stage clock.
@@ -326,6 +328,7 @@ impl<R: Rig, C: Clock> ControlThread<R, C> {
             }
             deadline += period_ns;
         }
+        let ended_at = std::time::Instant::now();
         let stop_failed = self.rig.stop_motors().is_err();
         let end_s = (deadline - start_ns) as f64 * 1e-9;
         let end = Entry::Event(Event {
@@ -361,6 +364,7 @@ impl<R: Rig, C: Clock> ControlThread<R, C> {
             final_state: self.supervisor.state(),
             cause: self.supervisor.cause(),
             stop_failed,
+            ended_at,
         }
     }
 }

@@ -1,0 +1,339 @@
+//! The supervisor's state machine and failsafes, tick by tick.
+
+use heli_control::{ElevationRef, Measurement};
+use heli_engine::Drive;
+use heli_engine::supervisor::{
+    Supervisor, SupervisorInputs, SupervisorSettings, SupervisorState, Trigger,
+};
+use heli_hal::ErrorKind;
+use heli_model::State;
+
+const DT: f64 = 0.001;
+
+fn settings() -> SupervisorSettings {
+    SupervisorSettings {
+        dt_s: DT,
+        auto_arm: true,
+        arm_window_s: 0.1,
+        at_rest_motion_rad: 0.02,
+        arm_delay_s: 0.05,
+        max_rate_rad_per_s: [6.0, 12.0, 6.0],
+        envelope_pitch_rad: 0.5,
+        envelope_elevation_max_rad: 0.5,
+        consistency_window_s: 1.0,
+        consistency_threshold_rad_per_s: 0.15,
+        travel_accel_per_v: -0.0838,
+        joystick_hold_after_s: 0.5,
+        joystick_land_after_s: 3.0,
+        overrun_streak_limit: 50,
+        table_elevation_rad: -0.5,
+        landing_rate_rad_per_s: 0.15,
+        touchdown_margin_rad: 0.04,
+        touchdown_rate_rad_per_s: 0.05,
+        motor_ramp_s: 1.0,
+        blind_ramp_s: 3.0,
+        v_s_star_v: 7.3,
+    }
+}
+
+/// A hovering helicopter at elevation `e`, at rest.
+fn still(t: f64, e: f64) -> SupervisorInputs {
+    let mut x = State::zeros();
+    x[2] = e;
+    SupervisorInputs {
+        time_s: t,
+        measured: Measurement {
+            p_rad: 0.0,
+            e_rad: e,
+            lambda_rad: 0.0,
+        },
+        estimate: x,
+        hal_error: None,
+        non_finite: false,
+        applied_v_s: 7.3,
+        overrun_streak: 0,
+        stop_requests: 0,
+        joystick_silence_s: None,
+        remaining_s: None,
+    }
+}
+
+/// Ticks until flying, holding level (a hover start); returns the supervisor and the time.
+fn flying() -> (Supervisor, f64) {
+    let mut s = Supervisor::new(settings());
+    let mut t = 0.0;
+    let mut states = Vec::new();
+    while s.state() != SupervisorState::Flying {
+        let d = s.step(&still(t, 0.0));
+        if let Some(tr) = d.transition {
+            states.push(tr.to);
+        }
+        t += DT;
+        assert!(t < 1.0, "never took off: {states:?}");
+    }
+    assert_eq!(states, [SupervisorState::Armed, SupervisorState::Flying]);
+    // Arming waited out the still window, flying the arming delay.
+    assert!(t >= 0.15 - 1e-9, "{t}");
+    (s, t)
+}
+
+#[test]
+fn arms_when_still_then_takes_off_after_the_delay_with_motors_at_zero_until_then() {
+    let mut s = Supervisor::new(settings());
+    for k in 0..100 {
+        let d = s.step(&still(k as f64 * DT, -0.5));
+        assert_eq!(d.drive, Drive::Idle, "motors stay at 0 V before flying");
+    }
+    let (_, _) = flying();
+}
+
+#[test]
+fn a_moving_arm_does_not_arm() {
+    let mut s = Supervisor::new(settings());
+    for k in 0..1000 {
+        let t = k as f64 * DT;
+        let mut i = still(t, -0.5 + 0.3 * (10.0 * t).sin());
+        i.measured.e_rad = i.estimate[2];
+        s.step(&i);
+        assert_eq!(
+            s.state(),
+            SupervisorState::Disarmed,
+            "armed while moving at {t}"
+        );
+    }
+}
+
+/// Tilts the pitch at 5 rad/s (physically possible) until the supervisor acts; returns the
+/// decision and the time.
+fn tilt_until_act(
+    s: &mut Supervisor,
+    mut t: f64,
+    nan_estimate: bool,
+) -> (heli_engine::supervisor::Decision, f64, f64) {
+    let mut p = 0.0;
+    loop {
+        t += DT;
+        p += 5.0 * DT;
+        let mut i = still(t, 0.0);
+        i.measured.p_rad = p;
+        i.estimate[0] = p;
+        if nan_estimate {
+            i.estimate[2] = f64::NAN;
+        }
+        let d = s.step(&i);
+        if d.transition.is_some() {
+            return (d, t, p);
+        }
+        assert!(p < 1.0, "never acted");
+    }
+}
+
+#[test]
+fn leaving_the_envelope_lands_and_the_landing_ends_disarmed() {
+    let (mut s, t) = flying();
+    let (d, mut t, p) = tilt_until_act(&mut s, t, false);
+    assert_eq!(d.state, SupervisorState::Landing);
+    assert_eq!(d.transition.unwrap().trigger, Trigger::Envelope);
+    // Descending: the elevation target moves down at the landing rate.
+    let mut e = 0.0;
+    let mut targets = Vec::new();
+    let mut ramp = Vec::new();
+    loop {
+        t += DT;
+        e = (e - 0.15 * DT).max(-0.5);
+        let mut i = still(t, e);
+        i.measured.p_rad = p;
+        let d = s.step(&i);
+        match (d.drive, d.references.map(|r| r.elevation)) {
+            (Drive::Fly, Some(ElevationRef::Angle(target))) => targets.push(target),
+            (Drive::Scaled(f), _) => ramp.push(f),
+            (Drive::Idle, _) => break,
+            other => panic!("unexpected {other:?}"),
+        }
+        assert!(t < 20.0, "landing never ended");
+    }
+    assert_eq!(s.state(), SupervisorState::Disarmed);
+    assert!(
+        targets
+            .windows(2)
+            .all(|w| w[1] <= w[0] && w[0] - w[1] <= 0.15 * DT + 1e-12),
+        "controlled descent"
+    );
+    // Touchdown within the margin of the table (the arm follows the target here).
+    assert!(
+        (targets.last().unwrap() + 0.5).abs() <= 0.04 + 2.0 * 0.15 * DT,
+        "down to the table: {}",
+        targets.last().unwrap()
+    );
+    assert!(
+        ramp.windows(2).all(|w| w[1] <= w[0]) && ramp[0] > 0.99 && *ramp.last().unwrap() < 0.01,
+        "motors ramp down"
+    );
+    assert!(
+        (ramp.len() as f64 * DT - 1.0).abs() < 0.01,
+        "over the configured ramp time"
+    );
+    assert!(s.finished());
+    assert_eq!(s.cause(), Some(Trigger::Envelope));
+}
+
+#[test]
+fn a_lost_link_cuts_at_once_and_the_fault_latches() {
+    let (mut s, t) = flying();
+    let mut i = still(t, 0.0);
+    i.hal_error = Some(ErrorKind::LinkLost);
+    let d = s.step(&i);
+    assert_eq!(d.state, SupervisorState::Fault);
+    assert_eq!(d.drive, Drive::Idle);
+    assert_eq!(d.transition.unwrap().trigger, Trigger::LinkLost);
+    for k in 1..100 {
+        let d = s.step(&still(t + k as f64 * DT, 0.0));
+        assert_eq!(
+            (d.state, d.drive),
+            (SupervisorState::Fault, Drive::Idle),
+            "latched"
+        );
+    }
+    assert!(s.finished());
+}
+
+#[test]
+fn an_encoder_jump_cuts() {
+    let (mut s, t) = flying();
+    s.step(&still(t, 0.0));
+    let mut i = still(t + DT, 0.0);
+    i.measured.lambda_rad = 500.0 * std::f64::consts::TAU / 8192.0; // 500 counts in one tick
+    assert_eq!(s.step(&i).transition.unwrap().trigger, Trigger::EncoderJump);
+    assert_eq!(s.state(), SupervisorState::Fault);
+}
+
+#[test]
+fn travel_accelerating_without_a_measured_pitch_is_a_frozen_encoder() {
+    let (mut s, mut t) = flying();
+    // The pitch reads 0, yet travel accelerates as a pitch of 0.5 rad would make it.
+    let accel = -0.0838 * 7.3 * 0.5f64.sin();
+    let mut rate = 0.0;
+    for _ in 0..3000 {
+        t += DT;
+        rate += accel * DT;
+        let mut i = still(t, 0.0);
+        i.estimate[5] = rate;
+        let d = s.step(&i);
+        if d.state == SupervisorState::Fault {
+            assert_eq!(d.transition.unwrap().trigger, Trigger::EncoderImplausible);
+            return;
+        }
+    }
+    panic!("not detected");
+}
+
+#[test]
+fn travel_that_matches_the_measured_pitch_is_fine() {
+    let (mut s, mut t) = flying();
+    // A pitch step to 0.3 rad over 0.3 s, then held: travel accelerates accordingly.
+    let mut rate = 0.0;
+    for k in 0..5000 {
+        t += DT;
+        let p = (f64::from(k) * DT).min(0.3);
+        rate += -0.0838 * 7.3 * p.sin() * DT;
+        let mut i = still(t, 0.0);
+        i.measured.p_rad = p;
+        i.estimate[0] = p;
+        i.estimate[5] = rate;
+        assert_eq!(s.step(&i).state, SupervisorState::Flying, "at {t}");
+    }
+}
+
+#[test]
+fn a_stop_request_lands_and_a_second_cuts() {
+    let (mut s, t) = flying();
+    let mut i = still(t, 0.0);
+    i.stop_requests = 1;
+    assert_eq!(
+        s.step(&i).transition.unwrap().trigger,
+        Trigger::StopRequested
+    );
+    assert_eq!(s.state(), SupervisorState::Landing);
+    i.stop_requests = 2;
+    i.time_s += DT;
+    let d = s.step(&i);
+    assert_eq!((d.state, d.drive), (SupervisorState::Fault, Drive::Idle));
+    assert_eq!(d.transition.unwrap().trigger, Trigger::ForcedStop);
+}
+
+#[test]
+fn a_quiet_joystick_holds_then_lands() {
+    let (mut s, t) = flying();
+    let mut i = still(t, 0.0);
+    i.joystick_silence_s = Some(1.0);
+    let d = s.step(&i);
+    assert_eq!(d.state, SupervisorState::Flying);
+    let r = d.references.expect("hold overrides the references");
+    assert_eq!((r.pitch_rad, r.elevation), (0.0, ElevationRef::Rate(0.0)));
+    i.joystick_silence_s = Some(3.5);
+    i.time_s += DT;
+    assert_eq!(
+        s.step(&i).transition.unwrap().trigger,
+        Trigger::JoystickLost
+    );
+    assert_eq!(s.state(), SupervisorState::Landing);
+}
+
+#[test]
+fn the_most_severe_failsafe_wins() {
+    let (mut s, t) = flying();
+    let mut i = still(t, 0.0);
+    i.joystick_silence_s = Some(1.0); // Hold
+    i.measured.p_rad = 0.6; // Land
+    i.non_finite = true; // Cut
+    let d = s.step(&i);
+    assert_eq!(d.state, SupervisorState::Fault);
+    assert_eq!(d.transition.unwrap().trigger, Trigger::NonFinite);
+}
+
+#[test]
+fn an_overrun_streak_lands_and_time_running_out_lands_in_time() {
+    let (mut s, t) = flying();
+    let mut i = still(t, 0.0);
+    i.overrun_streak = 50;
+    assert_eq!(
+        s.step(&i).transition.unwrap().trigger,
+        Trigger::OverrunStreak
+    );
+
+    let (mut s, t) = flying();
+    let mut i = still(t, 0.0);
+    i.remaining_s = Some(s.settings().landing_time_s(0.0) + 0.5);
+    assert!(s.step(&i).transition.is_none());
+    i.remaining_s = Some(s.settings().landing_time_s(0.0) - 0.001);
+    assert_eq!(s.step(&i).transition.unwrap().trigger, Trigger::TimeUp);
+    assert!(!Trigger::TimeUp.is_fault() && Trigger::Envelope.is_fault());
+}
+
+#[test]
+fn untrusted_estimates_land_with_an_open_loop_ramp() {
+    let (mut s, t) = flying();
+    let (d, t, p) = tilt_until_act(&mut s, t, true);
+    assert_eq!(d.state, SupervisorState::Landing);
+    let mut last = f64::INFINITY;
+    let mut k = 1;
+    loop {
+        let mut i = still(t + k as f64 * DT, 0.0);
+        i.measured.p_rad = p;
+        let d = s.step(&i);
+        match d.drive {
+            Drive::Open { v_s, v_d } => {
+                assert!(v_s <= last && v_d == 0.0);
+                last = v_s;
+            }
+            Drive::Idle => break,
+            other => panic!("{other:?}"),
+        }
+        k += 1;
+    }
+    assert!(
+        (k as f64 * DT - 3.0).abs() < 0.01,
+        "the blind ramp lasts its configured time: {k}"
+    );
+    assert!(last < 0.01);
+}
