@@ -172,20 +172,50 @@ fn push_entry(
     }
 }
 
+/// Pushes after the loop has ended, waiting up to 2 s for the logger to make room.
+fn push_waiting(ring: &mut rtrb::Producer<Entry>, entry: Entry) {
+    let mut entry = entry;
+    for _ in 0..1000 {
+        match ring.push(entry) {
+            Ok(()) => return,
+            Err(rtrb::PushError::Full(e)) => {
+                entry = e;
+                std::thread::sleep(std::time::Duration::from_millis(2));
+            }
+        }
+    }
+}
+
 impl<R: Rig, C: Clock> ControlThread<R, C> {
     /// Runs the loop until the supervisor says the run is over. Call on the thread that has
     /// had its real-time setup.
-    pub fn run(mut self, rate_hz: f64) -> ControlReport {
+    pub fn run(self, rate_hz: f64) -> ControlReport {
+        let ControlThread {
+            mut rig,
+            mut control,
+            mut supervisor,
+            scenario,
+            clock,
+            mut ring,
+            status,
+            stop_requests,
+            done,
+            joystick,
+            joystick_scale,
+            duration_s,
+            mut after_tick,
+            status_window_ticks,
+            buffers,
+        } = self;
         let period_ns = (1e9 / rate_hz).round().max(1.0) as u64;
         let dt_s = period_ns as f64 * 1e-9;
-        let clock = Arc::clone(&self.clock);
         let mut timer = StageTimer(&*clock);
         let LoopBuffers {
             mut wake_latency,
             mut window_latency,
             mut stages,
             mut transitions,
-        } = std::mem::take(&mut self.buffers);
+        } = buffers;
         let (mut dropped, mut pending, mut missed, mut streak) = (0u64, 0u64, 0u64, 0u32);
         let mut applied_v_s = 0.0;
         let mut non_finite = false;
@@ -206,14 +236,14 @@ impl<R: Rig, C: Clock> ControlThread<R, C> {
                 streak = 0;
             }
             let time_s = (deadline - start_ns) as f64 * 1e-9;
-            let sensed = self.control.sense(&mut self.rig, &mut timer);
+            let sensed = control.sense(&mut rig, &mut timer);
 
-            let joystick = self.joystick.as_ref().map(|slot| slot.latest());
+            let joystick = joystick.as_ref().map(|slot| slot.latest());
             let joystick_silence_s = joystick.map(|latest| match latest {
                 Some((_, at)) => wake.saturating_sub(at) as f64 * 1e-9,
                 None => time_s,
             });
-            let decision = self.supervisor.step(&SupervisorInputs {
+            let decision = supervisor.step(&SupervisorInputs {
                 time_s,
                 measured: sensed.measured,
                 estimate: sensed.estimate,
@@ -221,9 +251,9 @@ impl<R: Rig, C: Clock> ControlThread<R, C> {
                 non_finite,
                 applied_v_s,
                 overrun_streak: streak,
-                stop_requests: self.stop_requests.load(Ordering::Relaxed),
+                stop_requests: stop_requests.load(Ordering::Relaxed),
                 joystick_silence_s,
-                remaining_s: self.duration_s.map(|d| d - time_s),
+                remaining_s: duration_s.map(|d| d - time_s),
             });
             if let Some(transition) = decision.transition {
                 if transitions.len() < MAX_TRANSITIONS {
@@ -240,7 +270,7 @@ impl<R: Rig, C: Clock> ControlThread<R, C> {
                     transition.to.name()
                 };
                 push_entry(
-                    &mut self.ring,
+                    &mut ring,
                     Entry::Event(Event {
                         tick: ticks,
                         time_s,
@@ -258,21 +288,15 @@ impl<R: Rig, C: Clock> ControlThread<R, C> {
                 .references
                 .unwrap_or_else(|| match joystick.flatten() {
                     Some((j, _)) => References {
-                        pitch_rad: j.x * self.joystick_scale[0],
-                        travel_rate_rad_per_s: j.x * self.joystick_scale[0],
-                        elevation: ElevationRef::Rate(j.y * self.joystick_scale[1]),
+                        pitch_rad: j.x * joystick_scale[0],
+                        travel_rate_rad_per_s: j.x * joystick_scale[0],
+                        elevation: ElevationRef::Rate(j.y * joystick_scale[1]),
                         joystick_xy: [j.x, j.y],
                     },
-                    None => self.scenario.references_at(time_s),
+                    None => scenario.references_at(time_s),
                 });
-            let mut outcome = self.control.act(
-                &mut self.rig,
-                &sensed,
-                &refs,
-                time_s,
-                decision.drive,
-                &mut timer,
-            );
+            let mut outcome =
+                control.act(&mut rig, &sensed, &refs, time_s, decision.drive, &mut timer);
             applied_v_s = outcome.record.v_f + outcome.record.v_b;
             non_finite = outcome.output.non_finite;
             outcome.record.state = decision.state.code();
@@ -280,8 +304,7 @@ impl<R: Rig, C: Clock> ControlThread<R, C> {
             if late_periods > 0 {
                 outcome.record.flags |= flags::DEADLINE_MISSED;
             }
-            if let Some(truth) = (self.after_tick)(&mut self.rig, (1 + late_periods) as f64 * dt_s)
-            {
+            if let Some(truth) = (after_tick)(&mut rig, (1 + late_periods) as f64 * dt_s) {
                 outcome.record.truth = truth;
             }
             let t = outcome.record.timing_ns;
@@ -294,7 +317,7 @@ impl<R: Rig, C: Clock> ControlThread<R, C> {
             stages.tick.record(clock.now_ns().saturating_sub(wake));
             let x = outcome.record.estimate;
             push_entry(
-                &mut self.ring,
+                &mut ring,
                 Entry::Tick(outcome.record),
                 &mut dropped,
                 &mut pending,
@@ -302,7 +325,7 @@ impl<R: Rig, C: Clock> ControlThread<R, C> {
                 ticks,
             );
             ticks += 1;
-            self.status.publish_tick(
+            status.publish_tick(
                 decision.state.code(),
                 x[idx::P],
                 x[idx::E],
@@ -310,15 +333,14 @@ impl<R: Rig, C: Clock> ControlThread<R, C> {
                 dropped,
                 missed,
             );
-            if ticks.is_multiple_of(self.status_window_ticks.max(1)) {
-                self.status
-                    .publish_latency(window_latency.quantile_ns(0.99) as f64 / 1000.0);
+            if ticks.is_multiple_of(status_window_ticks.max(1)) {
+                status.publish_latency(window_latency.quantile_ns(0.99) as f64 / 1000.0);
                 window_latency.clear();
             }
-            if self.supervisor.finished() {
+            if supervisor.finished() {
                 // A bounded run that landed early idles (motors at 0) to its end, so that it
                 // lasts what was asked; a fault ends it now.
-                let fault = self.supervisor.cause().is_none_or(Trigger::is_fault);
+                let fault = supervisor.cause().is_none_or(Trigger::is_fault);
                 let time_up = self
                     .duration_s
                     .is_none_or(|d| time_s + dt_s >= d - 0.5 * dt_s);
@@ -329,31 +351,29 @@ impl<R: Rig, C: Clock> ControlThread<R, C> {
             deadline += period_ns;
         }
         let ended_at = std::time::Instant::now();
-        let stop_failed = self.rig.stop_motors().is_err();
+        let stop_failed = rig.stop_motors().is_err();
         let end_s = (deadline - start_ns) as f64 * 1e-9;
         let end = Entry::Event(Event {
             tick: ticks,
             time_s: end_s,
             kind: EventKind::End,
-            detail: self.supervisor.cause().map_or("stopped", Trigger::name),
+            detail: supervisor.cause().map_or("stopped", Trigger::name),
             value: 0.0,
         });
-        // The ring may be full: wait for the logger rather than lose the end marker (the
-        // loop is over; nothing is late any more).
-        let mut end = Some(end);
-        for _ in 0..1000 {
-            match end.take() {
-                Some(e) => match self.ring.push(e) {
-                    Ok(()) => break,
-                    Err(rtrb::PushError::Full(e)) => {
-                        end = Some(e);
-                        std::thread::sleep(std::time::Duration::from_millis(2));
-                    }
-                },
-                None => break,
-            }
+        // The ring may be full: wait for the logger rather than lose the last dropout marker
+        // and the end marker (the loop is over; nothing is late any more).
+        if pending > 0 {
+            let marker = Entry::Event(Event {
+                tick: ticks,
+                time_s: end_s,
+                kind: EventKind::Dropout,
+                detail: "telemetry ring full: records dropped",
+                value: pending as f64,
+            });
+            push_waiting(&mut ring, marker);
         }
-        self.done.store(true, Ordering::Release);
+        push_waiting(&mut ring, end);
+        done.store(true, Ordering::Release);
         ControlReport {
             ticks,
             missed_periods: missed,
@@ -361,8 +381,8 @@ impl<R: Rig, C: Clock> ControlThread<R, C> {
             wake_latency,
             stages,
             transitions,
-            final_state: self.supervisor.state(),
-            cause: self.supervisor.cause(),
+            final_state: supervisor.state(),
+            cause: supervisor.cause(),
             stop_failed,
             ended_at,
         }

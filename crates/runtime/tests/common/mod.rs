@@ -1,0 +1,82 @@
+//! A control thread on the simulated rig for the runtime's tests.
+
+#![allow(dead_code)]
+
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, AtomicU32};
+
+use heli_config::Config;
+use heli_engine::ControlLoop;
+use heli_engine::supervisor::Supervisor;
+use heli_hal_sim::{SimRig, SimSettings, Start};
+use heli_runtime::clock::ManualClock;
+use heli_runtime::control::{ControlThread, LoopBuffers};
+use heli_runtime::slot::StatusBoard;
+use heli_scenario::Scenario;
+use heli_telemetry::Entry;
+
+pub fn config() -> Config {
+    Config::parse("[sim]\nstart = \"hover\"\n", "test.toml").expect("valid")
+}
+
+/// Parts of a daemon on the simulated rig, hovering, with a manual clock.
+pub struct Parts {
+    pub rig: SimRig,
+    pub control: ControlLoop,
+    pub supervisor: Supervisor,
+    pub scenario: Scenario,
+}
+
+pub fn parts() -> Parts {
+    let config = config();
+    let gains = heli_gains::design(&config).expect("designs");
+    let control = ControlLoop::new(&config, &gains).expect("builds");
+    let supervisor = Supervisor::new(heli_engine::supervisor_settings(&config, &gains));
+    let settings = SimSettings {
+        start: Start::Hover,
+        ..SimSettings::default()
+    };
+    Parts {
+        rig: SimRig::new(gains.plant, settings),
+        control,
+        supervisor,
+        scenario: Scenario::steps(),
+    }
+}
+
+pub fn after_tick() -> heli_runtime::control::AfterTick<SimRig> {
+    Box::new(|rig: &mut SimRig, dt: f64| {
+        rig.advance(dt);
+        let mut x = [0.0; 6];
+        x.copy_from_slice(rig.state().as_slice());
+        Some(x)
+    })
+}
+
+/// A control thread for `duration_s` on a manual clock, with a ring of `capacity`.
+pub fn thread(
+    duration_s: f64,
+    capacity: usize,
+    clock: Arc<ManualClock>,
+) -> (ControlThread<SimRig, ManualClock>, rtrb::Consumer<Entry>) {
+    let p = parts();
+    let (producer, consumer) = rtrb::RingBuffer::new(capacity);
+    let t = ControlThread {
+        rig: p.rig,
+        control: p.control,
+        supervisor: p.supervisor,
+        scenario: p.scenario,
+        clock,
+        ring: producer,
+        status: Arc::new(StatusBoard::default()),
+        stop_requests: Arc::new(AtomicU32::new(0)),
+        done: Arc::new(AtomicBool::new(false)),
+        joystick: None,
+        joystick_scale: [0.5, 0.3],
+        duration_s: Some(duration_s),
+        after_tick: after_tick(),
+        status_window_ticks: 200,
+        buffers: LoopBuffers::default(),
+    };
+    (t, consumer)
+}

@@ -1,0 +1,241 @@
+//! The loop's timing on a manual clock: absolute deadlines, late wake-ups skipped and counted,
+//! and a stalled logger that costs records, never time.
+
+mod common;
+
+use std::sync::Arc;
+use std::time::{Duration, Instant};
+
+use heli_engine::supervisor::SupervisorState;
+use heli_runtime::clock::{Clock, ManualClock};
+use heli_runtime::daemon::{self, DaemonSettings, DaemonSpec};
+use heli_runtime::realtime::RealtimeSettings;
+use heli_telemetry::{Entry, EventKind, LogReader, LogWriter, ReadEntry, RunInfo};
+
+#[test]
+fn ticks_land_on_absolute_deadlines() {
+    let clock = Arc::new(ManualClock::new(5_000_000));
+    let (thread, mut consumer) = common::thread(2.0, 4096, Arc::clone(&clock));
+    let report = thread.run(1000.0);
+    assert_eq!(report.missed_periods, 0);
+    assert_eq!(
+        report.wake_latency.quantile_ns(1.0),
+        0,
+        "the manual clock wakes exactly on time"
+    );
+    // 2 s at 1 kHz, ending idle at the deadline of the last period.
+    assert!((1999..=2001).contains(&report.ticks), "{}", report.ticks);
+    let mut times = Vec::new();
+    while let Ok(e) = consumer.pop() {
+        if let Entry::Tick(t) = e {
+            times.push(t.time_s);
+        }
+    }
+    // Loop times are the deadlines: k * 1 ms exactly, whatever the sleeps did.
+    for (k, t) in times.iter().enumerate() {
+        assert!((t - k as f64 * 1e-3).abs() < 1e-9, "tick {k} at {t}");
+    }
+}
+
+#[test]
+fn a_late_wake_skips_to_the_next_deadline_and_counts_the_missed_periods() {
+    let clock = Arc::new(ManualClock::new(0));
+    // Long enough to fly: a run too short for a landing never arms.
+    let (thread, mut consumer) = common::thread(12.0, 16_384, Arc::clone(&clock));
+    // From 0.5 s on (flying by then) every sleep wakes 2.5 periods late: each tick misses 2
+    // periods and runs on the third.
+    let late = Arc::clone(&clock);
+    let thread = heli_runtime::control::ControlThread {
+        after_tick: Box::new({
+            let mut inner = thread.after_tick;
+            move |rig, dt| {
+                if late.now_ns() >= 500_000_000 {
+                    late.set_lateness_ns(2_500_000);
+                }
+                inner(rig, dt)
+            }
+        }),
+        ..thread
+    };
+    let report = thread.run(1000.0);
+    let late_ticks = report.ticks - 500;
+    assert!(report.ticks > 1000, "{} ticks", report.ticks);
+    let expected = 2 * late_ticks;
+    assert!(
+        report.missed_periods.abs_diff(expected) <= 2,
+        "two missed per late tick, never a burst: {} vs {expected}",
+        report.missed_periods
+    );
+    // The streak of overruns is a fault for the supervisor: it lands.
+    assert!(
+        report
+            .transitions
+            .iter()
+            .any(|t| t.transition.to == SupervisorState::Landing),
+        "{:?}",
+        report.transitions
+    );
+    let mut flagged = 0;
+    while let Ok(e) = consumer.pop() {
+        if let Entry::Tick(t) = e
+            && t.flags & heli_telemetry::flags::DEADLINE_MISSED != 0
+        {
+            flagged += 1;
+        }
+    }
+    assert!(
+        (flagged as u64).abs_diff(late_ticks) <= 2,
+        "{flagged} flagged, {late_ticks} late"
+    );
+    // The landing on the overrun streak is a fault: the run ends early.
+    assert!(
+        report.cause.is_some_and(|c| c.is_fault()),
+        "{:?}",
+        report.cause
+    );
+}
+
+#[test]
+fn a_stalled_logger_costs_counted_records_and_no_control_time() {
+    let stall = Duration::from_millis(1500);
+    let run = |stall: Option<Duration>, ring_capacity: usize| {
+        let p = common::parts();
+        let info = RunInfo {
+            source: "run",
+            program: "test".into(),
+            loop_rate_hz: 1000.0,
+            realtime: None,
+        };
+        let config = common::config();
+        let opener: daemon::LogOpener<Vec<u8>> =
+            Box::new(move |_| LogWriter::new(Vec::new(), &info, &config));
+        let spec = DaemonSpec {
+            rig: p.rig,
+            control: p.control,
+            supervisor: p.supervisor,
+            scenario: p.scenario,
+            clock: Arc::new(ManualClock::new(0)),
+            joystick: None,
+            joystick_scale: [0.5, 0.3],
+            after_tick: common::after_tick(),
+            log: Some(opener),
+            settings: DaemonSettings {
+                rate_hz: 1000.0,
+                realtime: RealtimeSettings {
+                    priority: 0,
+                    cpu: None,
+                    lock_memory: false,
+                    prefault_stack_bytes: 0,
+                },
+                ring_capacity,
+                status_hz: 5.0,
+                duration_s: Some(8.0),
+                handle_signals: false,
+                stall_logger: stall,
+                notify_systemd: false,
+            },
+        };
+        let started = Instant::now();
+        let report = daemon::run(spec).expect("runs");
+        (report, started)
+    };
+    let (stalled, started) = run(Some(stall), 512);
+    // The baseline: a ring that holds the whole run (on a manual clock the loop outruns any
+    // logger).
+    let (smooth, _) = run(None, 16_384);
+    let c = &stalled.control;
+    // The loop never waited for the logger: it was done long before the logger woke.
+    assert!(
+        c.ended_at.duration_since(started) < stall,
+        "the loop waited for the logger"
+    );
+    // Its timing is the same as without the stall: same ticks, same (zero) lateness.
+    assert_eq!(c.ticks, smooth.control.ticks);
+    assert_eq!(c.missed_periods, 0);
+    assert_eq!(
+        c.wake_latency.quantile_ns(1.0),
+        smooth.control.wake_latency.quantile_ns(1.0)
+    );
+    assert_eq!(smooth.control.dropped_records, 0);
+    // What did not fit was counted and marked.
+    assert!(c.dropped_records > 6000, "{} dropped", c.dropped_records);
+    // Every record was either logged or counted (the count includes dropped events).
+    assert!(stalled.logger.ticks < c.ticks && stalled.logger.ticks + c.dropped_records >= c.ticks);
+    assert_eq!(
+        stalled.logger.dropped_marked, c.dropped_records,
+        "the markers account for every drop"
+    );
+}
+
+#[test]
+fn the_log_marks_the_dropout_where_it_happened() {
+    let p = common::parts();
+    let info = RunInfo {
+        source: "run",
+        program: "test".into(),
+        loop_rate_hz: 1000.0,
+        realtime: None,
+    };
+    let config = common::config();
+    let (tx, rx) = std::sync::mpsc::channel();
+    struct Sink(std::sync::mpsc::Sender<Vec<u8>>, Vec<u8>);
+    impl std::io::Write for Sink {
+        fn write(&mut self, b: &[u8]) -> std::io::Result<usize> {
+            self.1.extend_from_slice(b);
+            Ok(b.len())
+        }
+        fn flush(&mut self) -> std::io::Result<()> {
+            Ok(())
+        }
+    }
+    impl Drop for Sink {
+        // The logger closes the log (drops the writer) when the run ends.
+        fn drop(&mut self) {
+            let _ = self.0.send(std::mem::take(&mut self.1));
+        }
+    }
+    let opener: daemon::LogOpener<Sink> =
+        Box::new(move |_| LogWriter::new(Sink(tx, Vec::new()), &info, &config));
+    let spec = DaemonSpec {
+        rig: p.rig,
+        control: p.control,
+        supervisor: p.supervisor,
+        scenario: p.scenario,
+        clock: Arc::new(ManualClock::new(0)),
+        joystick: None,
+        joystick_scale: [0.5, 0.3],
+        after_tick: common::after_tick(),
+        log: Some(opener),
+        settings: DaemonSettings {
+            rate_hz: 1000.0,
+            realtime: RealtimeSettings {
+                priority: 0,
+                cpu: None,
+                lock_memory: false,
+                prefault_stack_bytes: 0,
+            },
+            ring_capacity: 256,
+            status_hz: 5.0,
+            duration_s: Some(3.0),
+            handle_signals: false,
+            stall_logger: Some(Duration::from_millis(300)),
+            notify_systemd: false,
+        },
+    };
+    let report = daemon::run(spec).expect("runs");
+    let bytes = rx.try_iter().last().expect("the log was closed at the end");
+    let mut reader = LogReader::new(&bytes[..]).expect("a log");
+    let mut dropouts = Vec::new();
+    let mut end = false;
+    while let Some(e) = reader.next_entry().expect("valid") {
+        if let ReadEntry::Event(e) = e {
+            if e.kind == EventKind::Dropout.name() {
+                dropouts.push(e.value as u64);
+            }
+            end |= e.kind == EventKind::End.name();
+        }
+    }
+    assert!(end, "the end marker made it in");
+    assert!(!dropouts.is_empty());
+    assert_eq!(dropouts.iter().sum::<u64>(), report.control.dropped_records);
+}
