@@ -148,6 +148,7 @@ pub fn run(args: &RunArgs<'_>) -> Result<(), Failure> {
             cpu: r.cpu,
             lock_memory: r.lock_memory,
             prefault_stack_bytes: r.prefault_stack_bytes,
+            cpu_dma_latency_us: r.cpu_dma_latency_us,
         },
         ring_capacity: r.ring_capacity,
         status_hz: r.status_hz,
@@ -166,7 +167,7 @@ pub fn run(args: &RunArgs<'_>) -> Result<(), Failure> {
         clock: Arc::new(MonotonicClock),
         joystick: None,
         joystick_scale: [config.file.joystick.x_scale, config.file.joystick.y_scale],
-        after_tick: Box::new(|rig: &mut SimRig, dt_s: f64| {
+        advance_rig: Box::new(|rig: &mut SimRig, dt_s: f64| {
             rig.advance(dt_s);
             let x = rig.state();
             let mut truth = [0.0; 6];

@@ -676,6 +676,10 @@ pub struct RealtimeSection {
     pub lock_memory: bool,
     /// Stack the control thread pre-faults, bytes (default 262144).
     pub prefault_stack_bytes: usize,
+    /// Wake-up latency to ask the kernel's power management for while running, us (default
+    /// 0: no deep idle states, as cyclictest does; unset the key to leave power management
+    /// alone).
+    pub cpu_dma_latency_us: Option<u32>,
     /// Telemetry ring capacity, records (default 8192: 8 s at 1 kHz).
     pub ring_capacity: usize,
     /// Directory for logs with timestamped names when `--log` is not given (default: none, no
@@ -692,6 +696,7 @@ impl Default for RealtimeSection {
             cpu: None,
             lock_memory: true,
             prefault_stack_bytes: 256 * 1024,
+            cpu_dma_latency_us: Some(0),
             ring_capacity: 8192,
             log_dir: None,
             status_hz: 5.0,

@@ -137,6 +137,7 @@ pub struct ControlLoop {
     tick: u64,
     started: bool,
     was_flying: bool,
+    last_measured: Measurement,
 }
 
 fn gain_error(config: &Config, key: &str, e: &heli_control::ConfigError) -> ConfigError {
@@ -232,6 +233,7 @@ impl ControlLoop {
             tick: 0,
             started: false,
             was_flying: false,
+            last_measured: Measurement::default(),
         })
     }
 
@@ -282,6 +284,19 @@ impl ControlLoop {
     /// The first half of a period: read the rig, convert, estimate. The real-time loop runs
     /// the supervisor on what this returns before [`ControlLoop::act`].
     pub fn sense<R: Rig + ?Sized, C: StageClock>(&mut self, rig: &mut R, clock: &mut C) -> Sensed {
+        self.sense_over(rig, clock, 1)
+    }
+
+    /// [`ControlLoop::sense`] after `periods` loop periods since the last tick (more than one
+    /// when the loop woke late and skipped periods): the estimator is stepped once per period,
+    /// through measurements interpolated between the last and this one, so that its model
+    /// (discretised at one period) stays in step with the rig, which moved for all of them.
+    pub fn sense_over<R: Rig + ?Sized, C: StageClock>(
+        &mut self,
+        rig: &mut R,
+        clock: &mut C,
+        periods: u32,
+    ) -> Sensed {
         let t0 = clock.now_ns();
         let sample = rig.read();
         let t1 = clock.now_ns();
@@ -291,7 +306,22 @@ impl ControlLoop {
                 if !self.started {
                     self.estimator.reset(&measured);
                     self.started = true;
+                    self.last_measured = measured;
                 }
+                let skipped = periods.max(1) - 1;
+                if skipped > 0 {
+                    let (a, b) = (self.last_measured.as_array(), measured.as_array());
+                    for j in 1..=skipped {
+                        let w = f64::from(j) / f64::from(skipped + 1);
+                        let between = Measurement {
+                            p_rad: a[0] + w * (b[0] - a[0]),
+                            e_rad: a[1] + w * (b[1] - a[1]),
+                            lambda_rad: a[2] + w * (b[2] - a[2]),
+                        };
+                        self.estimator.update(&between, self.applied_u);
+                    }
+                }
+                self.last_measured = measured;
                 let estimate = self.estimator.update(&measured, self.applied_u);
                 let t2 = clock.now_ns();
                 Sensed {

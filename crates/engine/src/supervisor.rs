@@ -199,6 +199,9 @@ impl SupervisorSettings {
 pub struct SupervisorInputs {
     /// Loop time, s.
     pub time_s: f64,
+    /// Time since the previous tick, s: one period, more when the loop woke late and skipped
+    /// periods (the rig moved for all of it).
+    pub elapsed_s: f64,
     /// This tick's measured angles (NaN when the read failed).
     pub measured: Measurement,
     /// The state estimate.
@@ -398,8 +401,9 @@ impl Supervisor {
             ];
             if let Some(last) = self.last_measured {
                 let before = last.as_array();
+                let elapsed = i.elapsed_s.max(s.dt_s);
                 for k in 0..3 {
-                    if (m[k] - before[k]).abs() > limits[k] * s.dt_s || !m[k].is_finite() {
+                    if (m[k] - before[k]).abs() > limits[k] * elapsed || !m[k].is_finite() {
                         raise(Failsafe::Cut, Trigger::EncoderJump);
                     }
                 }
@@ -438,7 +442,7 @@ impl Supervisor {
         if !a.is_finite() {
             return true;
         }
-        self.modelled_travel_rate += a * s.dt_s;
+        self.modelled_travel_rate += a * i.elapsed_s.max(s.dt_s);
         let residual = i.estimate[idx::LAMBDA_DOT] - self.modelled_travel_rate;
         match self.consistency.push(residual) {
             Some(old) => (residual - old).abs() <= s.consistency_threshold_rad_per_s,

@@ -42,6 +42,7 @@ fn still(t: f64, e: f64) -> SupervisorInputs {
     x[2] = e;
     SupervisorInputs {
         time_s: t,
+        elapsed_s: DT,
         measured: Measurement {
             p_rad: 0.0,
             e_rad: e,

@@ -78,9 +78,9 @@ impl<C: Clock> StageClock for StageTimer<'_, C> {
     }
 }
 
-/// The backend's hook after each tick: advance simulated time by the given seconds, return
-/// the true state if known.
-pub type AfterTick<R> = Box<dyn FnMut(&mut R, f64) -> Option<[f64; 6]> + Send>;
+/// The backend's hook before each tick reads the rig: advance simulated time by the seconds
+/// since the previous tick, return the true state (at the read) if known.
+pub type AdvanceRig<R> = Box<dyn FnMut(&mut R, f64) -> Option<[f64; 6]> + Send>;
 
 /// The loop's statistics, allocated before the first tick so that the loop allocates nothing.
 #[derive(Debug, Clone)]
@@ -129,9 +129,9 @@ pub struct ControlThread<R: Rig, C: Clock> {
     pub joystick_scale: [f64; 2],
     /// The run's length, s (`None`: until stopped).
     pub duration_s: Option<f64>,
-    /// Called after each tick with the simulated time to advance (s); returns the true state
-    /// where the backend knows it (the simulated rig).
-    pub after_tick: AfterTick<R>,
+    /// Called before each tick's read with the time since the previous tick (s); returns the
+    /// true state where the backend knows it (the simulated rig).
+    pub advance_rig: AdvanceRig<R>,
     /// Status window for the live latency p99, ticks.
     pub status_window_ticks: u64,
     /// Histograms and the transition list.
@@ -203,7 +203,7 @@ impl<R: Rig, C: Clock> ControlThread<R, C> {
             joystick,
             joystick_scale,
             duration_s,
-            mut after_tick,
+            mut advance_rig,
             status_window_ticks,
             buffers,
         } = self;
@@ -236,7 +236,16 @@ impl<R: Rig, C: Clock> ControlThread<R, C> {
                 streak = 0;
             }
             let time_s = (deadline - start_ns) as f64 * 1e-9;
-            let sensed = control.sense(&mut rig, &mut timer);
+            let periods = u32::try_from(1 + late_periods).unwrap_or(u32::MAX);
+            // A simulated rig moves on to now first: it has been moving for every period since
+            // the last tick, the skipped ones too.
+            let elapsed_s = if ticks == 0 {
+                0.0
+            } else {
+                f64::from(periods) * dt_s
+            };
+            let truth = (advance_rig)(&mut rig, elapsed_s);
+            let sensed = control.sense_over(&mut rig, &mut timer, periods);
 
             let joystick = joystick.as_ref().map(|slot| slot.latest());
             let joystick_silence_s = joystick.map(|latest| match latest {
@@ -245,6 +254,7 @@ impl<R: Rig, C: Clock> ControlThread<R, C> {
             });
             let decision = supervisor.step(&SupervisorInputs {
                 time_s,
+                elapsed_s: (1 + late_periods) as f64 * dt_s,
                 measured: sensed.measured,
                 estimate: sensed.estimate,
                 hal_error: sensed.hal_error.map(|e| e.kind),
@@ -304,7 +314,7 @@ impl<R: Rig, C: Clock> ControlThread<R, C> {
             if late_periods > 0 {
                 outcome.record.flags |= flags::DEADLINE_MISSED;
             }
-            if let Some(truth) = (after_tick)(&mut rig, (1 + late_periods) as f64 * dt_s) {
+            if let Some(truth) = truth {
                 outcome.record.truth = truth;
             }
             let t = outcome.record.timing_ns;

@@ -16,7 +16,7 @@ use heli_scenario::Scenario;
 use heli_telemetry::{Entry, EventKind, FlightStats, LogWriter};
 
 use crate::clock::Clock;
-use crate::control::{AfterTick, ControlReport, ControlThread, LoopBuffers};
+use crate::control::{AdvanceRig, ControlReport, ControlThread, LoopBuffers};
 use crate::realtime::{RealtimeReport, RealtimeSettings, setup_current_thread};
 use crate::slot::{JoystickSlot, StatusBoard};
 
@@ -60,8 +60,8 @@ pub struct DaemonSpec<R: Rig, C: Clock, W: Write> {
     pub joystick: Option<Arc<JoystickSlot>>,
     /// Joystick full scales `[x, y]`.
     pub joystick_scale: [f64; 2],
-    /// The simulated backend's time step and truth (see [`ControlThread::after_tick`]).
-    pub after_tick: AfterTick<R>,
+    /// The simulated backend's time step and truth (see [`ControlThread::advance_rig`]).
+    pub advance_rig: AdvanceRig<R>,
     /// Opens the log, if one is written, once the real-time setup is known (its header says
     /// how it went).
     pub log: Option<LogOpener<W>>,
@@ -354,7 +354,7 @@ where
         joystick: spec.joystick,
         joystick_scale: spec.joystick_scale,
         duration_s: settings.duration_s,
-        after_tick: spec.after_tick,
+        advance_rig: spec.advance_rig,
         status_window_ticks: (settings.rate_hz / settings.status_hz.max(0.1))
             .round()
             .max(1.0) as u64,

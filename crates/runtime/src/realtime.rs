@@ -23,13 +23,29 @@ pub struct RealtimeSettings {
     pub lock_memory: bool,
     /// Stack to pre-fault, bytes.
     pub prefault_stack_bytes: usize,
+    /// Ask the kernel for at most this wake-up latency from idle states while the daemon
+    /// runs (`/dev/cpu_dma_latency`, the PM QoS interface cyclictest uses), us; `None`: leave
+    /// the power management alone. Deep C-states cost hundreds of microseconds to wake from.
+    pub cpu_dma_latency_us: Option<u32>,
 }
 
 /// What the setup achieved: every refused step with its cause and fix.
-#[derive(Debug, Clone, Default, PartialEq, Eq)]
+#[derive(Debug, Default)]
 pub struct RealtimeReport {
     /// One line per refused step.
     pub warnings: Vec<String>,
+    /// The open PM QoS request: the kernel honours it while the file stays open.
+    pub latency_request: Option<std::fs::File>,
+}
+
+impl Clone for RealtimeReport {
+    /// A copy of the findings; the latency request stays with the original.
+    fn clone(&self) -> Self {
+        Self {
+            warnings: self.warnings.clone(),
+            latency_request: None,
+        }
+    }
 }
 
 impl RealtimeReport {
@@ -100,7 +116,26 @@ pub fn setup_current_thread(s: &RealtimeSettings) -> RealtimeReport {
         }
         prefault_stack(s.prefault_stack_bytes);
     }
+    if let Some(us) = s.cpu_dma_latency_us {
+        match request_cpu_latency(us) {
+            Ok(file) => report.latency_request = Some(file),
+            Err(e) => report.warnings.push(format!(
+                "no CPU wake-up latency request ({us} us): {e}. Fix: run with write access to /dev/cpu_dma_latency \
+                 (root, or DeviceAllow=/dev/cpu_dma_latency rw in the unit), or set [realtime] cpu_dma_latency_us unset"
+            )),
+        }
+    }
     report
+}
+
+/// Writes the request to `/dev/cpu_dma_latency` and keeps the file open.
+fn request_cpu_latency(us: u32) -> std::io::Result<std::fs::File> {
+    use std::io::Write;
+    let mut f = std::fs::OpenOptions::new()
+        .write(true)
+        .open("/dev/cpu_dma_latency")?;
+    f.write_all(&us.to_ne_bytes())?;
+    Ok(f)
 }
 
 /// Touches `bytes` of stack so the first deep call on the tick path does not page-fault.

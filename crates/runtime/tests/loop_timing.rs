@@ -46,8 +46,8 @@ fn a_late_wake_skips_to_the_next_deadline_and_counts_the_missed_periods() {
     // periods and runs on the third.
     let late = Arc::clone(&clock);
     let thread = heli_runtime::control::ControlThread {
-        after_tick: Box::new({
-            let mut inner = thread.after_tick;
+        advance_rig: Box::new({
+            let mut inner = thread.advance_rig;
             move |rig, dt| {
                 if late.now_ns() >= 500_000_000 {
                     late.set_lateness_ns(2_500_000);
@@ -117,7 +117,7 @@ fn a_stalled_logger_costs_counted_records_and_no_control_time() {
             clock: Arc::new(ManualClock::new(0)),
             joystick: None,
             joystick_scale: [0.5, 0.3],
-            after_tick: common::after_tick(),
+            advance_rig: common::advance_rig(),
             log: Some(opener),
             settings: DaemonSettings {
                 rate_hz: 1000.0,
@@ -126,6 +126,7 @@ fn a_stalled_logger_costs_counted_records_and_no_control_time() {
                     cpu: None,
                     lock_memory: false,
                     prefault_stack_bytes: 0,
+                    cpu_dma_latency_us: None,
                 },
                 ring_capacity,
                 status_hz: 5.0,
@@ -204,7 +205,7 @@ fn the_log_marks_the_dropout_where_it_happened() {
         clock: Arc::new(ManualClock::new(0)),
         joystick: None,
         joystick_scale: [0.5, 0.3],
-        after_tick: common::after_tick(),
+        advance_rig: common::advance_rig(),
         log: Some(opener),
         settings: DaemonSettings {
             rate_hz: 1000.0,
@@ -213,6 +214,7 @@ fn the_log_marks_the_dropout_where_it_happened() {
                 cpu: None,
                 lock_memory: false,
                 prefault_stack_bytes: 0,
+                cpu_dma_latency_us: None,
             },
             ring_capacity: 256,
             status_hz: 5.0,

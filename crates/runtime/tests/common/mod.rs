@@ -44,7 +44,7 @@ pub fn parts() -> Parts {
     }
 }
 
-pub fn after_tick() -> heli_runtime::control::AfterTick<SimRig> {
+pub fn advance_rig() -> heli_runtime::control::AdvanceRig<SimRig> {
     Box::new(|rig: &mut SimRig, dt: f64| {
         rig.advance(dt);
         let mut x = [0.0; 6];
@@ -74,7 +74,7 @@ pub fn thread(
         joystick: None,
         joystick_scale: [0.5, 0.3],
         duration_s: Some(duration_s),
-        after_tick: after_tick(),
+        advance_rig: advance_rig(),
         status_window_ticks: 200,
         buffers: LoopBuffers::default(),
     };
