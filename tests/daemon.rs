@@ -351,12 +351,10 @@ fn a_stalled_logger_drops_records_not_deadlines() {
     let cfg = write_config(
         &dir,
         "small-ring.toml",
-        &sim_toml_with("")
-            .replace("[realtime]", "[realtime]")
-            .replace(
-                "[scenario]",
-                "[realtime]\nring_capacity = 256\n\n[scenario]",
-            ),
+        &sim_toml_with("").replace(
+            "[scenario]",
+            "[realtime]\nring_capacity = 256\n\n[scenario]",
+        ),
     );
     let log = dir.join("stall.cbor");
     let out = heli(&[
