@@ -60,6 +60,25 @@ enum Command {
         #[arg(long)]
         json: bool,
     },
+    /// Measure how late this machine wakes a real-time thread, with the control loop's timer
+    /// and thread setup (like cyclictest). Exits 1 when the maximum exceeds --max-us.
+    Latency {
+        /// How long to measure, s.
+        #[arg(long, default_value_t = 10.0)]
+        duration: f64,
+        /// SCHED_FIFO priority (0: normal scheduling).
+        #[arg(long, default_value_t = 80)]
+        priority: u8,
+        /// Interval between wake-ups, us.
+        #[arg(long, default_value_t = 1000)]
+        interval_us: u64,
+        /// Fail (exit 1) when the maximum latency exceeds this, us.
+        #[arg(long)]
+        max_us: Option<f64>,
+        /// One JSON object instead of text.
+        #[arg(long)]
+        json: bool,
+    },
     /// Read a flight log back: a summary, CSV export, the report figure.
     Log {
         #[command(subcommand)]
@@ -110,6 +129,19 @@ fn main() -> ExitCode {
             json,
         }),
         Command::Log { command } => cmd::log::run(&command),
+        Command::Latency {
+            duration,
+            priority,
+            interval_us,
+            max_us,
+            json,
+        } => cmd::latency::run(&cmd::latency::LatencyArgs {
+            duration_s: duration,
+            priority,
+            interval_us,
+            max_us,
+            json,
+        }),
         Command::Run {
             config,
             duration,

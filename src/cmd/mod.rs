@@ -1,6 +1,7 @@
 //! The subcommands.
 
 pub mod design;
+pub mod latency;
 pub mod log;
 pub mod run;
 pub mod sim;

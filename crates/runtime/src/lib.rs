@@ -10,5 +10,6 @@ pub mod clock;
 pub mod control;
 pub mod daemon;
 pub mod histogram;
+pub mod latency;
 pub mod realtime;
 pub mod slot;

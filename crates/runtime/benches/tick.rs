@@ -1,0 +1,102 @@
+//! `cargo bench -p heli-runtime`: the compute time of one full tick of the real-time loop, as
+//! the daemon runs it: read (the simulated rig's read, after its physics step), the
+//! `[e, lambda]` observer, `lqr-i`, the supervisor, mixing, the motor write and the telemetry
+//! push, measured on the monotonic clock from wake-up to the end of the push. 10 s at 1 kHz
+//! on a real-time thread (SCHED_FIFO 80 where allowed); median and p99.9 printed, per stage
+//! too.
+
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, AtomicU32};
+
+use heli_config::Config;
+use heli_engine::ControlLoop;
+use heli_engine::supervisor::Supervisor;
+use heli_hal_sim::{SimRig, SimSettings, Start};
+use heli_runtime::clock::MonotonicClock;
+use heli_runtime::control::{ControlThread, LoopBuffers};
+use heli_runtime::realtime::{RealtimeSettings, setup_current_thread};
+use heli_runtime::slot::StatusBoard;
+use heli_scenario::Scenario;
+
+fn main() {
+    let config = Config::parse(
+        "[sim]\nstart = \"hover\"\n[observer]\nmeasured = [\"e\", \"lambda\"]\npoles = [-8.0, -9.0, -10.0, -11.0, -30.0, -35.0]\n[lqr_i]\nq = [20.0, 3.0, 1000.0, 5.0, 100.0]\n",
+        "bench",
+    )
+    .expect("valid");
+    let gains = heli_gains::design(&config).expect("designs");
+    let control = ControlLoop::new(&config, &gains).expect("builds");
+    let supervisor = Supervisor::new(heli_engine::supervisor_settings(&config, &gains));
+    let rig = SimRig::new(
+        gains.plant,
+        SimSettings {
+            start: Start::Hover,
+            ..SimSettings::default()
+        },
+    );
+    let (producer, mut consumer) = rtrb::RingBuffer::new(1 << 15);
+    let done = Arc::new(AtomicBool::new(false));
+    let drain_done = Arc::clone(&done);
+    let drainer = std::thread::spawn(move || {
+        while !drain_done.load(std::sync::atomic::Ordering::Acquire) || !consumer.is_empty() {
+            while consumer.pop().is_ok() {}
+            std::thread::sleep(std::time::Duration::from_millis(2));
+        }
+    });
+    let thread = ControlThread {
+        rig,
+        control,
+        supervisor,
+        scenario: Scenario::steps(),
+        clock: Arc::new(MonotonicClock),
+        ring: producer,
+        status: Arc::new(StatusBoard::default()),
+        stop_requests: Arc::new(AtomicU32::new(0)),
+        done: Arc::clone(&done),
+        joystick: None,
+        joystick_scale: [0.5, 0.3],
+        duration_s: Some(10.0),
+        advance_rig: Box::new(|rig: &mut SimRig, dt: f64| {
+            rig.advance(dt);
+            None
+        }),
+        status_window_ticks: 200,
+        buffers: LoopBuffers::default(),
+    };
+    let report = std::thread::spawn(move || {
+        let rt = setup_current_thread(&RealtimeSettings {
+            priority: 80,
+            cpu: None,
+            lock_memory: true,
+            prefault_stack_bytes: 256 * 1024,
+            cpu_dma_latency_us: Some(0),
+        });
+        (thread.run(1000.0), rt)
+    })
+    .join()
+    .expect("the loop ran");
+    let _ = drainer.join();
+    let (c, rt) = report;
+    let p = |h: &heli_runtime::histogram::Histogram| {
+        let q = h.percentiles();
+        format!("median {:.2} us, p99.9 {:.2} us", q.p50, q.p999)
+    };
+    println!(
+        "tick/full (read + [e, lambda] observer + lqr-i + supervisor + mixing + write + telemetry push): {} over {} ticks ({})",
+        p(&c.stages.tick),
+        c.ticks,
+        rt.status()
+    );
+    println!(
+        "  read {}; estimate {}; control {}; write {}",
+        p(&c.stages.read),
+        p(&c.stages.estimate),
+        p(&c.stages.control),
+        p(&c.stages.write)
+    );
+    println!(
+        "  wake-up latency {}; {} missed periods",
+        p(&c.wake_latency),
+        c.missed_periods
+    );
+}
