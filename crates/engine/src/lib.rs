@@ -368,12 +368,17 @@ impl ControlLoop {
             record.timing_ns[1] = sensed.stage_ns[0];
             return self.fail(rig, record, e);
         }
-        let x_hat = sensed.estimate;
+        let mut x_hat = sensed.estimate;
         // Control time runs from the end of sensing: in the daemon it includes the supervisor.
         let t2 = sensed.started_ns;
         let flying = matches!(drive, Drive::Fly | Drive::Scaled(_));
         if flying && !self.was_flying {
-            // Integrators and references start from where the helicopter is.
+            // The estimator and the integrators start from where the helicopter is: while
+            // the motors were off the observer's model (linearised at hover) did not hold.
+            // (Lockstep simulation flies from its first tick, where the estimator was just
+            // reset from the same measurement.)
+            self.estimator.reset(&sensed.measured);
+            x_hat = self.estimator.estimate();
             self.controller.reset(&x_hat);
         }
         self.was_flying = flying;

@@ -145,6 +145,10 @@ fn logger<W: Write>(
         stats: FlightStats::with_capacity(1 << 16),
         error: None,
     };
+    // Missed deadlines: the first one loudly, then a count at most every 10 s.
+    let mut missed_ticks = 0u64;
+    let mut missed_reported = 0u64;
+    let mut last_missed_report = Instant::now();
     loop {
         let mut drained = false;
         while let Ok(entry) = ring.pop() {
@@ -153,6 +157,28 @@ fn logger<W: Write>(
                 Entry::Tick(t) => {
                     report.ticks += 1;
                     report.stats.push(t);
+                    if t.flags & heli_telemetry::flags::DEADLINE_MISSED != 0 {
+                        missed_ticks += 1;
+                        if missed_ticks == 1 {
+                            tracing::warn!(
+                                time_s = t.time_s,
+                                late_us = f64::from(t.timing_ns[0]) / 1000.0,
+                                "deadline missed: the control loop woke more than a period late and skipped to the next deadline"
+                            );
+                            missed_reported = 1;
+                            last_missed_report = Instant::now();
+                        } else if last_missed_report.elapsed() >= Duration::from_secs(10)
+                            && missed_ticks > missed_reported
+                        {
+                            tracing::warn!(
+                                late_wakeups = missed_ticks - missed_reported,
+                                total = missed_ticks,
+                                "more deadlines missed"
+                            );
+                            missed_reported = missed_ticks;
+                            last_missed_report = Instant::now();
+                        }
+                    }
                 }
                 Entry::Event(e) => {
                     report.events += 1;
@@ -196,6 +222,13 @@ fn logger<W: Write>(
             thread::sleep(Duration::from_millis(2));
         }
     }
+    if missed_ticks > missed_reported {
+        tracing::warn!(
+            late_wakeups = missed_ticks - missed_reported,
+            total = missed_ticks,
+            "more deadlines missed"
+        );
+    }
     if let Some(w) = log
         && let Err(e) = w.finish()
         && report.error.is_none()
@@ -205,7 +238,13 @@ fn logger<W: Write>(
     report
 }
 
-fn housekeeping(status: Arc<StatusBoard>, done: Arc<AtomicBool>, status_hz: f64, notify: bool) {
+fn housekeeping(
+    status: Arc<StatusBoard>,
+    done: Arc<AtomicBool>,
+    status_hz: f64,
+    notify: bool,
+    realtime: String,
+) {
     let terminal = std::io::stderr().is_terminal();
     let watchdog = if notify {
         sd_notify::watchdog_enabled()
@@ -237,7 +276,7 @@ fn housekeeping(status: Arc<StatusBoard>, done: Arc<AtomicBool>, status_hz: f64,
             last_watchdog = Instant::now();
         }
         let text = format!(
-            "{state}  p {:+.3} rad  e {:+.3} rad  travel rate {:+.3} rad/s  latency p99 {:.0} us  missed {}  drops {}",
+            "{state}  p {:+.3} rad  e {:+.3} rad  travel rate {:+.3} rad/s  latency p99 {:.0} us  missed {}  drops {}  {realtime}",
             s.p, s.e, s.travel_rate, s.latency_p99_us, s.missed, s.dropped
         );
         if notify && last_status.elapsed() >= Duration::from_secs(1) {
@@ -330,17 +369,6 @@ where
         None
     };
 
-    let keeper = {
-        let status = Arc::clone(&status);
-        let done = Arc::clone(&done);
-        let hz = settings.status_hz;
-        let notify = settings.notify_systemd;
-        thread::Builder::new()
-            .name("heli-housekeeping".into())
-            .spawn(move || housekeeping(status, done, hz, notify))
-            .map_err(DaemonError::Spawn)?
-    };
-
     let control_thread = ControlThread {
         rig: spec.rig,
         control: spec.control,
@@ -382,6 +410,17 @@ where
         })
         .map_err(DaemonError::Spawn)?;
     let realtime_report = report_rx.recv().unwrap_or_default();
+    let keeper = {
+        let status = Arc::clone(&status);
+        let done = Arc::clone(&done);
+        let hz = settings.status_hz;
+        let notify = settings.notify_systemd;
+        let realtime_status = realtime_report.status();
+        thread::Builder::new()
+            .name("heli-housekeeping".into())
+            .spawn(move || housekeeping(status, done, hz, notify, realtime_status))
+            .map_err(DaemonError::Spawn)?
+    };
     let log = match spec.log {
         Some(open) => match open(&realtime_report) {
             Ok(w) => Some(w),

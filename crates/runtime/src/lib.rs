@@ -10,6 +10,7 @@ pub mod clock;
 pub mod control;
 pub mod daemon;
 pub mod histogram;
+pub mod joystick;
 pub mod latency;
 pub mod realtime;
 pub mod slot;

@@ -241,3 +241,47 @@ fn the_log_marks_the_dropout_where_it_happened() {
     assert!(!dropouts.is_empty());
     assert_eq!(dropouts.iter().sum::<u64>(), report.control.dropped_records);
 }
+
+#[test]
+fn a_joystick_that_goes_quiet_makes_the_rig_hold_then_land() {
+    use heli_engine::supervisor::Trigger;
+    use heli_hal::JoystickSample;
+    let clock = Arc::new(ManualClock::new(0));
+    let (mut thread, mut consumer) = common::thread(20.0, 32_768, Arc::clone(&clock));
+    let slot = Arc::new(heli_runtime::slot::JoystickSlot::default());
+    // One sample at the start (stick half right: pitch reference 0.25 rad), then silence.
+    slot.publish(
+        JoystickSample {
+            x: 0.5,
+            y: 0.0,
+            buttons: 0,
+        },
+        0,
+    );
+    thread.joystick = Some(Arc::clone(&slot));
+    let report = thread.run(1000.0);
+    let landing = report
+        .transitions
+        .iter()
+        .find(|t| t.transition.to == SupervisorState::Landing)
+        .expect("landed");
+    assert_eq!(landing.transition.trigger, Trigger::JoystickLost);
+    assert!(
+        (landing.time_s - 3.0).abs() < 0.01,
+        "after joystick_land_after_s: {}",
+        landing.time_s
+    );
+    let mut refs = Vec::new();
+    while let Ok(e) = consumer.pop() {
+        if let Entry::Tick(t) = e {
+            refs.push((t.time_s, t.reference[0]));
+        }
+    }
+    let at = |s: f64| refs.iter().find(|(t, _)| *t >= s).unwrap().1;
+    assert!(
+        (at(0.3) - 0.25).abs() < 1e-9,
+        "the joystick's reference while fresh: {}",
+        at(0.3)
+    );
+    assert_eq!(at(1.0), 0.0, "held (references to zero) once quiet");
+}
