@@ -609,8 +609,10 @@ pub struct SupervisorSection {
     pub at_rest_motion_rad: f64,
     /// From armed to flying, s (default 0).
     pub arm_delay_s: f64,
-    /// Fastest possible rate `[travel, pitch, elevation]`, rad/s: a larger step in one tick is
-    /// an encoder jump, and cuts the motors (default `[6, 12, 6]`).
+    /// Fastest possible rate `[travel, pitch, elevation]`, rad/s: a larger step in one tick
+    /// (plus two counts of quantisation) is an encoder jump, and cuts the motors (default
+    /// `[10, 30, 10]`: the head snapping against a stop or the table is fast; a glitch of the
+    /// quadrature lines is hundreds of counts).
     pub max_rate_rad_per_s: [f64; 3],
     /// Pitch envelope, rad: beyond it the rig lands (default 0.5; the stops are at 0.56).
     pub envelope_pitch_rad: f64,
@@ -646,7 +648,7 @@ impl Default for SupervisorSection {
             arm_window_s: 0.1,
             at_rest_motion_rad: 0.02,
             arm_delay_s: 0.0,
-            max_rate_rad_per_s: [6.0, 12.0, 6.0],
+            max_rate_rad_per_s: [10.0, 30.0, 10.0],
             envelope_pitch_rad: 0.5,
             envelope_elevation_max_rad: 0.5,
             consistency_window_s: 1.0,

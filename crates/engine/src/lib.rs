@@ -507,6 +507,9 @@ pub fn supervisor_settings(config: &Config, gains: &Gains) -> supervisor::Superv
         at_rest_motion_rad: s.at_rest_motion_rad,
         arm_delay_s: s.arm_delay_s,
         max_rate_rad_per_s: s.max_rate_rad_per_s,
+        count_rad: EncoderConversion::from_config(config)
+            .rad_per_count
+            .map(f64::abs),
         envelope_pitch_rad: s.envelope_pitch_rad,
         envelope_elevation_max_rad: s.envelope_elevation_max_rad,
         consistency_window_s: s.consistency_window_s,

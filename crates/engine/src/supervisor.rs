@@ -151,6 +151,9 @@ pub struct SupervisorSettings {
     /// Fastest physically possible rate per axis `[travel, pitch, elevation]`, rad/s: a larger
     /// change in one tick is an encoder jump.
     pub max_rate_rad_per_s: [f64; 3],
+    /// One encoder count `[travel, pitch, elevation]`, rad: the jump check allows two counts
+    /// of quantisation on top of the fastest motion.
+    pub count_rad: [f64; 3],
     /// Pitch envelope, rad.
     pub envelope_pitch_rad: f64,
     /// Highest allowed elevation, rad.
@@ -399,11 +402,14 @@ impl Supervisor {
                 s.max_rate_rad_per_s[2],
                 s.max_rate_rad_per_s[0],
             ];
+            let counts = [s.count_rad[1], s.count_rad[2], s.count_rad[0]];
             if let Some(last) = self.last_measured {
                 let before = last.as_array();
                 let elapsed = i.elapsed_s.max(s.dt_s);
                 for k in 0..3 {
-                    if (m[k] - before[k]).abs() > limits[k] * elapsed || !m[k].is_finite() {
+                    if (m[k] - before[k]).abs() > limits[k] * elapsed + 2.0 * counts[k]
+                        || !m[k].is_finite()
+                    {
                         raise(Failsafe::Cut, Trigger::EncoderJump);
                     }
                 }

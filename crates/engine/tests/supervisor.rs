@@ -17,7 +17,12 @@ fn settings() -> SupervisorSettings {
         arm_window_s: 0.1,
         at_rest_motion_rad: 0.02,
         arm_delay_s: 0.05,
-        max_rate_rad_per_s: [6.0, 12.0, 6.0],
+        max_rate_rad_per_s: [10.0, 30.0, 10.0],
+        count_rad: [
+            std::f64::consts::TAU / 8192.0,
+            std::f64::consts::TAU / 4096.0,
+            std::f64::consts::TAU / 4096.0,
+        ],
         envelope_pitch_rad: 0.5,
         envelope_elevation_max_rad: 0.5,
         consistency_window_s: 1.0,
