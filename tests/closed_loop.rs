@@ -35,8 +35,8 @@ const REDUCED_OBSERVER: [(&str, &str, Option<&str>); 2] = [
 
 /// Pitch steps of +-0.3 rad and elevation-rate steps of +-0.1 rad/s (the `steps` scenario).
 fn assert_tracks(s: &Summary, what: &str, pitch_final: f64, rate_final: f64, strict: bool) {
-    let pitch = &s.tracking.pitch.steps;
-    let rate = &s.tracking.elevation_rate.steps;
+    let pitch = &s.metrics.tracking.pitch.steps;
+    let rate = &s.metrics.tracking.elevation_rate.steps;
     assert_eq!(pitch.len(), 3, "{what}: pitch steps {pitch:?}");
     assert_eq!(rate.len(), 4, "{what}: rate steps {rate:?}");
     for step in pitch {
@@ -53,7 +53,7 @@ fn assert_tracks(s: &Summary, what: &str, pitch_final: f64, rate_final: f64, str
             "{what}: elevation rate {step:?}"
         );
     }
-    assert!(!s.diverged, "{what}: diverged");
+    assert!(!s.metrics.diverged, "{what}: diverged");
 }
 
 #[test]
@@ -74,14 +74,14 @@ fn sim_toml_lqr_i_meets_the_step_requirements_with_every_velocity_source() {
         // The elevation rate is the reference, so the elevation goes where the commanded
         // rates put it (+0.3 rad and back): it must not stray from that by 0.15 rad.
         assert!(
-            s.max_elevation_drift < 0.15,
+            s.metrics.max_elevation_drift < 0.15,
             "{what}: elevation drift {}",
-            s.max_elevation_drift
+            s.metrics.max_elevation_drift
         );
         assert!(
-            s.max_abs_pitch < 0.45,
+            s.metrics.max_abs_pitch < 0.45,
             "{what}: max pitch {}",
-            s.max_abs_pitch
+            s.metrics.max_abs_pitch
         );
     }
 }
@@ -96,18 +96,18 @@ fn sim_toml_lqr_i_does_not_diverge_over_120_s() {
     ] {
         let config = shipped_with("sim.toml", &edits);
         let s = fly(&config, &steps, 120.0);
-        assert!(!s.diverged, "{:?}", s.final_state);
+        assert!(!s.metrics.diverged, "{:?}", s.metrics.final_state);
         // After the last step (26 s) the references are zero for 94 s: the rig must be calm.
-        let [p, p_dot, _, e_dot, _, _] = s.final_state;
+        let [p, p_dot, _, e_dot, _, _] = s.metrics.final_state;
         assert!(
             p.abs() < 0.02 && p_dot.abs() < 0.05 && e_dot.abs() < 0.02,
             "{:?}",
-            s.final_state
+            s.metrics.final_state
         );
         assert!(
-            s.max_elevation_drift < 0.15,
+            s.metrics.max_elevation_drift < 0.15,
             "drift {}",
-            s.max_elevation_drift
+            s.metrics.max_elevation_drift
         );
     }
 }
@@ -140,11 +140,19 @@ fn report_toml_is_stable_and_tracks() {
         ],
     );
     let s = fly(&config, &steps, 60.0);
-    assert!(!s.diverged && s.max_abs_pitch < 0.5, "{s:?}");
     assert!(
-        s.tracking.pitch.steps.iter().all(|st| st.final_error < 0.1),
+        !s.metrics.diverged && s.metrics.max_abs_pitch < 0.5,
+        "{s:?}"
+    );
+    assert!(
+        s.metrics
+            .tracking
+            .pitch
+            .steps
+            .iter()
+            .all(|st| st.final_error < 0.1),
         "{:?}",
-        s.tracking.pitch
+        s.metrics.tracking.pitch
     );
 }
 
@@ -159,16 +167,16 @@ fn every_closed_loop_mode_lifts_off_from_the_table_and_levels_out() {
         assert_eq!(config.file.sim.start, heli_config::SimStart::Rest);
         let s = fly(&config, &report, report.duration_s);
         assert!(
-            s.level_at_s < 10.0,
+            s.metrics.level_at_s < 10.0,
             "{mode}: never came level ({})",
-            s.level_at_s
+            s.metrics.level_at_s
         );
-        let [_, _, e, e_dot, _, _] = s.final_state;
+        let [_, _, e, e_dot, _, _] = s.metrics.final_state;
         assert!(
             e.abs() < 0.05 && e_dot.abs() < 0.05,
             "{mode}: ends at e {e}, e_dot {e_dot}"
         );
-        assert!(!s.diverged, "{mode}");
+        assert!(!s.metrics.diverged, "{mode}");
     }
 }
 
@@ -186,7 +194,7 @@ fn a_weak_back_motor_leaves_a_pitch_error_that_only_integral_action_removes() {
                 ("sim", "start", Some("\"hover\"")),
             ],
         );
-        fly(&config, &hover, 40.0).final_state[0]
+        fly(&config, &hover, 40.0).metrics.final_state[0]
     };
     let p_lqr = weak("lqr");
     let p_lqr_i = weak("lqr-i");
@@ -302,17 +310,17 @@ fn faults_in_the_config_reach_the_simulated_rig() {
         "the back motor is driven harder: {before:?} {after:?}"
     );
     assert!(
-        held.final_state[2].abs() < 0.05 && held.final_state[0].abs() < 0.05,
+        held.metrics.final_state[2].abs() < 0.05 && held.metrics.final_state[0].abs() < 0.05,
         "{:?}",
-        held.final_state
+        held.metrics.final_state
     );
     // At 50 % it would need 7.3 V: beyond the limit, the arm pitches to its stop and falls to
     // the table. (Landing it is the supervisor's job.)
     let (fell, _) = with_loss(0.5);
     assert!(
-        fell.final_state[2] < -0.45 && fell.max_abs_pitch > 0.5,
+        fell.metrics.final_state[2] < -0.45 && fell.metrics.max_abs_pitch > 0.5,
         "{:?}",
-        fell.final_state
+        fell.metrics.final_state
     );
 }
 

@@ -4,7 +4,7 @@ use std::fmt::Write as _;
 use std::path::Path;
 
 use heli_scenario::Scenario;
-use heli_sim::{RunOptions, SimError, Summary, Tracking};
+use heli_sim::{RunOptions, SimError, Summary};
 use heli_telemetry::{LogWriter, RunInfo};
 
 use crate::Failure;
@@ -98,22 +98,6 @@ fn sim_failure(e: SimError) -> Failure {
     }
 }
 
-fn tracking_text(out: &mut String, name: &str, unit: &str, t: &Tracking) {
-    let _ = writeln!(out, "  {name}: rms error {:.4} {unit}", t.rms);
-    for s in &t.steps {
-        let rise = s.rise_s.map_or("   n/a".to_owned(), |r| format!("{r:6.3}"));
-        let _ = writeln!(
-            out,
-            "    step at {:6.2} s  {:+.3} -> {:+.3} {unit}  rise {rise} s  overshoot {:5.1} %  final error {:.4} {unit}",
-            s.t0,
-            s.from,
-            s.target,
-            100.0 * s.overshoot,
-            s.final_error
-        );
-    }
-}
-
 /// The summary as text.
 pub fn to_text(s: &Summary) -> String {
     let mut out = String::new();
@@ -123,22 +107,22 @@ pub fn to_text(s: &Summary) -> String {
         s.mode, s.estimator, s.scenario, s.duration_s, s.ticks, s.wall_s, s.speed
     );
     let _ = writeln!(out, "tracking (true state against the references used):");
-    tracking_text(&mut out, "pitch", "rad", &s.tracking.pitch);
-    tracking_text(
-        &mut out,
-        "elevation rate",
-        "rad/s",
-        &s.tracking.elevation_rate,
+    out.push_str(&s.metrics.tracking.pitch.to_text("pitch", "rad"));
+    out.push_str(
+        &s.metrics
+            .tracking
+            .elevation_rate
+            .to_text("elevation rate", "rad/s"),
     );
     let _ = writeln!(
         out,
         "max |pitch| {:.3} rad, max |elevation| {:.3} rad ({:.3} rad once level), saturated {:.1} % of ticks",
-        s.max_abs_pitch,
-        s.max_abs_elevation,
-        s.max_abs_elevation_after_level,
-        100.0 * s.saturated_fraction
+        s.metrics.max_abs_pitch,
+        s.metrics.max_abs_elevation,
+        s.metrics.max_abs_elevation_after_level,
+        100.0 * s.metrics.saturated_fraction
     );
-    let x = s.final_state;
+    let x = s.metrics.final_state;
     let _ = writeln!(
         out,
         "final state: p {:+.4} rad, p_dot {:+.4} rad/s, e {:+.4} rad, e_dot {:+.4} rad/s, lambda {:+.3} rad, lambda_dot {:+.4} rad/s{}",
@@ -148,7 +132,11 @@ pub fn to_text(s: &Summary) -> String {
         x[3],
         x[4],
         x[5],
-        if s.diverged { "  (DIVERGED)" } else { "" }
+        if s.metrics.diverged {
+            "  (DIVERGED)"
+        } else {
+            ""
+        }
     );
     out
 }

@@ -9,7 +9,7 @@
 use std::fmt;
 use std::io::{self, BufRead, Write};
 
-use heli_telemetry::{COLUMNS, EventRecord, Log, TickRecord};
+use heli_telemetry::{COLUMNS, EventRecord, FieldValue, Log, TickRecord};
 
 /// The header of the events CSV.
 pub const EVENT_COLUMNS: [&str; 5] = ["tick", "time_s", "event", "detail", "value"];
@@ -63,33 +63,16 @@ pub fn write_csv(log: &Log, out: impl Write) -> io::Result<()> {
 
 fn tick_row(row: &mut String, t: &TickRecord) {
     use std::fmt::Write as _;
-    // `{:?}` of an f64 is the shortest text that parses back to it, with an exponent for
-    // very small or large values (`{}` would spell 1e-300 out in full).
-    let float = |row: &mut String, v: f64| {
-        let _ = write!(row, ",{v:?}");
-    };
-    let _ = write!(row, "{}", t.tick);
-    float(row, t.time_s);
-    for c in t.counts {
-        let _ = write!(row, ",{c}");
-    }
-    for &v in t
-        .measured
-        .iter()
-        .chain(&t.estimate)
-        .chain(&t.truth)
-        .chain(&t.reference)
-        .chain(&t.integrators)
-        .chain(&[t.v_s, t.v_d, t.v_f, t.v_b])
-    {
-        float(row, v);
-    }
-    let _ = write!(row, ",{},{}", t.flags, t.state);
-    for v in t.timing_ns {
-        let _ = write!(row, ",{v}");
-    }
-    for _ in 37..COLUMNS.len() {
-        row.push_str(",0");
+    for (i, field) in t.fields().into_iter().enumerate() {
+        if i > 0 {
+            row.push(',');
+        }
+        // `{:?}` of an f64 is the shortest text that parses back to it, with an exponent for
+        // very small or large values (`{}` would spell 1e-300 out in full).
+        let _ = match field {
+            FieldValue::Int(v) => write!(row, "{v}"),
+            FieldValue::Float(v) => write!(row, "{v:?}"),
+        };
     }
     row.push('\n');
 }
@@ -133,40 +116,28 @@ fn parse_row(line: &str) -> Result<TickRecord, String> {
             COLUMNS.len()
         ));
     }
-    fn parse<T: std::str::FromStr>(fields: &[&str], i: usize) -> Result<T, String> {
-        fields[i]
-            .trim()
-            .parse()
-            .map_err(|_| format!("{} = {:?} is not valid", COLUMNS[i], fields[i]))
+    // Integer columns read as integers; every other column as a float (`NaN`, `inf` too).
+    let mut bad = None;
+    let record = TickRecord::from_fields(|i| {
+        let text = fields[i].trim();
+        let value = text
+            .parse::<i128>()
+            .map(FieldValue::Int)
+            .or_else(|_| text.parse::<f64>().map(FieldValue::Float));
+        match value {
+            Ok(v) => Some(v),
+            Err(_) => {
+                bad.get_or_insert_with(|| {
+                    format!("{} = {:?} is not a number", COLUMNS[i], fields[i])
+                });
+                None
+            }
+        }
+    });
+    match bad {
+        Some(message) => Err(message),
+        None => record,
     }
-    let f = |i: usize| parse::<f64>(&fields, i);
-    let mut t = TickRecord {
-        tick: parse(&fields, 0)?,
-        time_s: f(1)?,
-        ..TickRecord::default()
-    };
-    for k in 0..3 {
-        t.counts[k] = parse(&fields, 2 + k)?;
-        t.measured[k] = f(5 + k)?;
-    }
-    for k in 0..6 {
-        t.estimate[k] = f(8 + k)?;
-        t.truth[k] = f(14 + k)?;
-    }
-    for k in 0..4 {
-        t.reference[k] = f(20 + k)?;
-    }
-    t.integrators = [f(24)?, f(25)?];
-    t.v_s = f(26)?;
-    t.v_d = f(27)?;
-    t.v_f = f(28)?;
-    t.v_b = f(29)?;
-    t.flags = parse(&fields, 30)?;
-    t.state = parse(&fields, 31)?;
-    for k in 0..5 {
-        t.timing_ns[k] = parse(&fields, 32 + k)?;
-    }
-    Ok(t)
 }
 
 /// A CSV field, quoted (RFC 4180) if it holds a comma, a quote or a line break.

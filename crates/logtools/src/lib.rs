@@ -13,6 +13,4 @@ mod summary;
 
 pub use csv::{CsvError, EVENT_COLUMNS, read_csv, write_csv, write_events_csv};
 pub use plot::{MAX_POINTS_PER_SERIES, PlotError, plot};
-pub use summary::{
-    FaultMark, LogSummary, LogTracking, Percentiles, StageTimes, TransitionMark, summary,
-};
+pub use summary::{FaultMark, LogSummary, Percentiles, StageTimes, TransitionMark, summary};

@@ -3,11 +3,8 @@
 use std::fmt::Write as _;
 
 use ciborium::Value;
-use heli_telemetry::{Log, TickRecord, Tracking, flags, tracking};
+use heli_telemetry::{FlightMetrics, FlightStats, Log, TickRecord, Tracking, flags};
 use serde::Serialize;
-
-/// The smallest one-tick change of a reference that counts as a step (as `heli sim` uses).
-const JUMP: f64 = 0.01;
 
 /// The summary of a log (`heli log summary --json` prints it).
 #[derive(Debug, Clone, PartialEq, Serialize)]
@@ -50,19 +47,12 @@ pub struct LogSummary {
     /// Compute time of each stage of the tick, us (absent when all are 0).
     #[serde(skip_serializing_if = "Option::is_none")]
     pub stage_us: Option<StageTimes>,
-    /// Tracking of the references, by the true state where the log has it, else the
-    /// estimate.
-    pub tracking: LogTracking,
+    /// Tracking, extremes, saturation and the final state, by the true state where the log
+    /// has it, else the estimate (as `heli sim` and `heli run` summarise).
+    #[serde(flatten)]
+    pub metrics: FlightMetrics,
     /// Which state the tracking and extremes use: `"truth"`, `"estimate"` or `"mixed"`.
     pub state_source: &'static str,
-    /// Fraction of ticks with a motor command clipped.
-    pub saturated_fraction: f64,
-    /// Largest |pitch|, rad.
-    pub max_abs_pitch: f64,
-    /// Largest |elevation|, rad.
-    pub max_abs_elevation: f64,
-    /// State at the last tick `[p, p_dot, e, e_dot, lambda, lambda_dot]` (NaN without ticks).
-    pub final_state: [f64; 6],
 }
 
 /// A supervisor state change.
@@ -112,28 +102,6 @@ pub struct StageTimes {
     pub write: Percentiles,
     /// The four together.
     pub total: Percentiles,
-}
-
-/// Tracking of the three references a log can have.
-#[derive(Debug, Clone, PartialEq, Serialize)]
-pub struct LogTracking {
-    /// Pitch, rad.
-    pub pitch: Tracking,
-    /// Elevation rate, rad/s.
-    pub elevation_rate: Tracking,
-    /// Travel rate, rad/s.
-    pub travel_rate: Tracking,
-}
-
-/// The state of a tick: the true state where it is finite, else the estimate (per element).
-pub(crate) fn best_state(t: &TickRecord) -> [f64; 6] {
-    std::array::from_fn(|i| {
-        if t.truth[i].is_finite() {
-            t.truth[i]
-        } else {
-            t.estimate[i]
-        }
-    })
 }
 
 fn percentiles(mut v: Vec<u64>) -> Percentiles {
@@ -253,7 +221,6 @@ pub fn summary(log: &Log) -> LogSummary {
         })
     };
 
-    let states: Vec<[f64; 6]> = ticks.iter().map(best_state).collect();
     let has_truth = |t: &TickRecord| t.truth.iter().all(|v| v.is_finite());
     let state_source = if ticks.iter().all(has_truth) && n > 0 {
         "truth"
@@ -262,34 +229,13 @@ pub fn summary(log: &Log) -> LogSummary {
     } else {
         "estimate"
     };
-    let time: Vec<f64> = ticks.iter().map(|t| t.time_s).collect();
-    let column = |f: &dyn Fn(usize) -> f64| -> Vec<f64> { (0..n).map(f).collect() };
     // In pd-travel the pitch reference is the travel loop's output, not a script (as in
     // `heli sim`): none of its moves is a step.
-    let pitch_jump = if control_mode(&log.header.config) == Some("pd-travel") {
-        f64::INFINITY
-    } else {
-        JUMP
-    };
-    let tracking_of = |r: usize, x: usize, jump: f64| {
-        tracking(
-            &time,
-            &column(&|i| ticks[i].reference[r]),
-            &column(&|i| states[i][x]),
-            jump,
-        )
-    };
-    let max_abs = |x: usize| {
-        states
-            .iter()
-            .map(|s| s[x].abs())
-            .filter(|v| v.is_finite())
-            .fold(0.0, f64::max)
-    };
-    let saturated = ticks
-        .iter()
-        .filter(|t| t.flags & flags::SATURATED != 0)
-        .count();
+    let pitch_steps = control_mode(&log.header.config) != Some("pd-travel");
+    let mut stats = FlightStats::with_capacity(n);
+    for t in ticks {
+        stats.push(t);
+    }
 
     LogSummary {
         version: log.header.version,
@@ -309,41 +255,13 @@ pub fn summary(log: &Log) -> LogSummary {
         end_reason,
         latency_us,
         stage_us,
-        tracking: LogTracking {
-            pitch: tracking_of(0, 0, pitch_jump),
-            elevation_rate: tracking_of(1, 3, JUMP),
-            travel_rate: tracking_of(3, 5, JUMP),
-        },
+        metrics: stats.finish(pitch_steps),
         state_source,
-        saturated_fraction: if n == 0 {
-            0.0
-        } else {
-            saturated as f64 / n as f64
-        },
-        max_abs_pitch: max_abs(0),
-        max_abs_elevation: max_abs(2),
-        final_state: states.last().copied().unwrap_or([f64::NAN; 6]),
     }
 }
 
 fn tracking_text(out: &mut String, name: &str, unit: &str, t: &Tracking) {
-    if t.rms.is_nan() && t.steps.is_empty() {
-        let _ = writeln!(out, "  {name}: no reference");
-        return;
-    }
-    let _ = writeln!(out, "  {name}: rms error {:.4} {unit}", t.rms);
-    for s in &t.steps {
-        let rise = s.rise_s.map_or("   n/a".to_owned(), |r| format!("{r:6.3}"));
-        let _ = writeln!(
-            out,
-            "    step at {:6.2} s  {:+.3} -> {:+.3} {unit}  rise {rise} s  overshoot {:5.1} %  final error {:.4} {unit}",
-            s.t0,
-            s.from,
-            s.target,
-            100.0 * s.overshoot,
-            s.final_error
-        );
-    }
+    out.push_str(&t.to_text(name, unit));
 }
 
 fn percentiles_text(out: &mut String, name: &str, p: &Percentiles) {
@@ -422,22 +340,27 @@ impl LogSummary {
             "tracking ({} state against the references):",
             self.state_source
         );
-        tracking_text(&mut out, "pitch", "rad", &self.tracking.pitch);
+        tracking_text(&mut out, "pitch", "rad", &self.metrics.tracking.pitch);
         tracking_text(
             &mut out,
             "elevation rate",
             "rad/s",
-            &self.tracking.elevation_rate,
+            &self.metrics.tracking.elevation_rate,
         );
-        tracking_text(&mut out, "travel rate", "rad/s", &self.tracking.travel_rate);
+        tracking_text(
+            &mut out,
+            "travel rate",
+            "rad/s",
+            &self.metrics.tracking.travel_rate,
+        );
         let _ = writeln!(
             out,
             "max |pitch| {:.3} rad, max |elevation| {:.3} rad, saturated {:.1} % of ticks",
-            self.max_abs_pitch,
-            self.max_abs_elevation,
-            100.0 * self.saturated_fraction
+            self.metrics.max_abs_pitch,
+            self.metrics.max_abs_elevation,
+            100.0 * self.metrics.saturated_fraction
         );
-        let x = self.final_state;
+        let x = self.metrics.final_state;
         let _ = writeln!(
             out,
             "final state: p {:+.4} rad, p_dot {:+.4} rad/s, e {:+.4} rad, e_dot {:+.4} rad/s, lambda {:+.3} rad, lambda_dot {:+.4} rad/s",

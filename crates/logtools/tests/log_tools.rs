@@ -124,16 +124,25 @@ fn summary_of_a_sim_log_agrees_with_the_simulator() {
     assert!(!s.truncated);
     assert_eq!(s.state_source, "truth");
     // The same metrics from the same samples as `heli sim` computes while flying.
-    assert_eq!(s.tracking.pitch, sim.tracking.pitch);
-    assert_eq!(s.tracking.elevation_rate, sim.tracking.elevation_rate);
-    assert_eq!(s.tracking.pitch.steps.len(), 3, "{:?}", s.tracking.pitch);
+    assert_eq!(s.metrics.tracking.pitch, sim.metrics.tracking.pitch);
     assert_eq!(
-        s.tracking.elevation_rate.steps.len(),
+        s.metrics.tracking.elevation_rate,
+        sim.metrics.tracking.elevation_rate
+    );
+    assert_eq!(
+        s.metrics.tracking.pitch.steps.len(),
+        3,
+        "{:?}",
+        s.metrics.tracking.pitch
+    );
+    assert_eq!(
+        s.metrics.tracking.elevation_rate.steps.len(),
         2,
         "the +-0.1 rad/s steps"
     );
     // The scenario's travel-rate step on [12, 20) s: on and off.
     let travel: Vec<(f64, f64)> = s
+        .metrics
         .tracking
         .travel_rate
         .steps
@@ -143,12 +152,12 @@ fn summary_of_a_sim_log_agrees_with_the_simulator() {
     assert_eq!(travel.len(), 2, "{travel:?}");
     assert!((travel[0].0 - 12.0).abs() < 2e-3 && (travel[0].1 - 0.3).abs() < 1e-12);
     assert!((travel[1].0 - 20.0).abs() < 2e-3 && travel[1].1 == 0.0);
-    assert_eq!(s.max_abs_pitch, sim.max_abs_pitch);
-    assert_eq!(s.max_abs_elevation, sim.max_abs_elevation);
-    assert_eq!(s.saturated_fraction, sim.saturated_fraction);
+    assert_eq!(s.metrics.max_abs_pitch, sim.metrics.max_abs_pitch);
+    assert_eq!(s.metrics.max_abs_elevation, sim.metrics.max_abs_elevation);
+    assert_eq!(s.metrics.saturated_fraction, sim.metrics.saturated_fraction);
     // The last record's state is the truth before the last step of the plant.
     let last = log.ticks.last().unwrap();
-    assert_eq!(s.final_state, last.truth);
+    assert_eq!(s.metrics.final_state, last.truth);
     // A lockstep simulation: no timing, no missed periods, no events but the end.
     assert_eq!(s.latency_us, None);
     assert_eq!(s.stage_us, None);
@@ -210,12 +219,12 @@ fn summary_counts_a_runs_events_misses_and_latency_percentiles() {
     assert_eq!(st.total, p(50.001, 50.5, 50.99, 50.999, 51.0));
 
     assert_eq!(s.state_source, "estimate");
-    assert_eq!(s.saturated_fraction, 0.25);
-    assert_eq!(s.tracking.pitch.steps.len(), 1);
-    assert!((s.tracking.pitch.steps[0].t0 - 0.301).abs() < 1e-9);
-    assert!(s.tracking.travel_rate.steps.is_empty());
-    assert_eq!(s.tracking.travel_rate.rms, 0.0);
-    assert_eq!(s.final_state, log.ticks.last().unwrap().estimate);
+    assert_eq!(s.metrics.saturated_fraction, 0.25);
+    assert_eq!(s.metrics.tracking.pitch.steps.len(), 1);
+    assert!((s.metrics.tracking.pitch.steps[0].t0 - 0.301).abs() < 1e-9);
+    assert!(s.metrics.tracking.travel_rate.steps.is_empty());
+    assert_eq!(s.metrics.tracking.travel_rate.rms, 0.0);
+    assert_eq!(s.metrics.final_state, log.ticks.last().unwrap().estimate);
 
     let json = serde_json::to_value(&s).unwrap();
     assert_eq!(json["latency_us"]["p99"], 990.0);
@@ -264,7 +273,7 @@ fn an_empty_log_is_summarised_and_plotted() {
     log.events.clear();
     let s = summary(&log);
     assert_eq!((s.ticks, s.duration_s), (0, 0.0));
-    assert!(s.final_state.iter().all(|v| v.is_nan()));
+    assert!(s.metrics.final_state.iter().all(|v| v.is_nan()));
     let _ = s.to_text();
     let path = tmp("empty.png");
     heli_logtools::plot(&log, &path, 600, 800).unwrap();
@@ -360,7 +369,7 @@ fn in_pd_travel_the_pitch_reference_is_the_loops_and_has_no_steps_as_in_heli_sim
     let (sim, bytes) = fly_bytes(&config, &scenario, 25.0);
     let log = read_bytes(&bytes);
     let s = summary(&log);
-    assert!(s.tracking.pitch.steps.is_empty());
+    assert!(s.metrics.tracking.pitch.steps.is_empty());
     // Which matters: the travel loop's pitch command does jump by more than 0.01 rad.
     let column = |f: fn(&TickRecord) -> f64| log.ticks.iter().map(f).collect::<Vec<_>>();
     let jumpy = heli_telemetry::tracking(
@@ -370,7 +379,10 @@ fn in_pd_travel_the_pitch_reference_is_the_loops_and_has_no_steps_as_in_heli_sim
         0.01,
     );
     assert!(!jumpy.steps.is_empty());
-    assert_eq!(s.tracking.pitch, sim.tracking.pitch);
-    assert_eq!(s.tracking.elevation_rate, sim.tracking.elevation_rate);
-    assert!(!s.tracking.travel_rate.steps.is_empty());
+    assert_eq!(s.metrics.tracking.pitch, sim.metrics.tracking.pitch);
+    assert_eq!(
+        s.metrics.tracking.elevation_rate,
+        sim.metrics.tracking.elevation_rate
+    );
+    assert!(!s.metrics.tracking.travel_rate.steps.is_empty());
 }

@@ -61,7 +61,7 @@ fn main() {
         .expect("flies");
         log.finish().expect("log written");
         let wall_s = started.elapsed().as_secs_f64();
-        assert!(!summary.diverged);
+        assert!(!summary.metrics.diverged);
         bytes = std::fs::metadata(&log_path).map(|m| m.len()).unwrap_or(0);
         // Wall time of the whole run: design, loop, log written and closed.
         speeds.push(duration_s / wall_s);

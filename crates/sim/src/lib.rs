@@ -109,28 +109,9 @@ pub struct Summary {
     pub wall_s: f64,
     /// Simulated seconds per wall second.
     pub speed: f64,
-    /// Tracking of the pitch and the elevation rate (true state against the references used).
-    pub tracking: TrackingSummary,
-    /// Largest |pitch|, rad.
-    pub max_abs_pitch: f64,
-    /// Largest |elevation|, rad (a run from the table starts at about 0.5).
-    pub max_abs_elevation: f64,
-    /// Largest |elevation| after the first second the arm was within 0.05 rad of level, rad
-    /// (NaN if it never got there).
-    pub max_abs_elevation_after_level: f64,
-    /// When the arm first came within 0.05 rad of level, s (NaN if never).
-    pub level_at_s: f64,
-    /// Largest |e(t) - e(0) - integral of e_dot_c|, rad: how far the elevation strays from
-    /// where the commanded rates put it (a rate controller's drift).
-    pub max_elevation_drift: f64,
-    /// Fraction of ticks with a motor in saturation.
-    pub saturated_fraction: f64,
-    /// Fraction of ticks with a non-finite controller output (0 V sent).
-    pub non_finite_fraction: f64,
-    /// True state at the end `[p, p_dot, e, e_dot, lambda, lambda_dot]`.
-    pub final_state: [f64; 6],
-    /// Whether the state stayed finite and inside the mechanical range.
-    pub diverged: bool,
+    /// Tracking, extremes, saturation, the final state.
+    #[serde(flatten)]
+    pub metrics: FlightMetrics,
     /// The controller.
     pub mode: &'static str,
     /// The estimator.
@@ -273,16 +254,7 @@ pub fn run_prepared<W: Write>(
         } else {
             f64::INFINITY
         },
-        tracking: m.tracking,
-        max_abs_pitch: m.max_abs_pitch,
-        max_abs_elevation: m.max_abs_elevation,
-        max_abs_elevation_after_level: m.max_abs_elevation_after_level,
-        level_at_s: m.level_at_s,
-        max_elevation_drift: m.max_elevation_drift,
-        saturated_fraction: m.saturated_fraction,
-        non_finite_fraction: m.non_finite_fraction,
-        final_state: m.final_state,
-        diverged: m.diverged,
+        metrics: m,
         mode: control.controller().mode().name(),
         estimator: estimator_name(config),
         scenario: options.scenario.name.clone(),

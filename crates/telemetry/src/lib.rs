@@ -148,34 +148,6 @@ pub const COLUMNS: [&str; 44] = [
     "reserved_6",
 ];
 
-/// A value in a tick record's column: every field as a number (for CSV and plots).
-impl TickRecord {
-    /// The record as numbers in [`COLUMNS`] order.
-    pub fn values(&self) -> [f64; COLUMNS.len()] {
-        let mut v = [0.0; COLUMNS.len()];
-        v[0] = self.tick as f64;
-        v[1] = self.time_s;
-        for i in 0..3 {
-            v[2 + i] = f64::from(self.counts[i]);
-            v[5 + i] = self.measured[i];
-        }
-        v[8..14].copy_from_slice(&self.estimate);
-        v[14..20].copy_from_slice(&self.truth);
-        v[20..24].copy_from_slice(&self.reference);
-        v[24..26].copy_from_slice(&self.integrators);
-        v[26] = self.v_s;
-        v[27] = self.v_d;
-        v[28] = self.v_f;
-        v[29] = self.v_b;
-        v[30] = f64::from(self.flags);
-        v[31] = f64::from(self.state);
-        for i in 0..5 {
-            v[32 + i] = f64::from(self.timing_ns[i]);
-        }
-        v
-    }
-}
-
 /// What an event records.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum EventKind {
@@ -317,31 +289,11 @@ impl<W: Write> LogWriter<W> {
         // the BufWriter cost as much as the rest of a simulated tick.
         let mut buf = TickBuf::new();
         buf.header(4, COLUMNS.len() as u64);
-        buf.header(0, t.tick);
-        buf.float(t.time_s);
-        for c in t.counts {
-            buf.int(i64::from(c));
-        }
-        for v in t
-            .measured
-            .iter()
-            .chain(&t.estimate)
-            .chain(&t.truth)
-            .chain(&t.reference)
-            .chain(&t.integrators)
-        {
-            buf.float(*v);
-        }
-        for v in [t.v_s, t.v_d, t.v_f, t.v_b] {
-            buf.float(v);
-        }
-        buf.header(0, u64::from(t.flags));
-        buf.header(0, u64::from(t.state));
-        for v in t.timing_ns {
-            buf.header(0, u64::from(v));
-        }
-        for _ in 37..COLUMNS.len() {
-            buf.header(0, 0);
+        for field in t.fields() {
+            match field {
+                FieldValue::Int(i) => buf.int(i),
+                FieldValue::Float(f) => buf.float(f),
+            }
         }
         self.out.write_all(buf.bytes())
     }
@@ -427,11 +379,12 @@ impl TickBuf {
         }
     }
 
-    fn int(&mut self, v: i64) {
+    fn int(&mut self, v: i128) {
+        // Every column fits 64 bits (u64 tick, i32 counts, u32 flags and times).
         if v >= 0 {
-            self.header(0, v.unsigned_abs());
+            self.header(0, u64::try_from(v).unwrap_or(u64::MAX));
         } else {
-            self.header(1, v.unsigned_abs() - 1);
+            self.header(1, u64::try_from(-(v + 1)).unwrap_or(u64::MAX));
         }
     }
 
@@ -455,10 +408,12 @@ impl TickBuf {
     }
 }
 
+mod fields;
 mod read;
 pub mod stats;
 pub mod tracking;
 
+pub use fields::{DATA_COLUMNS, FieldValue};
 pub use read::{EventRecord, Log, LogError, LogHeader, LogReader, ReadEntry, read_log};
 pub use stats::{FlightMetrics, FlightStats, TrackingSummary};
 pub use tracking::{StepMetrics, Tracking, tracking};

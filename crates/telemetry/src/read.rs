@@ -6,7 +6,7 @@ use std::path::Path;
 
 use ciborium::Value;
 
-use crate::{COLUMNS, FORMAT, TickRecord, VERSION};
+use crate::{COLUMNS, FORMAT, FieldValue, TickRecord, VERSION};
 
 /// Why a log could not be read.
 #[derive(Debug)]
@@ -252,50 +252,21 @@ fn integer(v: &Value) -> Option<i128> {
 }
 
 fn tick_from(items: &[Value]) -> Result<TickRecord, String> {
-    if items.len() < 37 {
+    if items.len() < crate::DATA_COLUMNS {
         return Err(format!(
             "a tick record has {} fields, expected {}",
             items.len(),
             COLUMNS.len()
         ));
     }
-    let f =
-        |i: usize| number(&items[i]).ok_or_else(|| format!("field {} is not a number", COLUMNS[i]));
-    let int = |i: usize| {
-        integer(&items[i]).ok_or_else(|| format!("field {} is not an integer", COLUMNS[i]))
-    };
-    let narrow = |i: usize, v: i128| -> Result<i64, String> {
-        i64::try_from(v).map_err(|_| format!("field {} is out of range", COLUMNS[i]))
-    };
-    let mut t = TickRecord {
-        tick: u64::try_from(int(0)?).map_err(|_| "tick is negative".to_owned())?,
-        time_s: f(1)?,
-        ..TickRecord::default()
-    };
-    for k in 0..3 {
-        t.counts[k] = i32::try_from(narrow(2 + k, int(2 + k)?)?)
-            .map_err(|_| format!("{} is out of range", COLUMNS[2 + k]))?;
-        t.measured[k] = f(5 + k)?;
-    }
-    for k in 0..6 {
-        t.estimate[k] = f(8 + k)?;
-        t.truth[k] = f(14 + k)?;
-    }
-    for k in 0..4 {
-        t.reference[k] = f(20 + k)?;
-    }
-    t.integrators = [f(24)?, f(25)?];
-    t.v_s = f(26)?;
-    t.v_d = f(27)?;
-    t.v_f = f(28)?;
-    t.v_b = f(29)?;
-    t.flags = u32::try_from(int(30)?).map_err(|_| "flags out of range".to_owned())?;
-    t.state = u8::try_from(int(31)?).map_err(|_| "state out of range".to_owned())?;
-    for k in 0..5 {
-        t.timing_ns[k] =
-            u32::try_from(int(32 + k)?).map_err(|_| format!("{} out of range", COLUMNS[32 + k]))?;
-    }
-    Ok(t)
+    TickRecord::from_fields(|i| {
+        let v = items.get(i)?;
+        match v {
+            Value::Integer(n) => Some(FieldValue::Int(i128::from(*n))),
+            Value::Float(f) => Some(FieldValue::Float(*f)),
+            _ => None,
+        }
+    })
 }
 
 fn event_from(pairs: &[(Value, Value)]) -> Result<EventRecord, String> {

@@ -13,6 +13,8 @@ pub struct TrackingSummary {
     pub pitch: Tracking,
     /// Elevation rate, rad/s.
     pub elevation_rate: Tracking,
+    /// Travel rate, rad/s (the reference only `pd-travel` follows).
+    pub travel_rate: Tracking,
 }
 
 /// A flight's statistics.
@@ -43,19 +45,27 @@ pub struct FlightMetrics {
 }
 
 /// Accumulates records (allocates as it grows: not for the real-time thread).
-#[derive(Debug, Default, Clone)]
+#[derive(Debug, Clone)]
 pub struct FlightStats {
     t: Vec<f64>,
     ref_p: Vec<f64>,
     ref_e_dot: Vec<f64>,
+    ref_lambda_dot: Vec<f64>,
     p: Vec<f64>,
     e: Vec<f64>,
     e_dot: Vec<f64>,
+    lambda_dot: Vec<f64>,
     saturated: u64,
     non_finite: u64,
     last: [f64; 6],
     diverged: bool,
     dt_s: f64,
+}
+
+impl Default for FlightStats {
+    fn default() -> Self {
+        Self::with_capacity(0)
+    }
 }
 
 impl FlightStats {
@@ -65,10 +75,16 @@ impl FlightStats {
             t: Vec::with_capacity(n),
             ref_p: Vec::with_capacity(n),
             ref_e_dot: Vec::with_capacity(n),
+            ref_lambda_dot: Vec::with_capacity(n),
             p: Vec::with_capacity(n),
             e: Vec::with_capacity(n),
             e_dot: Vec::with_capacity(n),
-            ..Self::default()
+            lambda_dot: Vec::with_capacity(n),
+            saturated: 0,
+            non_finite: 0,
+            last: [f64::NAN; 6],
+            diverged: false,
+            dt_s: 0.0,
         }
     }
 
@@ -85,9 +101,11 @@ impl FlightStats {
         self.t.push(r.time_s);
         self.ref_p.push(r.reference[0]);
         self.ref_e_dot.push(r.reference[1]);
+        self.ref_lambda_dot.push(r.reference[3]);
         self.p.push(x[0]);
         self.e.push(x[2]);
         self.e_dot.push(x[3]);
+        self.lambda_dot.push(x[5]);
         if r.flags & flags::SATURATED != 0 {
             self.saturated += 1;
         }
@@ -131,6 +149,7 @@ impl FlightStats {
                     if pitch_steps { 0.01 } else { f64::INFINITY },
                 ),
                 elevation_rate: tracking(&self.t, &self.ref_e_dot, &self.e_dot, 0.01),
+                travel_rate: tracking(&self.t, &self.ref_lambda_dot, &self.lambda_dot, 0.01),
             },
             max_abs_pitch: self.p.iter().fold(0.0, |m, v| m.max(v.abs())),
             max_abs_elevation: self.e.iter().fold(0.0, |m, v| m.max(v.abs())),

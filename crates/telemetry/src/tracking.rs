@@ -35,6 +35,32 @@ pub struct Tracking {
     pub steps: Vec<StepMetrics>,
 }
 
+impl Tracking {
+    /// Human-readable lines: the rms and one line per step, indented for a summary.
+    pub fn to_text(&self, name: &str, unit: &str) -> String {
+        use std::fmt::Write as _;
+        let mut out = String::new();
+        if self.rms.is_nan() && self.steps.is_empty() {
+            let _ = writeln!(out, "  {name}: no reference");
+            return out;
+        }
+        let _ = writeln!(out, "  {name}: rms error {:.4} {unit}", self.rms);
+        for s in &self.steps {
+            let rise = s.rise_s.map_or("   n/a".to_owned(), |r| format!("{r:6.3}"));
+            let _ = writeln!(
+                out,
+                "    step at {:6.2} s  {:+.3} -> {:+.3} {unit}  rise {rise} s  overshoot {:5.1} %  final error {:.4} {unit}",
+                s.t0,
+                s.from,
+                s.target,
+                100.0 * s.overshoot,
+                s.final_error
+            );
+        }
+        out
+    }
+}
+
 /// Analyses a sampled reference `r` and response `y` at times `t` (equal lengths).
 /// `jump` is the smallest one-sample change of `r` that counts as a step.
 pub fn tracking(t: &[f64], r: &[f64], y: &[f64], jump: f64) -> Tracking {
