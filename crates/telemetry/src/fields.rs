@@ -70,8 +70,10 @@ impl TickRecord {
     pub fn from_fields(mut get: impl FnMut(usize) -> Option<FieldValue>) -> Result<Self, String> {
         let mut field = |i: usize| get(i).ok_or_else(|| format!("field {} is missing", COLUMNS[i]));
         let mut float = |i: usize| field(i).map(FieldValue::as_f64);
-        let mut t = TickRecord::default();
-        t.time_s = float(1)?;
+        let mut t = TickRecord {
+            time_s: float(1)?,
+            ..TickRecord::default()
+        };
         for k in 0..3 {
             t.measured[k] = float(5 + k)?;
         }
