@@ -1,58 +1,19 @@
 //! One control period allocates nothing: a counting global allocator watches steady-state
 //! ticks of the engine against the simulated rig, for every mode and estimator.
 
-#![allow(unsafe_code)] // The counting allocator is the one unsafe thing here; see SAFETY below.
-
-use std::alloc::{GlobalAlloc, Layout, System};
-use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
-
 use heli_config::Config;
 use heli_control::{ElevationRef, References};
 use heli_engine::{ControlLoop, Drive, NoClock};
 use heli_hal_sim::{SimRig, SimSettings};
 
-struct Counting;
-
-static COUNTING: AtomicBool = AtomicBool::new(false);
-static ALLOCATIONS: AtomicUsize = AtomicUsize::new(0);
-
-// SAFETY: every call is forwarded unchanged to the system allocator; the counter is an atomic
-// and allocates nothing itself.
-unsafe impl GlobalAlloc for Counting {
-    unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
-        if COUNTING.load(Ordering::Relaxed) {
-            ALLOCATIONS.fetch_add(1, Ordering::Relaxed);
-        }
-        // SAFETY: the caller's layout contract is passed on as is.
-        unsafe { System.alloc(layout) }
-    }
-    unsafe fn dealloc(&self, ptr: *mut u8, layout: Layout) {
-        // SAFETY: ptr came from System.alloc with this layout.
-        unsafe { System.dealloc(ptr, layout) }
-    }
-    unsafe fn realloc(&self, ptr: *mut u8, layout: Layout, new_size: usize) -> *mut u8 {
-        if COUNTING.load(Ordering::Relaxed) {
-            ALLOCATIONS.fetch_add(1, Ordering::Relaxed);
-        }
-        // SAFETY: as for alloc and dealloc.
-        unsafe { System.realloc(ptr, layout, new_size) }
-    }
-}
-
 #[global_allocator]
-static GLOBAL: Counting = Counting;
+static GLOBAL: heli_alloc_counter::CountingAllocator = heli_alloc_counter::CountingAllocator;
 
 #[test]
 fn steady_state_ticks_allocate_nothing() {
-    // One test function: the counter is global, and tests run on threads in parallel.
     // First prove the counter can fail the test.
-    COUNTING.store(true, Ordering::SeqCst);
-    let v: Vec<u64> = std::hint::black_box(vec![1, 2, 3]);
-    COUNTING.store(false, Ordering::SeqCst);
-    assert!(
-        ALLOCATIONS.load(Ordering::SeqCst) > 0,
-        "the counter missed {v:?}"
-    );
+    let (v, n) = heli_alloc_counter::allocations_in(|| std::hint::black_box(vec![1u64, 2, 3]));
+    assert!(n > 0, "the counter missed {v:?}");
     let mut checked = 0;
     for mode in ["feedforward", "pd", "pd-travel", "lqr", "lqr-i"] {
         for (kind, measured) in [
@@ -91,21 +52,19 @@ fn steady_state_ticks_allocate_nothing() {
                 control.tick(&mut rig, &refs[0], k as f64 * dt, Drive::Fly, &mut clock);
                 rig.advance(dt);
             }
-            ALLOCATIONS.store(0, Ordering::SeqCst);
-            COUNTING.store(true, Ordering::SeqCst);
-            for k in 500..5500u32 {
-                let r = &refs[(k / 1000 % 2) as usize];
-                let drive = if k % 2000 == 1999 {
-                    Drive::Idle
-                } else {
-                    Drive::Fly
-                };
-                let outcome = control.tick(&mut rig, r, f64::from(k) * dt, drive, &mut clock);
-                std::hint::black_box(outcome);
-                rig.advance(dt);
-            }
-            COUNTING.store(false, Ordering::SeqCst);
-            let n = ALLOCATIONS.load(Ordering::SeqCst);
+            let ((), n) = heli_alloc_counter::allocations_in(|| {
+                for k in 500..5500u32 {
+                    let r = &refs[(k / 1000 % 2) as usize];
+                    let drive = if k % 2000 == 1999 {
+                        Drive::Idle
+                    } else {
+                        Drive::Fly
+                    };
+                    let outcome = control.tick(&mut rig, r, f64::from(k) * dt, drive, &mut clock);
+                    std::hint::black_box(outcome);
+                    rig.advance(dt);
+                }
+            });
             assert_eq!(n, 0, "{mode} with {kind}: {n} allocations in 5000 ticks");
             checked += 1;
         }
