@@ -59,6 +59,9 @@ enum Command {
         /// One JSON object instead of text.
         #[arg(long)]
         json: bool,
+        /// Draw the flight's figure (as `heli log plot`) to this PNG at the end.
+        #[arg(long)]
+        plot: Option<PathBuf>,
     },
     /// Measure how late this machine wakes a real-time thread, with the control loop's timer
     /// and thread setup (like cyclictest). Exits 1 when the maximum exceeds --max-us.
@@ -78,6 +81,12 @@ enum Command {
         /// One JSON object instead of text.
         #[arg(long)]
         json: bool,
+    },
+    /// Check a configuration completely without touching any hardware: parsing, ranges, the
+    /// designs, the estimator at the loop rate. Exit 0, or 2 with one line per problem.
+    CheckConfig {
+        /// The configuration file.
+        file: PathBuf,
     },
     /// Read a flight log back: a summary, CSV export, the report figure.
     Log {
@@ -107,6 +116,9 @@ enum Command {
         /// Test hook: the logger thread stalls this long at the start.
         #[arg(long, hide = true)]
         stall_logger_ms: Option<u64>,
+        /// Draw the flight's figure (as `heli log plot`) to this PNG at the end.
+        #[arg(long)]
+        plot: Option<PathBuf>,
     },
 }
 
@@ -121,14 +133,17 @@ fn main() -> ExitCode {
             scenario,
             log,
             json,
+            plot,
         } => cmd::sim::run(&cmd::sim::SimArgs {
             config: config.as_deref(),
             duration_s: duration,
             scenario: scenario.as_deref(),
             log: log.as_deref(),
             json,
+            plot: plot.as_deref(),
         }),
         Command::Log { command } => cmd::log::run(&command),
+        Command::CheckConfig { file } => cmd::check::run(&file),
         Command::Latency {
             duration,
             priority,
@@ -149,6 +164,7 @@ fn main() -> ExitCode {
             scenario,
             json,
             stall_logger_ms,
+            plot,
         } => cmd::run::run(&cmd::run::RunArgs {
             config: config.as_deref(),
             duration_s: duration,
@@ -156,6 +172,7 @@ fn main() -> ExitCode {
             scenario: scenario.as_deref(),
             json,
             stall_logger_ms,
+            plot: plot.as_deref(),
         }),
     };
     match outcome {

@@ -15,6 +15,7 @@ fn fly(config: &Config, scenario: &Scenario, duration_s: f64) -> Summary {
             scenario,
             duration_s,
             log: None,
+            progress: None,
         },
     )
     .unwrap_or_else(|e| panic!("{}: {e}", config.source))
@@ -233,6 +234,7 @@ fn fly_logged(
             scenario,
             duration_s,
             log: Some(&mut log),
+            progress: None,
         },
     )
     .unwrap();

@@ -1,5 +1,6 @@
 //! The subcommands.
 
+pub mod check;
 pub mod design;
 pub mod latency;
 pub mod log;

@@ -33,6 +33,8 @@ pub struct RunArgs<'a> {
     pub json: bool,
     /// `--stall-logger-ms` (test hook).
     pub stall_logger_ms: Option<u64>,
+    /// `--plot`.
+    pub plot: Option<&'a Path>,
 }
 
 /// Latency percentiles per stage, us.
@@ -121,9 +123,16 @@ pub fn run(args: &RunArgs<'_>) -> Result<(), Failure> {
     let supervisor = Supervisor::new(heli_engine::supervisor_settings(&config, &gains));
     let rig = SimRig::new(gains.plant, heli_sim::sim_settings(&config, &scenario));
 
+    let mut temp_log = None;
     let log_path = match (args.log, config.file.realtime.log_dir.as_deref()) {
         (Some(p), _) => Some(p.to_path_buf()),
         (None, Some(dir)) => Some(timestamped_log(Path::new(dir))),
+        // A plot needs the log: without one it goes to a temporary file, removed afterwards.
+        (None, None) if args.plot.is_some() => {
+            let p = std::env::temp_dir().join(format!("heli-run-{}.cbor", std::process::id()));
+            temp_log = Some(p.clone());
+            Some(p)
+        }
         (None, None) => None,
     };
     let info_config = config.clone();
@@ -184,6 +193,16 @@ pub fn run(args: &RunArgs<'_>) -> Result<(), Failure> {
         )),
         other => Failure::internal(other.to_string()),
     })?;
+    if let (Some(plot), Some(log)) = (args.plot, &log_path)
+        && report.logger.error.is_none()
+    {
+        let drawn = super::sim::plot_log(log, plot);
+        if let Some(temp) = &temp_log {
+            let _ = std::fs::remove_file(temp);
+        }
+        drawn?;
+    }
+    let log_path = if temp_log.is_some() { None } else { log_path };
     let summary = summarise(
         &report,
         &config,

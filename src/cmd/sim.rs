@@ -22,6 +22,8 @@ pub struct SimArgs<'a> {
     pub log: Option<&'a Path>,
     /// `--json`.
     pub json: bool,
+    /// `--plot`.
+    pub plot: Option<&'a Path>,
 }
 
 /// The scenario a command was asked for: `--scenario`, else the config's `[scenario] name`.
@@ -56,7 +58,11 @@ pub fn run(args: &SimArgs<'_>) -> Result<(), Failure> {
     }
     // Refuse a config that cannot be flown before creating any file.
     let prepared = heli_sim::prepare(&config, &scenario).map_err(sim_failure)?;
-    let mut log = match args.log {
+    // A plot needs the log: without --log it goes to a temporary file, removed afterwards.
+    let temp_log = (args.plot.is_some() && args.log.is_none())
+        .then(|| std::env::temp_dir().join(format!("heli-sim-{}.cbor", std::process::id())));
+    let log_path = args.log.map(Path::to_path_buf).or_else(|| temp_log.clone());
+    let mut log = match &log_path {
         Some(path) => Some(
             LogWriter::create(path, &run_info("sim", &config), &config).map_err(|e| {
                 Failure::internal(format!("{}: cannot create the log: {e}", path.display()))
@@ -64,6 +70,8 @@ pub fn run(args: &SimArgs<'_>) -> Result<(), Failure> {
         ),
         None => None,
     };
+    let mut bar = Progress::new(duration_s);
+    let mut tick = |fraction: f64| bar.update(fraction);
     let summary = heli_sim::run_prepared(
         prepared,
         &config,
@@ -71,12 +79,21 @@ pub fn run(args: &SimArgs<'_>) -> Result<(), Failure> {
             scenario: &scenario,
             duration_s,
             log: log.as_mut(),
+            progress: Some(&mut tick),
         },
     )
     .map_err(sim_failure)?;
+    bar.finish();
     if let Some(log) = log {
         log.finish()
             .map_err(|e| Failure::internal(format!("cannot finish the log: {e}")))?;
+    }
+    if let (Some(plot), Some(log_path)) = (args.plot, &log_path) {
+        let drawn = plot_log(log_path, plot);
+        if let Some(temp) = &temp_log {
+            let _ = std::fs::remove_file(temp);
+        }
+        drawn?;
     }
     if args.json {
         let text = serde_json::to_string_pretty(&summary)
@@ -139,4 +156,56 @@ pub fn to_text(s: &Summary) -> String {
         }
     );
     out
+}
+
+/// Draws a log's figure (the `heli log plot` figure) to a PNG.
+pub fn plot_log(log: &Path, png: &Path) -> Result<(), Failure> {
+    let read = heli_telemetry::read_log(log)
+        .map_err(|e| Failure::internal(format!("{}: {e}", log.display())))?;
+    heli_logtools::plot(&read, png, 1400, 1800)
+        .map_err(|e| Failure::internal(format!("{}: cannot draw the plot: {e}", png.display())))
+}
+
+/// A progress bar on stderr for runs that take longer than a second of wall time, only when
+/// stderr is a terminal.
+struct Progress {
+    bar: Option<indicatif::ProgressBar>,
+    started: std::time::Instant,
+    duration_s: f64,
+}
+
+impl Progress {
+    fn new(duration_s: f64) -> Self {
+        Self {
+            bar: None,
+            started: std::time::Instant::now(),
+            duration_s,
+        }
+    }
+
+    fn update(&mut self, fraction: f64) {
+        use std::io::IsTerminal;
+        if self.bar.is_none()
+            && self.started.elapsed().as_secs_f64() > 1.0
+            && std::io::stderr().is_terminal()
+        {
+            let bar = indicatif::ProgressBar::new(1000);
+            if let Ok(style) = indicatif::ProgressStyle::with_template(
+                "{bar:40} {percent:>3}% of {msg} simulated, {eta} left",
+            ) {
+                bar.set_style(style);
+            }
+            bar.set_message(format!("{:.0} s", self.duration_s));
+            self.bar = Some(bar);
+        }
+        if let Some(bar) = &self.bar {
+            bar.set_position((fraction * 1000.0).round() as u64);
+        }
+    }
+
+    fn finish(&mut self) {
+        if let Some(bar) = self.bar.take() {
+            bar.finish_and_clear();
+        }
+    }
 }

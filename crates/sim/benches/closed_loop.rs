@@ -56,6 +56,7 @@ fn main() {
                 scenario: &scenario,
                 duration_s,
                 log: Some(&mut log),
+                progress: None,
             },
         )
         .expect("flies");

@@ -123,7 +123,6 @@ pub struct Summary {
 }
 
 /// What a run needs besides the configuration.
-#[derive(Debug)]
 pub struct RunOptions<'a, W: Write> {
     /// The references.
     pub scenario: &'a Scenario,
@@ -131,6 +130,19 @@ pub struct RunOptions<'a, W: Write> {
     pub duration_s: f64,
     /// Where the telemetry goes, if anywhere.
     pub log: Option<&'a mut LogWriter<W>>,
+    /// Told the fraction done (0..1) every simulated second, for a progress bar.
+    pub progress: Option<&'a mut dyn FnMut(f64)>,
+}
+
+impl<W: Write> std::fmt::Debug for RunOptions<'_, W> {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("RunOptions")
+            .field("scenario", &self.scenario.name)
+            .field("duration_s", &self.duration_s)
+            .field("log", &self.log.is_some())
+            .field("progress", &self.progress.is_some())
+            .finish()
+    }
 }
 
 /// A run that could not be made.
@@ -216,6 +228,11 @@ pub fn run_prepared<W: Write>(
     let n = usize::try_from(ticks).unwrap_or(usize::MAX);
     let mut stats = heli_telemetry::FlightStats::with_capacity(n);
     let mut log = options.log;
+    let mut options = RunOptions {
+        log: None,
+        ..options
+    };
+    let per_second = ((1.0 / dt).round() as u64).max(1);
     let started = Instant::now();
     for k in 0..ticks {
         let t = k as f64 * dt;
@@ -229,6 +246,11 @@ pub fn run_prepared<W: Write>(
                 .map_err(SimError::Log)?;
         }
         rig.advance(dt);
+        if let Some(report) = options.progress.as_deref_mut()
+            && (k + 1) % per_second == 0
+        {
+            report((k + 1) as f64 / ticks.max(1) as f64);
+        }
     }
     let wall_s = started.elapsed().as_secs_f64();
     if let Some(log) = log {

@@ -34,6 +34,7 @@ pub fn fly_bytes(config: &Config, scenario: &Scenario, duration_s: f64) -> (Summ
             scenario,
             duration_s,
             log: Some(&mut log),
+            progress: None,
         },
     )
     .expect("flies");

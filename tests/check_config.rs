@@ -1,0 +1,88 @@
+//! `heli check-config`: every problem found before anything moves, one line each, naming the
+//! file and the key.
+
+mod common;
+
+use common::{heli, scratch, stderr, stdout, write_config};
+
+fn check(text: &str) -> (Option<i32>, String, String) {
+    let dir = scratch("check");
+    let cfg = write_config(&dir, "rig.toml", text);
+    let out = heli(&["check-config", cfg.to_str().unwrap()]);
+    (out.status.code(), stdout(&out), stderr(&out))
+}
+
+#[test]
+fn every_shipped_config_checks_out() {
+    for entry in std::fs::read_dir(common::root().join("configs")).unwrap() {
+        let path = entry.unwrap().path();
+        if path.extension().is_some_and(|e| e == "toml") {
+            let out = heli(&["check-config", path.to_str().unwrap()]);
+            assert_eq!(
+                out.status.code(),
+                Some(0),
+                "{}: {}",
+                path.display(),
+                stderr(&out)
+            );
+            assert!(stdout(&out).contains(": ok:"), "{}", stdout(&out));
+        }
+    }
+}
+
+#[test]
+fn each_bad_config_gives_exit_2_and_a_line_naming_the_key() {
+    for (text, key) in [
+        ("[lqr]\nqq = [1, 2, 3]\n", "lqr.qq"),
+        ("[lqr_i]\nq = [1, 2, 3]\n", "lqr_i.q"),
+        ("[plant]\nm_c = -1.92\n", "plant.m_c"),
+        (
+            "[observer]\nmeasured = [\"p\", \"e\"]\n",
+            "observer.measured",
+        ),
+        ("[loop]\nrate_hz = 200\n", "observer.poles"),
+        ("[scenario]\nname = \"no-such-scenario\"\n", "scenario.name"),
+    ] {
+        let (code, out, err) = check(text);
+        assert_eq!(code, Some(2), "{text}: {out} {err}");
+        assert!(
+            err.lines()
+                .any(|l| l.contains("rig.toml") && l.contains(&format!("key `{key}`"))),
+            "{text}: {err}"
+        );
+        assert!(out.is_empty());
+    }
+}
+
+#[test]
+fn several_problems_are_all_reported() {
+    let (code, _, err) =
+        check("[lqr]\nr = [0, 1]\n[travel]\nk_rp = 1.6\n[supervisor]\nmotor_ramp_s = 0\n");
+    assert_eq!(code, Some(2));
+    for key in ["lqr.r", "travel.k_rp", "supervisor.motor_ramp_s"] {
+        assert!(err.contains(&format!("key `{key}`")), "{key}: {err}");
+    }
+    assert!(err.lines().count() >= 3, "{err}");
+}
+
+#[test]
+fn plots_come_with_sim_and_run() {
+    let dir = scratch("plots");
+    let png = dir.join("sim.png");
+    let out = heli(&[
+        "sim",
+        "--scenario",
+        "steps",
+        "--duration",
+        "8",
+        "--plot",
+        png.to_str().unwrap(),
+    ]);
+    assert!(out.status.success(), "{}", stderr(&out));
+    let bytes = std::fs::read(&png).unwrap();
+    assert_eq!(&bytes[..8], b"\x89PNG\r\n\x1a\n");
+    // Width and height from the IHDR chunk: the log plot's default size.
+    let w = u32::from_be_bytes(bytes[16..20].try_into().unwrap());
+    let h = u32::from_be_bytes(bytes[20..24].try_into().unwrap());
+    assert_eq!((w, h), (1400, 1800));
+}
