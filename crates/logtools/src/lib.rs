@@ -12,5 +12,6 @@ mod plot;
 mod summary;
 
 pub use csv::{CsvError, EVENT_COLUMNS, read_csv, write_csv, write_events_csv};
+pub use heli_telemetry::Percentiles;
 pub use plot::{MAX_POINTS_PER_SERIES, PlotError, plot};
-pub use summary::{FaultMark, LogSummary, Percentiles, StageTimes, TransitionMark, summary};
+pub use summary::{FaultMark, LogSummary, StageTimes, TransitionMark, summary};

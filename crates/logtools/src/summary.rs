@@ -3,7 +3,7 @@
 use std::fmt::Write as _;
 
 use ciborium::Value;
-use heli_telemetry::{FlightMetrics, FlightStats, Log, TickRecord, Tracking, flags};
+use heli_telemetry::{FlightMetrics, FlightStats, Log, Percentiles, TickRecord, Tracking, flags};
 use serde::Serialize;
 
 /// The summary of a log (`heli log summary --json` prints it).
@@ -73,22 +73,6 @@ pub struct FaultMark {
     pub detail: String,
 }
 
-/// Order statistics of a duration, us. Percentiles are nearest-rank: the p-quantile of n
-/// sorted values is the `ceil(p n)`-th smallest.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
-pub struct Percentiles {
-    /// Smallest.
-    pub min: f64,
-    /// Median.
-    pub p50: f64,
-    /// 99th percentile.
-    pub p99: f64,
-    /// 99.9th percentile.
-    pub p999: f64,
-    /// Largest.
-    pub max: f64,
-}
-
 /// Compute time of the stages of a tick, us.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize)]
 pub struct StageTimes {
@@ -104,6 +88,8 @@ pub struct StageTimes {
     pub total: Percentiles,
 }
 
+/// Nearest-rank percentiles (the p-quantile of n sorted values is the `ceil(p n)`-th
+/// smallest) of durations in ns, reported in us.
 fn percentiles(mut v: Vec<u64>) -> Percentiles {
     if v.is_empty() {
         return Percentiles {
@@ -112,6 +98,7 @@ fn percentiles(mut v: Vec<u64>) -> Percentiles {
             p99: 0.0,
             p999: 0.0,
             max: 0.0,
+            samples: 0,
         };
     }
     v.sort_unstable();
@@ -125,6 +112,7 @@ fn percentiles(mut v: Vec<u64>) -> Percentiles {
         p99: us(rank(99, 100)),
         p999: us(rank(999, 1000)),
         max: us(v[n - 1]),
+        samples: n as u64,
     }
 }
 

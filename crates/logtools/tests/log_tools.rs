@@ -209,13 +209,21 @@ fn summary_counts_a_runs_events_misses_and_latency_percentiles() {
         p99,
         p999,
         max,
+        samples: 1000,
     };
     assert_eq!(s.latency_us, Some(p(1.0, 500.0, 990.0, 999.0, 1000.0)));
     let st = s.stage_us.expect("stage times");
     assert_eq!(st.read, p(20.0, 20.0, 20.0, 20.0, 20.0));
     assert_eq!(st.estimate, p(30.0, 30.0, 30.0, 30.0, 30.0));
     assert_eq!(st.control, p(0.001, 0.5, 0.99, 0.999, 1.0));
-    assert_eq!(st.write, p(0.0, 0.0, 0.0, 0.0, 0.0));
+    // An all-zero stage (never timed) reports zeros over no samples.
+    assert_eq!(
+        st.write,
+        Percentiles {
+            samples: 0,
+            ..p(0.0, 0.0, 0.0, 0.0, 0.0)
+        }
+    );
     assert_eq!(st.total, p(50.001, 50.5, 50.99, 50.999, 51.0));
 
     assert_eq!(s.state_source, "estimate");

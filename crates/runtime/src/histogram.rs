@@ -5,30 +5,13 @@
 //! of itself, up to 2^36 ns (69 s); larger values land in the last bucket. Percentiles report
 //! the upper edge of the bucket they fall in; min and max are exact.
 
-use serde::Serialize;
+pub use heli_telemetry::Percentiles;
 
 const SUB_BUCKETS: usize = 64;
 const LINEAR_LIMIT_NS: u64 = 1024;
 const LINEAR_WIDTH_NS: u64 = LINEAR_LIMIT_NS / SUB_BUCKETS as u64;
 const OCTAVES: usize = 26; // 2^10 .. 2^36 ns
 const BUCKETS: usize = SUB_BUCKETS * (OCTAVES + 1);
-
-/// Percentiles of a histogram, microseconds.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
-pub struct Percentiles {
-    /// Smallest value, us.
-    pub min: f64,
-    /// Median, us.
-    pub p50: f64,
-    /// 99th percentile, us.
-    pub p99: f64,
-    /// 99.9th percentile, us.
-    pub p999: f64,
-    /// Largest value, us.
-    pub max: f64,
-    /// Values recorded.
-    pub samples: u64,
-}
 
 /// The histogram.
 #[derive(Debug, Clone)]

@@ -99,43 +99,7 @@ fn a_late_wake_skips_to_the_next_deadline_and_counts_the_missed_periods() {
 fn a_stalled_logger_costs_counted_records_and_no_control_time() {
     let stall = Duration::from_millis(1500);
     let run = |stall: Option<Duration>, ring_capacity: usize| {
-        let p = common::parts();
-        let info = RunInfo {
-            source: "run",
-            program: "test".into(),
-            loop_rate_hz: 1000.0,
-            realtime: None,
-        };
-        let config = common::config();
-        let opener: daemon::LogOpener<Vec<u8>> =
-            Box::new(move |_| LogWriter::new(Vec::new(), &info, &config));
-        let spec = DaemonSpec {
-            rig: p.rig,
-            control: p.control,
-            supervisor: p.supervisor,
-            scenario: p.scenario,
-            clock: Arc::new(ManualClock::new(0)),
-            joystick: None,
-            joystick_scale: [0.5, 0.3],
-            advance_rig: common::advance_rig(),
-            log: Some(opener),
-            settings: DaemonSettings {
-                rate_hz: 1000.0,
-                realtime: RealtimeSettings {
-                    priority: 0,
-                    cpu: None,
-                    lock_memory: false,
-                    prefault_stack_bytes: 0,
-                    cpu_dma_latency_us: None,
-                },
-                ring_capacity,
-                status_hz: 5.0,
-                duration_s: Some(8.0),
-                handle_signals: false,
-                stall_logger: stall,
-                notify_systemd: false,
-            },
-        };
+        let spec = spec(Vec::new(), ring_capacity, 8.0, stall);
         let started = Instant::now();
         let report = daemon::run(spec).expect("runs");
         (report, started)
@@ -170,14 +134,6 @@ fn a_stalled_logger_costs_counted_records_and_no_control_time() {
 
 #[test]
 fn the_log_marks_the_dropout_where_it_happened() {
-    let p = common::parts();
-    let info = RunInfo {
-        source: "run",
-        program: "test".into(),
-        loop_rate_hz: 1000.0,
-        realtime: None,
-    };
-    let config = common::config();
     let (tx, rx) = std::sync::mpsc::channel();
     struct Sink(std::sync::mpsc::Sender<Vec<u8>>, Vec<u8>);
     impl std::io::Write for Sink {
@@ -195,35 +151,12 @@ fn the_log_marks_the_dropout_where_it_happened() {
             let _ = self.0.send(std::mem::take(&mut self.1));
         }
     }
-    let opener: daemon::LogOpener<Sink> =
-        Box::new(move |_| LogWriter::new(Sink(tx, Vec::new()), &info, &config));
-    let spec = DaemonSpec {
-        rig: p.rig,
-        control: p.control,
-        supervisor: p.supervisor,
-        scenario: p.scenario,
-        clock: Arc::new(ManualClock::new(0)),
-        joystick: None,
-        joystick_scale: [0.5, 0.3],
-        advance_rig: common::advance_rig(),
-        log: Some(opener),
-        settings: DaemonSettings {
-            rate_hz: 1000.0,
-            realtime: RealtimeSettings {
-                priority: 0,
-                cpu: None,
-                lock_memory: false,
-                prefault_stack_bytes: 0,
-                cpu_dma_latency_us: None,
-            },
-            ring_capacity: 256,
-            status_hz: 5.0,
-            duration_s: Some(3.0),
-            handle_signals: false,
-            stall_logger: Some(Duration::from_millis(300)),
-            notify_systemd: false,
-        },
-    };
+    let spec = spec(
+        Sink(tx, Vec::new()),
+        256,
+        3.0,
+        Some(Duration::from_millis(300)),
+    );
     let report = daemon::run(spec).expect("runs");
     let bytes = rx.try_iter().last().expect("the log was closed at the end");
     let mut reader = LogReader::new(&bytes[..]).expect("a log");
@@ -284,4 +217,52 @@ fn a_joystick_that_goes_quiet_makes_the_rig_hold_then_land() {
         at(0.3)
     );
     assert_eq!(at(1.0), 0.0, "held (references to zero) once quiet");
+}
+
+/// A daemon on the simulated rig with a manual clock, no real-time setup and no signals.
+fn spec<W: std::io::Write>(
+    writer: W,
+    ring_capacity: usize,
+    duration_s: f64,
+    stall_logger: Option<Duration>,
+) -> DaemonSpec<heli_hal_sim::SimRig, ManualClock, W>
+where
+    W: Send + 'static,
+{
+    let p = common::parts();
+    let info = RunInfo {
+        source: "run",
+        program: "test".into(),
+        loop_rate_hz: 1000.0,
+        realtime: None,
+    };
+    let config = common::config();
+    let opener: daemon::LogOpener<W> = Box::new(move |_| LogWriter::new(writer, &info, &config));
+    DaemonSpec {
+        rig: p.rig,
+        control: p.control,
+        supervisor: p.supervisor,
+        scenario: p.scenario,
+        clock: Arc::new(ManualClock::new(0)),
+        joystick: None,
+        joystick_scale: [0.5, 0.3],
+        advance_rig: common::advance_rig(),
+        log: Some(opener),
+        settings: DaemonSettings {
+            rate_hz: 1000.0,
+            realtime: RealtimeSettings {
+                priority: 0,
+                cpu: None,
+                lock_memory: false,
+                prefault_stack_bytes: 0,
+                cpu_dma_latency_us: None,
+            },
+            ring_capacity,
+            status_hz: 5.0,
+            duration_s: Some(duration_s),
+            handle_signals: false,
+            stall_logger,
+            notify_systemd: false,
+        },
+    }
 }

@@ -415,5 +415,5 @@ pub mod tracking;
 
 pub use fields::{DATA_COLUMNS, FieldValue};
 pub use read::{EventRecord, Log, LogError, LogHeader, LogReader, ReadEntry, read_log};
-pub use stats::{FlightMetrics, FlightStats, TrackingSummary};
+pub use stats::{FlightMetrics, FlightStats, Percentiles, TrackingSummary};
 pub use tracking::{StepMetrics, Tracking, tracking};

@@ -185,3 +185,21 @@ impl FlightStats {
         worst
     }
 }
+
+/// Order statistics of a duration, microseconds: what the daemon's histograms and the log
+/// summary report for wake-up latency and compute times.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct Percentiles {
+    /// Smallest value, us.
+    pub min: f64,
+    /// Median, us.
+    pub p50: f64,
+    /// 99th percentile, us.
+    pub p99: f64,
+    /// 99.9th percentile, us.
+    pub p999: f64,
+    /// Largest value, us.
+    pub max: f64,
+    /// Values behind it.
+    pub samples: u64,
+}
