@@ -220,15 +220,12 @@ fn a_joystick_that_goes_quiet_makes_the_rig_hold_then_land() {
 }
 
 /// A daemon on the simulated rig with a manual clock, no real-time setup and no signals.
-fn spec<W: std::io::Write>(
+fn spec<W: std::io::Write + Send + 'static>(
     writer: W,
     ring_capacity: usize,
     duration_s: f64,
     stall_logger: Option<Duration>,
-) -> DaemonSpec<heli_hal_sim::SimRig, ManualClock, W>
-where
-    W: Send + 'static,
-{
+) -> DaemonSpec<heli_hal_sim::SimRig, ManualClock, W> {
     let p = common::parts();
     let info = RunInfo {
         source: "run",
