@@ -420,3 +420,44 @@ fn a_bad_config_exits_2_before_anything_moves() {
     assert!(!log.exists());
     assert!(started.elapsed() < Duration::from_secs(2));
 }
+
+#[test]
+fn a_refused_realtime_step_warns_with_the_fix_and_the_run_goes_on_degraded() {
+    let _rt = exclusive();
+    let dir = scratch("degraded");
+    // No machine has CPU 4096: the affinity step is refused, whatever the privileges.
+    let cfg = write_config(
+        &dir,
+        "cpu.toml",
+        &sim_toml_with("").replace("[scenario]", "[realtime]\ncpu = 4096\n\n[scenario]"),
+    );
+    let log = dir.join("degraded.cbor");
+    let out = heli(&[
+        "run",
+        "--config",
+        cfg.to_str().unwrap(),
+        "--duration",
+        "2",
+        "--json",
+        "--log",
+        log.to_str().unwrap(),
+    ]);
+    assert_eq!(out.status.code(), Some(0), "{}", stderr(&out));
+    let s = json(&out);
+    let status = s["realtime"].as_str().unwrap();
+    assert!(
+        status.starts_with("realtime: degraded (no affinity to CPU 4096"),
+        "{status}"
+    );
+    assert!(
+        stderr(&out).contains("Fix:"),
+        "one clear warning with the fix: {}",
+        stderr(&out)
+    );
+    let read = heli_telemetry::read_log(&log).unwrap();
+    assert_eq!(
+        read.header.realtime.as_deref(),
+        Some(status),
+        "the log header says so too"
+    );
+}
