@@ -77,6 +77,10 @@ impl<R: Rig, C: Clock, W: Write> std::fmt::Debug for DaemonSpec<R, C, W> {
     }
 }
 
+/// Ticks the logger keeps for the exit summary's flight statistics: 10 minutes at 1 kHz
+/// (about 40 MB); a longer run's summary covers its first 10 minutes.
+pub const MAX_STATS_RECORDS: usize = 600_000;
+
 /// What the logger thread did.
 #[derive(Debug)]
 pub struct LoggerReport {
@@ -86,7 +90,7 @@ pub struct LoggerReport {
     pub events: u64,
     /// Dropped records the markers announced.
     pub dropped_marked: u64,
-    /// Flight statistics over the records received.
+    /// Flight statistics over the records received (at most [`MAX_STATS_RECORDS`]).
     pub stats: FlightStats,
     /// The log could not be written or closed.
     pub error: Option<std::io::Error>,
@@ -156,7 +160,11 @@ fn logger<W: Write>(
             match &entry {
                 Entry::Tick(t) => {
                     report.ticks += 1;
-                    report.stats.push(t);
+                    // A service runs for days: the summary's statistics cover the first
+                    // MAX_STATS_RECORDS ticks (the log has them all), so memory stays bounded.
+                    if report.stats.len() < MAX_STATS_RECORDS {
+                        report.stats.push(t);
+                    }
                     if t.flags & heli_telemetry::flags::DEADLINE_MISSED != 0 {
                         missed_ticks += 1;
                         if missed_ticks == 1 {
