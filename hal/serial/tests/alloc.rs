@@ -1,0 +1,40 @@
+//! Neither the host nor the emulated board allocates per tick after construction.
+
+mod common;
+
+use common::Bench;
+use heli_hal::{MotorCommand, Rig};
+use heli_hal_serial::{BoardFaults, SerialSettings};
+
+#[global_allocator]
+static GLOBAL: heli_alloc_counter::CountingAllocator = heli_alloc_counter::CountingAllocator;
+
+#[test]
+fn ticks_do_not_allocate_even_with_faults() {
+    let faults = BoardFaults {
+        drop_every_n: Some(5),
+        corrupt_every_n: Some(7),
+        stall_after_s: None,
+    };
+    let mut b = Bench::new(faults, SerialSettings::default());
+    b.rig.arm().unwrap();
+    b.tick().unwrap();
+    let (_, n) = heli_alloc_counter::allocations_in(|| {
+        for i in 0..300 {
+            b.rig
+                .write_motors(MotorCommand::new(2.0, f64::from(i) * 0.01))
+                .unwrap();
+            b.tick().unwrap();
+        }
+        // Watchdog trip and its Fault frame, Stale-free reads of the tripped board.
+        for _ in 0..80 {
+            b.tick().unwrap();
+        }
+    });
+    assert_eq!(n, 0);
+    let st = b.rig.stats();
+    assert!(
+        st.crc_errors > 0 && st.sequence_gaps > 0 && st.faults == 1,
+        "{st:?}"
+    );
+}
