@@ -139,16 +139,10 @@ pub fn to_text(s: &Summary) -> String {
         s.metrics.max_abs_elevation_after_level,
         100.0 * s.metrics.saturated_fraction
     );
-    let x = s.metrics.final_state;
     let _ = writeln!(
         out,
-        "final state: p {:+.4} rad, p_dot {:+.4} rad/s, e {:+.4} rad, e_dot {:+.4} rad/s, lambda {:+.3} rad, lambda_dot {:+.4} rad/s{}",
-        x[0],
-        x[1],
-        x[2],
-        x[3],
-        x[4],
-        x[5],
+        "{}{}",
+        s.metrics.final_state_text(),
         if s.metrics.diverged {
             "  (DIVERGED)"
         } else {

@@ -348,12 +348,7 @@ impl LogSummary {
             self.metrics.max_abs_elevation,
             100.0 * self.metrics.saturated_fraction
         );
-        let x = self.metrics.final_state;
-        let _ = writeln!(
-            out,
-            "final state: p {:+.4} rad, p_dot {:+.4} rad/s, e {:+.4} rad, e_dot {:+.4} rad/s, lambda {:+.3} rad, lambda_dot {:+.4} rad/s",
-            x[0], x[1], x[2], x[3], x[4], x[5]
-        );
+        let _ = writeln!(out, "{}", self.metrics.final_state_text());
         out
     }
 }

@@ -44,6 +44,17 @@ pub struct FlightMetrics {
     pub diverged: bool,
 }
 
+impl FlightMetrics {
+    /// `final state: p ... rad, ...` on one line, for text summaries.
+    pub fn final_state_text(&self) -> String {
+        let x = self.final_state;
+        format!(
+            "final state: p {:+.4} rad, p_dot {:+.4} rad/s, e {:+.4} rad, e_dot {:+.4} rad/s, lambda {:+.3} rad, lambda_dot {:+.4} rad/s",
+            x[0], x[1], x[2], x[3], x[4], x[5]
+        )
+    }
+}
+
 /// Accumulates records (allocates as it grows: not for the real-time thread).
 #[derive(Debug, Clone)]
 pub struct FlightStats {
