@@ -1,9 +1,11 @@
-//! State estimators: filtered derivative, Luenberger observer, steady-state Kalman filter.
+//! State estimators: filtered derivative, Luenberger observer, steady-state Kalman filter
+//! (with or without the IMU).
 
 use heli_model::{State, idx};
-use nalgebra::{SMatrix, Vector2, Vector3};
+use nalgebra::{SMatrix, SVector, Vector2, Vector3};
 
 use crate::error::{ConfigError, all_finite, positive};
+use crate::imu::{IMU_STATE, ImuMeasurement};
 
 /// The encoder angles of one tick, rad.
 #[derive(Debug, Clone, Copy, PartialEq, Default)]
@@ -236,6 +238,14 @@ impl LinearObserver {
     /// One tick: predict with `applied_u = [V_s_tilde, V_d]` (V, applied last tick), correct
     /// with `measured`.
     pub fn update(&mut self, measured: &Measurement, applied_u: [f64; 2]) -> State {
+        let x_bar = self.predict(applied_u);
+        let innovation = self.innovation(measured, &x_bar);
+        let next = x_bar + self.l * innovation;
+        self.commit(&next)
+    }
+
+    /// `x_bar = Ad x_hat + Bd u` (non-finite input components taken as 0 and counted).
+    fn predict(&mut self, applied_u: [f64; 2]) -> State {
         let mut u = Vector2::zeros();
         for (ui, a) in u.iter_mut().zip(applied_u) {
             if a.is_finite() {
@@ -244,7 +254,12 @@ impl LinearObserver {
                 self.rejected += 1;
             }
         }
-        let x_bar = self.ad * self.x_hat + self.bd * u;
+        self.ad * self.x_hat + self.bd * u
+    }
+
+    /// `y - C x_bar` for the measured, finite encoder angles (0 for the others; non-finite
+    /// measured ones are counted).
+    fn innovation(&mut self, measured: &Measurement, x_bar: &State) -> Vector3<f64> {
         let mut innovation = Vector3::zeros();
         for (j, y) in measured.as_array().into_iter().enumerate() {
             if !self.measured[j] {
@@ -256,9 +271,13 @@ impl LinearObserver {
                 self.rejected += 1;
             }
         }
-        let next = x_bar + self.l * innovation;
+        innovation
+    }
+
+    /// Takes `next` as the estimate if it is finite (else keeps the old one and counts it).
+    fn commit(&mut self, next: &State) -> State {
         if next.iter().all(|v| v.is_finite()) {
-            self.x_hat = next;
+            self.x_hat = *next;
         } else {
             self.rejected += 1;
         }
@@ -266,7 +285,137 @@ impl LinearObserver {
     }
 }
 
+/// The steady-state Kalman filter with the IMU as a second, intermittent sensor.
+///
+/// Measurements: the encoder angles `y = [p, e, lambda]` (masked by `measured`) on every tick,
+/// and on the ticks with a *new* IMU sample also `y_imu = [p, e, p_dot, e_dot]`
+/// ([`ImuMeasurement`]). Two steady-state measurement-update gains are designed beforehand
+/// (`heli_gains::kalman_imu_discrete`): `L` (6x3) for the encoders alone, and `L_imu` (6x7)
+/// for the encoders and the IMU together, columns `[p, e, lambda, p_imu, e_imu, p_dot_imu,
+/// e_dot_imu]`. Each tick predicts as [`LinearObserver`] does, then corrects with the gain of
+/// the measurement set present: the IMU rows only when a fresh sample came (the filter
+/// corrects only on new data; a repeated sample is not a new measurement).
+///
+/// With no IMU sample the update is exactly [`LinearObserver::update`] with `L` (bit for bit).
+/// An IMU measurement with a non-finite component is dropped for the tick (encoders only) and
+/// counted in [`ImuKalman::rejected_samples`]. No allocation.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct ImuKalman {
+    observer: LinearObserver,
+    l_imu: SMatrix<f64, 6, 7>,
+    imu_corrections: u64,
+}
+
+impl ImuKalman {
+    /// A filter from the discretised model, the encoders-only gain `l` (columns
+    /// `[p, e, lambda]`), the encoders-and-IMU gain `l_imu` (columns `[p, e, lambda, p_imu,
+    /// e_imu, p_dot_imu, e_dot_imu]`) and the mask of measured encoder angles. The estimate
+    /// starts at zero.
+    ///
+    /// # Errors
+    /// Non-finite matrix entries or an empty mask.
+    pub fn new(
+        ad: SMatrix<f64, 6, 6>,
+        bd: SMatrix<f64, 6, 2>,
+        l: SMatrix<f64, 6, 3>,
+        l_imu: SMatrix<f64, 6, 7>,
+        measured: [bool; 3],
+    ) -> Result<Self, ConfigError> {
+        all_finite("l_imu", l_imu.as_slice())?;
+        let observer = LinearObserver::new(ad, bd, l, measured)?;
+        let mut l_imu = l_imu;
+        for (j, &m) in measured.iter().enumerate() {
+            if !m {
+                l_imu.set_column(j, &nalgebra::Vector6::zeros());
+            }
+        }
+        Ok(Self {
+            observer,
+            l_imu,
+            imu_corrections: 0,
+        })
+    }
+
+    /// The encoders-only filter inside (its gain, mask and error dynamics).
+    pub fn encoder_observer(&self) -> &LinearObserver {
+        &self.observer
+    }
+
+    /// The encoders-and-IMU gain (unmeasured encoder columns zeroed).
+    pub fn imu_gain(&self) -> &SMatrix<f64, 6, 7> {
+        &self.l_imu
+    }
+
+    /// The error dynamics `(I - L_imu C_imu) Ad` of a tick with an IMU correction.
+    pub fn imu_error_dynamics(&self) -> SMatrix<f64, 6, 6> {
+        let mut c = SMatrix::<f64, 7, 6>::zeros();
+        for (row, &state) in OUTPUT_STATE.iter().chain(IMU_STATE.iter()).enumerate() {
+            c[(row, state)] = 1.0;
+        }
+        (SMatrix::<f64, 6, 6>::identity() - self.l_imu * c) * self.observer.ad
+    }
+
+    /// Ticks corrected with an IMU measurement since construction.
+    pub fn imu_corrections(&self) -> u64 {
+        self.imu_corrections
+    }
+
+    /// Count of skipped non-finite measurements and inputs since construction (encoders and
+    /// IMU).
+    pub fn rejected_samples(&self) -> u64 {
+        self.observer.rejected
+    }
+
+    /// Estimate = the measured encoder angles (unmeasured or non-finite ones 0), rates 0.
+    pub fn reset(&mut self, measured: &Measurement) {
+        self.observer.reset(measured);
+    }
+
+    /// Overwrites the estimate; ignored unless every entry is finite.
+    pub fn set_estimate(&mut self, x_hat: &State) {
+        self.observer.set_estimate(x_hat);
+    }
+
+    /// The current estimate.
+    pub fn estimate(&self) -> State {
+        self.observer.x_hat
+    }
+
+    /// One tick: predict with `applied_u = [V_s_tilde, V_d]` (V, applied last tick), correct
+    /// with the encoder angles `measured` and, if given, the new IMU measurement `imu`.
+    pub fn update(
+        &mut self,
+        measured: &Measurement,
+        imu: Option<&ImuMeasurement>,
+        applied_u: [f64; 2],
+    ) -> State {
+        let o = &mut self.observer;
+        let x_bar = o.predict(applied_u);
+        let innovation = o.innovation(measured, &x_bar);
+        let next = match imu.map(ImuMeasurement::as_array) {
+            Some(y) if y.iter().all(|v| v.is_finite()) => {
+                let mut full = SVector::<f64, 7>::zeros();
+                full.fixed_rows_mut::<3>(0).copy_from(&innovation);
+                for (i, (&yi, &state)) in y.iter().zip(IMU_STATE.iter()).enumerate() {
+                    full[3 + i] = yi - x_bar[state];
+                }
+                self.imu_corrections += 1;
+                x_bar + self.l_imu * full
+            }
+            Some(_) => {
+                o.rejected += 1;
+                x_bar + o.l * innovation
+            }
+            None => x_bar + o.l * innovation,
+        };
+        self.observer.commit(&next)
+    }
+}
+
 /// The estimator in use.
+// Fixed-size by design (no allocation, not even at construction, so no `Box`): one lives in
+// the control loop, a few hundred bytes more for the IMU filter's second gain do not matter.
+#[allow(clippy::large_enum_variant)]
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub enum Estimator {
     /// Measured angles, rates by filtered derivative.
@@ -276,6 +425,9 @@ pub enum Estimator {
     /// Observer with the steady-state Kalman (measurement-update) gain; same update as
     /// [`Estimator::Luenberger`].
     Kalman(LinearObserver),
+    /// The steady-state Kalman filter that also corrects with new IMU samples
+    /// (`[imu] use_in_estimator`).
+    KalmanImu(ImuKalman),
 }
 
 impl Estimator {
@@ -285,15 +437,35 @@ impl Estimator {
             Estimator::FilteredDerivative(_) => "filtered-derivative",
             Estimator::Luenberger(_) => "luenberger",
             Estimator::Kalman(_) => "kalman",
+            Estimator::KalmanImu(_) => "kalman-imu",
         }
+    }
+
+    /// Whether this estimator uses IMU measurements ([`Estimator::update_with_imu`]).
+    pub fn uses_imu(&self) -> bool {
+        matches!(self, Estimator::KalmanImu(_))
     }
 
     /// One tick: the state estimate from this tick's measurement and the input
     /// `[V_s_tilde, V_d]` (V) applied on the previous tick (ignored by the filtered derivative).
+    /// No IMU measurement (see [`Estimator::update_with_imu`]).
     pub fn update(&mut self, measured: &Measurement, applied_u: [f64; 2]) -> State {
+        self.update_with_imu(measured, None, applied_u)
+    }
+
+    /// [`Estimator::update`] with, on a tick where a new IMU sample came, its measurement
+    /// (`None` on the ticks without one). Only [`Estimator::KalmanImu`] uses it; the others
+    /// ignore it.
+    pub fn update_with_imu(
+        &mut self,
+        measured: &Measurement,
+        imu: Option<&ImuMeasurement>,
+        applied_u: [f64; 2],
+    ) -> State {
         match self {
             Estimator::FilteredDerivative(f) => f.update(measured),
             Estimator::Luenberger(o) | Estimator::Kalman(o) => o.update(measured, applied_u),
+            Estimator::KalmanImu(k) => k.update(measured, imu, applied_u),
         }
     }
 
@@ -302,6 +474,7 @@ impl Estimator {
         match self {
             Estimator::FilteredDerivative(f) => f.reset(measured),
             Estimator::Luenberger(o) | Estimator::Kalman(o) => o.reset(measured),
+            Estimator::KalmanImu(k) => k.reset(measured),
         }
     }
 
@@ -310,6 +483,7 @@ impl Estimator {
         match self {
             Estimator::FilteredDerivative(f) => f.estimate(),
             Estimator::Luenberger(o) | Estimator::Kalman(o) => o.estimate(),
+            Estimator::KalmanImu(k) => k.estimate(),
         }
     }
 }

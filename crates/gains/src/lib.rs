@@ -10,7 +10,7 @@
 
 use heli_config::{Angle, Config, ConfigError, ConfigErrors, PoleSpec};
 use heli_design::{Complex, DesignError, Pole};
-use heli_model::{LinearModel, Plant};
+use heli_model::{LinearModel, Plant, idx};
 use nalgebra::{DMatrix, SMatrix};
 
 /// The 3-state LQR on `[p, p_dot, e_dot]` with its feed-forward.
@@ -443,6 +443,94 @@ pub fn kalman_discrete(
                 ),
             })?;
     finish_estimator(config, "kalman.q", ad, bd, &k.l)
+}
+
+/// The steady-state Kalman filter with the IMU (`[imu] use_in_estimator`): the encoders-only
+/// filter of [`kalman_discrete`], and a second gain for the ticks on which a new IMU sample
+/// comes.
+#[derive(Debug, Clone, PartialEq)]
+pub struct KalmanImuGains {
+    /// The encoders-only filter, exactly as [`kalman_discrete`] designs it.
+    pub encoders: DiscreteEstimatorGains,
+    /// The gain for `y = [p, e, lambda, p_imu, e_imu, p_dot_imu, e_dot_imu]`, 6x7: encoder
+    /// columns as in [`DiscreteEstimatorGains::l`] (unmeasured ones zero), then the IMU's.
+    pub l_imu: SMatrix<f64, 6, 7>,
+    /// Eigenvalues of the error dynamics `(I - L_imu C_imu) Ad` of an IMU tick (inside the
+    /// unit circle).
+    pub poles_z_imu: Vec<Complex<f64>>,
+}
+
+/// The Kalman filter with the IMU: the encoders-only gain of [`kalman_discrete`], and the
+/// steady-state gain (discrete Riccati equation, `[kalman] q` per tick) for the encoders of
+/// `[observer] measured` together with the IMU's `[p, e, p_dot, e_dot]`, whose noise variances
+/// are `[imu] accel_angle_variance_rad2` (angles) and `[imu] gyro_rate_variance` (rates).
+///
+/// The second gain is the steady state of a filter that sees the IMU on every tick; the IMU
+/// comes only every few ticks (`[imu] request_hz` against `[loop] rate_hz`), so on those
+/// ticks it is weighted less than the time-varying optimum would: conservative, and the same
+/// gain on every IMU tick whatever the spacing. (On the simulated rig, a one-shot update from
+/// the encoders-only prior and the periodic Riccati solution for 100 Hz in 1 kHz were no
+/// better: model mismatch, not sensor noise, dominates the rate error there.)
+///
+/// # Errors
+/// As [`kalman_discrete`]; an IMU design that fails names `kalman.q`, an unstable one
+/// `imu.accel_angle_variance_rad2`.
+pub fn kalman_imu_discrete(config: &Config, gains: &Gains) -> Result<KalmanImuGains, ConfigError> {
+    let encoders = kalman_discrete(config, gains)?;
+    let ad = to_dynamic(&encoders.ad);
+    let measured = &config.file.observer.measured;
+    let imu = &config.file.imu;
+    let m = measured.len();
+    // The IMU rows: p, e (accelerometer), p_dot, e_dot (gyro).
+    let imu_states = [idx::P, idx::E, idx::P_DOT, idx::E_DOT];
+    let mut c = DMatrix::zeros(m + 4, 6);
+    c.rows_mut(0, m).copy_from(&output_matrix(measured));
+    for (i, &state) in imu_states.iter().enumerate() {
+        c[(m + i, state)] = 1.0;
+    }
+    let mut r: Vec<f64> = measured
+        .iter()
+        .map(|a| config.file.kalman.r[output_column(*a)])
+        .collect();
+    r.extend([
+        imu.accel_angle_variance_rad2,
+        imu.accel_angle_variance_rad2,
+        imu.gyro_rate_variance,
+        imu.gyro_rate_variance,
+    ]);
+    let k =
+        heli_design::kalman_gain_discrete(&ad, &c, &diagonal(&config.file.kalman.q), &diagonal(&r))
+            .map_err(|e| {
+                config.error(
+                    "kalman.q",
+                    format!("cannot design the Kalman filter with the IMU: {e}"),
+                )
+            })?;
+    let mut l_imu = SMatrix::<f64, 6, 7>::zeros();
+    for (j, angle) in measured.iter().enumerate() {
+        l_imu.set_column(output_column(*angle), &k.l.column(j));
+    }
+    for i in 0..4 {
+        l_imu.set_column(3 + i, &k.l.column(m + i));
+    }
+    let key = "imu.accel_angle_variance_rad2";
+    let error = (DMatrix::identity(6, 6) - &k.l * &c) * &ad;
+    let poles_z_imu =
+        heli_design::eigenvalues(&error).map_err(|e| config.error(key, e.to_string()))?;
+    if let Some(z) = poles_z_imu.iter().find(|z| z.norm() >= 1.0) {
+        return Err(config.error(
+            key,
+            format!(
+                "the discrete estimator with the IMU is unstable (pole |z| = {:.6})",
+                z.norm()
+            ),
+        ));
+    }
+    Ok(KalmanImuGains {
+        encoders,
+        l_imu,
+        poles_z_imu,
+    })
 }
 
 /// Observer placement that depends as little as it can on the order the poles are listed in.

@@ -20,6 +20,13 @@
 //!   skids). Lift-off happens as soon as the lift overcomes gravity (about
 //!   `V_s = V_s_star cos(rest_elevation)` at equal thrust).
 //!
+//! # IMU (optional)
+//! By default the rig reports no IMU (`RigSample::imu` is `None`). [`SimRig::with_imu`] adds the
+//! lab's MPU-9250 on the head, read from the true state by [`imu_from_state`] (gravity and body
+//! rates, with noise from its own seeded generator, so the encoder noise stream is the same
+//! with or without it): a fresh reading at [`SimImuSettings::rate_hz`] of simulated time, the
+//! last one with `fresh = false` on the reads in between.
+//!
 //! Neither [`Rig::read`], [`Rig::write_motors`] nor [`SimRig::advance`] allocates; the fault
 //! list is allocated once with the settings and only iterated.
 
@@ -30,9 +37,14 @@ use core::f64::consts::TAU;
 use heli_hal::{EncoderCounts, ErrorKind, HalError, MotorCommand, Rig, RigSample};
 use heli_model::{MotorVolts, Plant, State, idx, rk4_step_with};
 
+mod imu;
 mod rng;
 
-use rng::Rng;
+pub use imu::{
+    IMU_GRAVITY_M_PER_S2, SIM_MAG_UT, SIM_TEMPERATURE_C, SimImuSettings, imu_from_state,
+    imu_reading, imu_sample,
+};
+pub use rng::Rng;
 
 /// How a run starts.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
@@ -236,6 +248,8 @@ pub struct SimRig {
     frozen: [Option<i64>; 3],
     /// Resting on the table at the end of the last sub-step (contact friction holds).
     on_table: bool,
+    /// The optional IMU ([`SimRig::with_imu`]).
+    imu: Option<imu::SimImu>,
 }
 
 impl SimRig {
@@ -261,7 +275,22 @@ impl SimRig {
             applied: volts,
             frozen: [None; 3],
             on_table: false,
+            imu: None,
         }
+    }
+
+    /// Adds an IMU (see the crate docs): from now on every [`Rig::read`] reports
+    /// `RigSample::imu`, a fresh reading when one is due (the first read, then every
+    /// `1 / rate_hz` s of simulated time), else the last one with `fresh = false`.
+    #[must_use]
+    pub fn with_imu(mut self, settings: SimImuSettings) -> Self {
+        self.imu = Some(imu::SimImu::new(settings, self.t));
+        self
+    }
+
+    /// The IMU's settings, if the rig has one.
+    pub fn imu_settings(&self) -> Option<&SimImuSettings> {
+        self.imu.as_ref().map(|i| &i.settings)
     }
 
     /// Integrates the plant over `dt_s` seconds with the last written command held: RK4 at
@@ -467,7 +496,8 @@ fn saturate(c: i64) -> i32 {
 }
 
 impl Rig for SimRig {
-    /// Encoder counts of the current state (no IMU: `imu` is `None`).
+    /// Encoder counts of the current state, and the IMU's sample if the rig has one
+    /// ([`SimRig::with_imu`]; else `imu` is `None`).
     ///
     /// # Errors
     /// [`ErrorKind::OutOfRange`] if the simulated state is not finite.
@@ -506,13 +536,14 @@ impl Rig for SimRig {
             }
             c[i] = saturate(raw);
         }
+        let (t, x) = (self.t, self.x);
         Ok(RigSample {
             counts: EncoderCounts {
                 travel: c[0],
                 pitch: c[1],
                 elevation: c[2],
             },
-            imu: None,
+            imu: self.imu.as_mut().map(|imu| imu.read(t, &x)),
         })
     }
 

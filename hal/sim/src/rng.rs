@@ -13,16 +13,19 @@ fn splitmix64(state: &mut u64) -> u64 {
     z ^ (z >> 31)
 }
 
-/// xoshiro256** (Blackman, Vigna 2018) with a cached spare Gaussian.
+/// xoshiro256** (Blackman, Vigna 2018) with a cached spare Gaussian: the noise source of the
+/// simulated rig, public so that other simulators (the IMU emulator) draw reproducible noise
+/// the same way.
 #[derive(Debug, Clone, PartialEq)]
-pub(crate) struct Rng {
+pub struct Rng {
     s: [u64; 4],
     spare: Option<f64>,
 }
 
 impl Rng {
     /// Seeds the four words from SplitMix64 (never all zero for any seed).
-    pub(crate) fn new(seed: u64) -> Self {
+    #[must_use]
+    pub fn new(seed: u64) -> Self {
         let mut sm = seed;
         let s = [
             splitmix64(&mut sm),
@@ -33,7 +36,8 @@ impl Rng {
         Self { s, spare: None }
     }
 
-    pub(crate) fn next_u64(&mut self) -> u64 {
+    /// The next 64 random bits.
+    pub fn next_u64(&mut self) -> u64 {
         let s = &mut self.s;
         let result = s[1].wrapping_mul(5).rotate_left(7).wrapping_mul(9);
         let t = s[1] << 17;
@@ -47,12 +51,12 @@ impl Rng {
     }
 
     /// Uniform in [0, 1) with 53 random bits.
-    pub(crate) fn uniform(&mut self) -> f64 {
+    pub fn uniform(&mut self) -> f64 {
         (self.next_u64() >> 11) as f64 * (1.0 / (1u64 << 53) as f64)
     }
 
     /// Standard normal (mean 0, variance 1), Marsaglia's polar method.
-    pub(crate) fn gaussian(&mut self) -> f64 {
+    pub fn gaussian(&mut self) -> f64 {
         if let Some(z) = self.spare.take() {
             return z;
         }
