@@ -200,6 +200,42 @@ pub trait Rig {
     fn stop_motors(&mut self) -> Result<(), HalError> {
         self.write_motors(MotorCommand::ZERO)
     }
+
+    /// Tells the hardware whether motor commands may move the motors. A backend with its own
+    /// arming (the serial I/O board, whose watchdog starts at arming) forwards it; the default
+    /// does nothing. Called by the supervisor's loop on every change between disarmed (and
+    /// fault) and armed (armed, flying, landing).
+    ///
+    /// # Errors
+    /// A transport error as for [`Rig::write_motors`].
+    fn set_armed(&mut self, armed: bool) -> Result<(), HalError> {
+        let _ = armed;
+        Ok(())
+    }
+
+    /// The line's counters and recent bad-frame rate; `None` for a backend without a line
+    /// (the default). Cheap: called every tick.
+    fn link_stats(&self) -> Option<LinkStats> {
+        None
+    }
+}
+
+/// What a backend with a line (the serial I/O board) saw on it.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct LinkStats {
+    /// Samples received intact.
+    pub samples: u64,
+    /// Frames rejected for a checksum mismatch.
+    pub crc_errors: u64,
+    /// Frames rejected for anything else (framing, length, version, unexpected type).
+    pub frame_errors: u64,
+    /// Samples the board sent that never arrived (inferred from its clock).
+    pub lost_samples: u64,
+    /// Reconnections (only ever while disarmed).
+    pub reconnects: u64,
+    /// Bad frames (checksum, framing) against intact samples over the backend's recent
+    /// window, 0..1 (lost samples are not in it: a silent board is stale, not noisy).
+    pub error_rate: f64,
 }
 
 impl<R: Rig + ?Sized> Rig for &mut R {
@@ -211,6 +247,12 @@ impl<R: Rig + ?Sized> Rig for &mut R {
     }
     fn stop_motors(&mut self) -> Result<(), HalError> {
         (**self).stop_motors()
+    }
+    fn set_armed(&mut self, armed: bool) -> Result<(), HalError> {
+        (**self).set_armed(armed)
+    }
+    fn link_stats(&self) -> Option<LinkStats> {
+        (**self).link_stats()
     }
 }
 
@@ -225,6 +267,12 @@ impl<R: Rig + ?Sized> Rig for alloc::boxed::Box<R> {
     fn stop_motors(&mut self) -> Result<(), HalError> {
         (**self).stop_motors()
     }
+    fn set_armed(&mut self, armed: bool) -> Result<(), HalError> {
+        (**self).set_armed(armed)
+    }
+    fn link_stats(&self) -> Option<LinkStats> {
+        (**self).link_stats()
+    }
 }
 
 /// One joystick reading.
@@ -234,8 +282,20 @@ pub struct JoystickSample {
     pub x: f64,
     /// Y axis, dimensionless in [-1, 1] (raw: no sign flip applied).
     pub y: f64,
-    /// Button bitmask, bit `i` set while button `i` is pressed.
+    /// Button bitmask, bit `i` set while button `i` is pressed (see [`buttons`] for the
+    /// logical buttons the daemon acts on).
     pub buttons: u32,
+}
+
+/// Logical joystick buttons in [`JoystickSample::buttons`]: a backend maps the device's own
+/// buttons (from the config) onto these bits.
+pub mod buttons {
+    /// Arm the rig (when it does not arm by itself).
+    pub const ARM: u32 = 1 << 0;
+    /// Land.
+    pub const LAND: u32 = 1 << 1;
+    /// Emergency: cut the motors now.
+    pub const CUT: u32 = 1 << 2;
 }
 
 /// A joystick (the lab: polled at 100 Hz).

@@ -113,6 +113,16 @@ impl EmulatedBoard {
         }
     }
 
+    /// Replaces the line faults from now on (e.g. to start them mid-flight).
+    pub fn set_faults(&mut self, faults: BoardFaults) {
+        self.faults = faults;
+    }
+
+    /// The line faults in force.
+    pub fn faults(&self) -> BoardFaults {
+        self.faults
+    }
+
     /// Sets the sample period, µs (at least 1).
     #[must_use]
     pub fn with_sample_period_us(mut self, period_us: u32) -> Self {

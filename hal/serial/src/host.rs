@@ -3,7 +3,7 @@
 use std::fmt;
 use std::time::{Duration, Instant};
 
-use heli_hal::{EncoderCounts, ErrorKind, HalError, MotorCommand, Rig, RigSample};
+use heli_hal::{EncoderCounts, ErrorKind, HalError, LinkStats, MotorCommand, Rig, RigSample};
 use heli_protocol::{
     DecodeError, DefaultFrameDecoder, FIRMWARE_ID_LEN, FaultCode, MAX_FRAME_LEN, Message,
     PROTOCOL_VERSION, Sample, SetMotors, StatusFlags, encode,
@@ -31,6 +31,10 @@ pub struct SerialSettings {
     /// protocol has no sample counter: `Sample.seq` echoes the last `SetMotors`). 0 turns
     /// gap detection off. Default 1000.
     pub sample_period_us: u32,
+    /// Frames the bad-frame rate ([`heli_hal::LinkStats::error_rate`]: CRC and framing errors
+    /// against intact samples; lost samples are counted apart) is averaged over (an
+    /// exponential average with this time constant, in frames; 0 counts as 1). Default 500.
+    pub error_window_frames: u32,
 }
 
 impl Default for SerialSettings {
@@ -41,6 +45,7 @@ impl Default for SerialSettings {
             max_read_bytes: RX_BUF_LEN,
             handshake_timeout: Duration::from_millis(500),
             sample_period_us: 1000,
+            error_window_frames: 500,
         }
     }
 }
@@ -60,12 +65,16 @@ pub struct SerialStats {
     pub samples: u64,
     /// `Fault` frames received.
     pub faults: u64,
+    /// Successful [`SerialRig::reconnect`]s.
+    pub reconnects: u64,
 }
 
 /// What the received frames told us so far.
 #[derive(Debug, Default)]
 struct RxState {
     stats: SerialStats,
+    /// Exponential average of bad frames (1) and good samples (0).
+    error_rate: f64,
     newest: Option<Sample>,
     fresh: bool,
     last_fault: Option<FaultCode>,
@@ -73,7 +82,15 @@ struct RxState {
 }
 
 impl RxState {
-    fn on_frame(&mut self, frame: Result<Message, DecodeError>, period_us: u32) {
+    /// Counts `n` frame outcomes (`bad` or good) into the error rate, `alpha = 1 / window`.
+    fn outcome(&mut self, bad: bool, n: u64, alpha: f64) {
+        let x = if bad { 1.0 } else { 0.0 };
+        // n identical outcomes at once: (1 - alpha)^n of the old rate remains.
+        let keep = (1.0 - alpha).powi(i32::try_from(n.min(1 << 20)).unwrap_or(i32::MAX));
+        self.error_rate = x + (self.error_rate - x) * keep;
+    }
+
+    fn on_frame(&mut self, frame: Result<Message, DecodeError>, period_us: u32, alpha: f64) {
         match frame {
             Ok(Message::Sample(s)) => {
                 if let Some(prev) = self.newest
@@ -84,9 +101,14 @@ impl RxState {
                     if dt <= u64::from(u32::MAX / 2) {
                         let p = u64::from(period_us);
                         let periods = (dt + p / 2) / p;
-                        self.stats.sequence_gaps += periods.saturating_sub(1);
+                        let lost = periods.saturating_sub(1);
+                        self.stats.sequence_gaps += lost;
+                        // Gaps are counted but not part of the error rate: a sample the
+                        // board sent late or not at all is the board's timing (and a long
+                        // silence is `Stale`), not noise on the line.
                     }
                 }
+                self.outcome(false, 1, alpha);
                 self.stats.samples += 1;
                 self.newest = Some(s);
                 self.fresh = true;
@@ -99,9 +121,18 @@ impl RxState {
                 protocol_version,
                 firmware,
             }) => self.hello_ack = Some((protocol_version, firmware)),
-            Ok(_) => self.stats.frame_errors += 1,
-            Err(DecodeError::Crc) => self.stats.crc_errors += 1,
-            Err(_) => self.stats.frame_errors += 1,
+            Ok(_) => {
+                self.stats.frame_errors += 1;
+                self.outcome(true, 1, alpha);
+            }
+            Err(DecodeError::Crc) => {
+                self.stats.crc_errors += 1;
+                self.outcome(true, 1, alpha);
+            }
+            Err(_) => {
+                self.stats.frame_errors += 1;
+                self.outcome(true, 1, alpha);
+            }
         }
     }
 }
@@ -130,6 +161,10 @@ pub struct SerialRig<L: Link> {
     tx_seq: u16,
     reads_without_sample: u32,
     lost: bool,
+    armed: bool,
+    /// `tx_seq` when the host armed: samples echoing a later `seq` show the board's state
+    /// after this arming (older ones may still be in the pipe).
+    armed_at_seq: u16,
     firmware: [u8; FIRMWARE_ID_LEN],
 }
 
@@ -141,6 +176,7 @@ impl<L: Link> fmt::Debug for SerialRig<L> {
             .field("newest", &self.rx.newest)
             .field("tx_seq", &self.tx_seq)
             .field("lost", &self.lost)
+            .field("armed", &self.armed)
             .finish_non_exhaustive()
     }
 }
@@ -154,16 +190,12 @@ impl SerialRig<serialport::TTYPort> {
     /// [`ErrorKind::LinkLost`] if the device does not exist, [`ErrorKind::Io`] if it cannot be
     /// opened or configured, else as [`SerialRig::new`].
     pub fn open(path: &str, baud: u32, settings: SerialSettings) -> Result<Self, HalError> {
-        let port = serialport::new(path, baud)
-            .timeout(Duration::ZERO)
-            .open_native()
-            .map_err(|e| match e.kind() {
-                serialport::ErrorKind::NoDevice
-                | serialport::ErrorKind::Io(std::io::ErrorKind::NotFound) => {
-                    HalError::new(ErrorKind::LinkLost, "serial device not found")
-                }
-                _ => HalError::new(ErrorKind::Io, "cannot open the serial port"),
-            })?;
+        let port = crate::open_port(
+            path,
+            baud,
+            "serial device not found",
+            "cannot open the serial port",
+        )?;
         Self::new(port, settings)
     }
 }
@@ -186,8 +218,78 @@ impl<L: Link> SerialRig<L> {
             tx_seq: 0,
             reads_without_sample: 0,
             lost: false,
+            armed: false,
+            armed_at_seq: 0,
             firmware: [0; FIRMWARE_ID_LEN],
         };
+        rig.handshake()?;
+        Ok(rig)
+    }
+
+    /// Replaces a lost (or any) link with `link` and repeats the handshake, keeping the
+    /// counters. Refused while armed: a link lost in flight is a fault, never papered over.
+    ///
+    /// # Errors
+    /// [`ErrorKind::Other`] while armed; else as [`SerialRig::new`] (the rig stays lost).
+    pub fn reconnect(&mut self, link: L) -> Result<(), HalError> {
+        if self.armed {
+            return Err(HalError::new(
+                ErrorKind::Other,
+                "refusing to reconnect while armed",
+            ));
+        }
+        self.link = link;
+        self.lost = false;
+        self.decoder = DefaultFrameDecoder::new();
+        let stats = self.rx.stats;
+        self.rx = RxState {
+            stats,
+            ..RxState::default()
+        };
+        self.reads_without_sample = 0;
+        match self.handshake() {
+            Ok(()) => {
+                self.rx.stats.reconnects += 1;
+                Ok(())
+            }
+            Err(e) => {
+                self.lost = true;
+                Err(e)
+            }
+        }
+    }
+
+    /// Waits until the first `Sample` has arrived (a loop that starts before it would see a
+    /// stale rig), sleeping 1 ms between polls.
+    ///
+    /// # Errors
+    /// [`ErrorKind::Timeout`] if none came within `timeout`, [`ErrorKind::LinkLost`] if the
+    /// link failed.
+    pub fn wait_for_sample(&mut self, timeout: Duration) -> Result<(), HalError> {
+        let deadline = Instant::now() + timeout;
+        while self.rx.newest.is_none() {
+            if self.poll_link()? == 0 {
+                if Instant::now() >= deadline {
+                    return Err(HalError::new(
+                        ErrorKind::Timeout,
+                        "the board sends no samples",
+                    ));
+                }
+                std::thread::sleep(Duration::from_millis(1));
+            }
+        }
+        Ok(())
+    }
+
+    /// Whether the board was armed by this host ([`Rig::set_armed`]).
+    pub fn is_armed(&self) -> bool {
+        self.armed
+    }
+
+    fn handshake(&mut self) -> Result<(), HalError> {
+        let rig = self;
+        let settings = rig.settings;
+        let before = rig.rx.stats;
         rig.send(&Message::Hello {
             protocol_version: PROTOCOL_VERSION,
         })?;
@@ -223,8 +325,18 @@ impl<L: Link> SerialRig<L> {
                 std::thread::sleep(Duration::from_millis(1));
             }
         }
-        rig.rx.fresh = rig.rx.newest.is_some();
-        Ok(rig)
+        // What the line held before the board answered is a backlog from before this host
+        // (a board streams whether anyone listens): its gaps and garbage are not this link's
+        // errors, and its newest sample is old. Count from the HelloAck on.
+        rig.rx.stats = SerialStats {
+            samples: rig.rx.stats.samples,
+            faults: rig.rx.stats.faults,
+            ..before
+        };
+        rig.rx.error_rate = 0.0;
+        rig.rx.newest = None;
+        rig.rx.fresh = false;
+        Ok(())
     }
 
     /// Sends `Arm`: the board applies `SetMotors` from now on (motors 0 until the first one)
@@ -233,7 +345,10 @@ impl<L: Link> SerialRig<L> {
     /// # Errors
     /// As for [`Rig::write_motors`].
     pub fn arm(&mut self) -> Result<(), HalError> {
-        self.send(&Message::Arm)
+        self.send(&Message::Arm)?;
+        self.armed = true;
+        self.armed_at_seq = self.tx_seq;
+        Ok(())
     }
 
     /// Sends `Disarm`: motors 0, `SetMotors` ignored until the next [`SerialRig::arm`].
@@ -241,6 +356,9 @@ impl<L: Link> SerialRig<L> {
     /// # Errors
     /// As for [`Rig::write_motors`].
     pub fn disarm(&mut self) -> Result<(), HalError> {
+        // Disarmed as far as the host is concerned even if the frame did not get out: the
+        // board's watchdog stops the motors without commands.
+        self.armed = false;
         self.send(&Message::Disarm)
     }
 
@@ -301,6 +419,7 @@ impl<L: Link> SerialRig<L> {
         }
         let budget = self.settings.max_read_bytes.clamp(1, RX_BUF_LEN);
         let period = self.settings.sample_period_us;
+        let alpha = 1.0 / f64::from(self.settings.error_window_frames.max(1));
         let mut total = 0;
         while total < budget {
             let want = budget - total;
@@ -309,7 +428,7 @@ impl<L: Link> SerialRig<L> {
                 Ok(n) => {
                     for &b in &self.rx_buf[..n] {
                         if let Some(frame) = self.decoder.push(b) {
-                            self.rx.on_frame(frame, period);
+                            self.rx.on_frame(frame, period, alpha);
                         }
                     }
                     total += n;
@@ -361,6 +480,27 @@ impl<L: Link> Rig for SerialRig<L> {
                 "no new sample for stale_after_ticks reads",
             ));
         }
+        let since_arming = s.seq.wrapping_sub(self.armed_at_seq);
+        if self.armed && (1..=u16::MAX / 2).contains(&since_arming) {
+            if s.status.contains(StatusFlags::WATCHDOG_TRIPPED) {
+                return Err(HalError::new(
+                    ErrorKind::Other,
+                    "the board's watchdog cut the motors",
+                ));
+            }
+            if s.status.contains(StatusFlags::FAULT) {
+                return Err(HalError::new(
+                    ErrorKind::Other,
+                    "the board reports a fault and cut the motors",
+                ));
+            }
+        }
+        if s.status.contains(StatusFlags::ENCODER_ERROR) {
+            return Err(HalError::new(
+                ErrorKind::Other,
+                "the board reports an encoder error",
+            ));
+        }
         Ok(RigSample {
             counts: EncoderCounts {
                 travel: s.travel,
@@ -408,5 +548,25 @@ impl<L: Link> Rig for SerialRig<L> {
         let zero = self.write_motors(MotorCommand::ZERO);
         let disarm = self.disarm();
         zero.and(disarm)
+    }
+
+    /// `Arm` or `Disarm`.
+    fn set_armed(&mut self, armed: bool) -> Result<(), HalError> {
+        if armed { self.arm() } else { self.disarm() }
+    }
+
+    /// The counters, and the exponential average of bad frames (CRC and framing errors)
+    /// against intact samples over [`SerialSettings::error_window_frames`]. Lost samples are
+    /// counted apart: a late board is `Stale`, not a noisy line.
+    fn link_stats(&self) -> Option<LinkStats> {
+        let s = self.rx.stats;
+        Some(LinkStats {
+            samples: s.samples,
+            crc_errors: s.crc_errors,
+            frame_errors: s.frame_errors,
+            lost_samples: s.sequence_gaps,
+            reconnects: s.reconnects,
+            error_rate: self.rx.error_rate,
+        })
     }
 }

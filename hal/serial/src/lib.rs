@@ -29,8 +29,39 @@ pub trait Link: std::io::Read + std::io::Write {}
 
 impl<T: std::io::Read + std::io::Write + ?Sized> Link for T {}
 
+/// Opens a serial port 8N1 without flow control at `baud`, with a zero timeout (a read with
+/// no byte waiting returns at once with `TimedOut`: no data, not an error). `what` names the
+/// device in the error details ("serial device not found", "IMU serial device not found").
+///
+/// # Errors
+/// [`heli_hal::ErrorKind::LinkLost`] if the device does not exist,
+/// [`heli_hal::ErrorKind::Io`] if it cannot be opened or configured.
+#[cfg(unix)]
+pub fn open_port(
+    path: &str,
+    baud: u32,
+    not_found: &'static str,
+    cannot_open: &'static str,
+) -> Result<serialport::TTYPort, heli_hal::HalError> {
+    use heli_hal::{ErrorKind, HalError};
+    serialport::new(path, baud)
+        .data_bits(serialport::DataBits::Eight)
+        .parity(serialport::Parity::None)
+        .stop_bits(serialport::StopBits::One)
+        .flow_control(serialport::FlowControl::None)
+        .timeout(std::time::Duration::ZERO)
+        .open_native()
+        .map_err(|e| match e.kind() {
+            serialport::ErrorKind::NoDevice
+            | serialport::ErrorKind::Io(std::io::ErrorKind::NotFound) => {
+                HalError::new(ErrorKind::LinkLost, not_found)
+            }
+            _ => HalError::new(ErrorKind::Io, cannot_open),
+        })
+}
+
 /// `true` for the I/O errors that only mean "no data (or no room) right now".
-pub(crate) fn is_no_data(kind: std::io::ErrorKind) -> bool {
+pub fn is_no_data(kind: std::io::ErrorKind) -> bool {
     matches!(
         kind,
         std::io::ErrorKind::WouldBlock

@@ -26,12 +26,16 @@ fn ticks_do_not_allocate_even_with_faults() {
                 .unwrap();
             b.tick().unwrap();
         }
-        // Watchdog trip and its Fault frame, Stale-free reads of the tripped board.
+        // Watchdog trip and its Fault frame; reads of the tripped board are errors.
         for _ in 0..80 {
-            b.tick().unwrap();
+            let _ = b.tick();
         }
     });
     assert_eq!(n, 0);
+    assert!(
+        b.tick().is_err(),
+        "the tripped board is an error while armed"
+    );
     let st = b.rig.stats();
     assert!(
         st.crc_errors > 0 && st.sequence_gaps > 0 && st.faults == 1,

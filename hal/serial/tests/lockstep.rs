@@ -6,7 +6,7 @@ use std::io::Write;
 
 use common::{Bench, TICK_US, socket_pair};
 use heli_hal::{ErrorKind, MotorCommand, Rig};
-use heli_hal_serial::{BoardFaults, SerialRig, SerialSettings};
+use heli_hal_serial::{BoardFaults, EmulatedBoard, SerialRig, SerialSettings};
 use heli_protocol::{FaultCode, Message, encode};
 
 fn bench(faults: BoardFaults) -> Bench {
@@ -188,6 +188,10 @@ fn corrupted_frames_are_crc_errors_and_the_link_recovers() {
         corrupt_every_n: Some(3),
         ..BoardFaults::default()
     });
+    // Count from an intact sample on: what the line held before the handshake's end is not
+    // this link's (the host discards that backlog).
+    tick_until_intact_sample(&mut b);
+    let (bs0, st0) = (b.board.stats(), b.rig.stats());
     for _ in 0..300 {
         // stale_after_ticks (20) is far above one lost sample: every read succeeds.
         let s = b.tick().unwrap();
@@ -197,11 +201,15 @@ fn corrupted_frames_are_crc_errors_and_the_link_recovers() {
     tick_until_intact_sample(&mut b);
     let bs = b.board.stats();
     let st = b.rig.stats();
-    assert!(bs.samples_corrupted >= 99, "{bs:?}");
-    assert_eq!(st.crc_errors, bs.samples_corrupted);
+    let corrupted = bs.samples_corrupted - bs0.samples_corrupted;
+    assert!(corrupted >= 99, "{bs:?}");
+    assert_eq!(st.crc_errors - st0.crc_errors, corrupted);
     assert_eq!(st.frame_errors, 0);
-    assert_eq!(st.sequence_gaps, bs.samples_corrupted);
-    assert_eq!(st.samples, bs.samples_sent - bs.samples_corrupted);
+    assert_eq!(st.sequence_gaps - st0.sequence_gaps, corrupted);
+    assert_eq!(
+        st.samples - st0.samples,
+        bs.samples_sent - bs0.samples_sent - corrupted
+    );
 }
 
 /// Ticks until a tick delivers an intact sample, so that every lost one before it is a gap the
@@ -222,13 +230,16 @@ fn dropped_frames_are_sequence_gaps() {
         drop_every_n: Some(4),
         ..BoardFaults::default()
     });
+    tick_until_intact_sample(&mut b);
+    let (bs0, st0) = (b.board.stats(), b.rig.stats());
     for _ in 0..200 {
         b.tick().unwrap();
     }
     tick_until_intact_sample(&mut b);
     let bs = b.board.stats();
-    assert!(bs.samples_dropped >= 50, "{bs:?}");
-    assert_eq!(b.rig.stats().sequence_gaps, bs.samples_dropped);
+    let dropped = bs.samples_dropped - bs0.samples_dropped;
+    assert!(dropped >= 50, "{bs:?}");
+    assert_eq!(b.rig.stats().sequence_gaps - st0.sequence_gaps, dropped);
     assert_eq!(b.rig.stats().crc_errors, 0);
 }
 
@@ -285,7 +296,8 @@ fn watchdog_zeroes_motors_and_sends_one_fault() {
     // The host stops sending SetMotors but keeps reading.
     let mut ticks = 0;
     while b.rig.last_fault().is_none() {
-        b.tick().unwrap();
+        // The sample that shows the trip can come in the same read as the Fault frame.
+        let _ = b.tick();
         ticks += 1;
         let since = b.now_us - last_feed;
         if since <= 50_000 {
@@ -306,20 +318,24 @@ fn watchdog_zeroes_motors_and_sends_one_fault() {
     let v = b.board.sim().commanded_motor_volts();
     assert_eq!((v.front, v.back), (0.0, 0.0));
     assert_eq!(b.rig.last_fault(), Some(FaultCode::Watchdog));
-    b.tick().unwrap();
+    // While the host thinks it is armed, a tripped board is an error of every read.
+    b.tick().unwrap_err();
+    let e = b.tick().unwrap_err();
+    assert_eq!(e.kind, ErrorKind::Other, "{e}");
     assert!(b.rig.last_status().unwrap().watchdog_tripped());
     // Exactly one Fault frame, and late commands stay ignored.
     for _ in 0..100 {
         b.rig.write_motors(MotorCommand::new(3.0, 3.0)).unwrap();
-        b.tick().unwrap();
+        assert!(b.tick().is_err());
     }
     assert_eq!(b.rig.stats().faults, 1);
     assert_eq!(b.board.sim().commanded_motor_volts().front, 0.0);
-    // Arm is the way back.
+    // Arm is the way back; samples from before the new arming do not count against it.
     b.rig.arm().unwrap();
     b.rig.write_motors(MotorCommand::new(2.0, 2.0)).unwrap();
     b.tick().unwrap();
     assert_eq!(b.board.sim().commanded_motor_volts().front, 2.0);
+    b.tick().unwrap();
 }
 
 #[test]
@@ -379,4 +395,77 @@ fn small_read_budget_still_delivers_every_sample() {
         (0, 0, 0)
     );
     assert!(st.samples > 5 && st.samples < 20, "{st:?}");
+}
+
+fn error_rate_after(faults: BoardFaults, ticks: usize) -> (f64, Bench) {
+    let mut b = bench(faults);
+    for _ in 0..ticks {
+        b.tick().unwrap();
+    }
+    (b.rig.link_stats().unwrap().error_rate, b)
+}
+
+#[test]
+fn link_error_rate_counts_bad_frames_not_gaps() {
+    let (clean, _) = error_rate_after(BoardFaults::default(), 2000);
+    assert_eq!(clean, 0.0);
+    // A corrupted frame is a CRC error (and a gap in the board clock, which is not in the
+    // rate).
+    let (corrupt, b) = error_rate_after(
+        BoardFaults {
+            corrupt_every_n: Some(10),
+            ..BoardFaults::default()
+        },
+        3000,
+    );
+    // 1 bad frame per 9 intact ones.
+    assert!((corrupt - 0.1).abs() < 0.03, "corrupt 1 in 10: {corrupt}");
+    assert!(b.rig.stats().crc_errors >= 290);
+    let (dropped, _) = error_rate_after(
+        BoardFaults {
+            drop_every_n: Some(4),
+            ..BoardFaults::default()
+        },
+        3000,
+    );
+    // Lost frames are gaps, counted apart: not line noise.
+    assert_eq!(dropped, 0.0, "drop 1 in 4");
+}
+
+#[test]
+fn reconnect_is_refused_while_armed_and_works_while_disarmed() {
+    let mut b = bench(BoardFaults::default());
+    for _ in 0..5 {
+        b.tick().unwrap();
+    }
+    b.rig.set_armed(true).unwrap();
+    assert!(b.rig.is_armed());
+    let (spare, _other) = common::socket_pair();
+    let e = b.rig.reconnect(spare).unwrap_err();
+    assert_eq!(e.kind, ErrorKind::Other);
+    // The board goes away; the host sees the loss, disarms, and a new board is accepted.
+    b.board_link = None;
+    assert_eq!(b.rig.read().unwrap_err().kind, ErrorKind::LinkLost);
+    b.rig.set_armed(false).unwrap_err();
+    assert!(!b.rig.is_armed());
+    let (host, mut board_link) = common::socket_pair();
+    let mut board = EmulatedBoard::new(common::sim(), BoardFaults::default());
+    let mut now_us = b.now_us;
+    std::thread::scope(|s| {
+        let h = s.spawn(|| b.rig.reconnect(host));
+        while !h.is_finished() {
+            now_us += 1000;
+            board.serve(&mut board_link, now_us).unwrap();
+            std::thread::sleep(std::time::Duration::from_micros(200));
+        }
+        h.join().unwrap()
+    })
+    .unwrap();
+    assert_eq!(b.rig.stats().reconnects, 1);
+    assert!(!b.rig.is_lost());
+    for _ in 0..3 {
+        now_us += 1000;
+        board.serve(&mut board_link, now_us).unwrap();
+    }
+    assert!(b.rig.read().is_ok());
 }

@@ -51,7 +51,11 @@ impl Bench {
         // The constructor blocks on the handshake: run it in a thread while this one plays the
         // board with the synthetic clock.
         let rig = std::thread::scope(|s| {
-            let h = s.spawn(move || SerialRig::new(host, settings));
+            let h = s.spawn(move || {
+                let mut rig = SerialRig::new(host, settings)?;
+                rig.wait_for_sample(Duration::from_secs(2))?;
+                Ok::<_, heli_hal::HalError>(rig)
+            });
             while !h.is_finished() {
                 now_us += TICK_US;
                 board.serve(&mut board_link, now_us).unwrap();
