@@ -46,6 +46,12 @@ pub struct ConfigFile {
     pub supervisor: SupervisorSection,
     /// `[realtime]`: the daemon's thread setup, telemetry and logs.
     pub realtime: RealtimeSection,
+    /// `[rig]`: which rig the daemon flies (the simulated one, or the serial I/O board).
+    pub rig: RigSection,
+    /// `[imu]`: the lab's Arduino IMU on its own serial port.
+    pub imu: ImuSection,
+    /// `[emulator]`: what `heli emulate-rig` plays (line faults, IMU noise).
+    pub emulator: EmulatorSection,
 }
 
 /// `[plant]`. Unset numbers come from the preset; set exactly one of `k_f` and `v_s_star`
@@ -380,6 +386,21 @@ impl Default for ElevationHoldSection {
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct JoystickSection {
+    /// Linux evdev device of the joystick, e.g. `"/dev/input/by-id/usb-...-event-joystick"`
+    /// (default: none, the scenario gives the references).
+    pub device: Option<String>,
+    /// evdev code of the x axis (default `"ABS_X"`).
+    pub x_axis: String,
+    /// evdev code of the y axis (default `"ABS_Y"`).
+    pub y_axis: String,
+    /// Button that arms the rig when `supervisor.auto_arm` is false (default `"BTN_TRIGGER"`).
+    pub arm_button: String,
+    /// Button that lands (default `"BTN_THUMB"`).
+    pub land_button: String,
+    /// Emergency button: motors cut at once (default `"BTN_THUMB2"`).
+    pub cut_button: String,
+    /// How often the reader thread polls the device, Hz (default 100, the lab's rate).
+    pub poll_hz: f64,
     /// Dead zone on each raw axis (default 0.1).
     pub dead_zone: f64,
     /// x axis full scale: pitch reference rad, or travel rate rad/s in `pd-travel`
@@ -396,6 +417,13 @@ pub struct JoystickSection {
 impl Default for JoystickSection {
     fn default() -> Self {
         Self {
+            device: None,
+            x_axis: "ABS_X".to_owned(),
+            y_axis: "ABS_Y".to_owned(),
+            arm_button: "BTN_TRIGGER".to_owned(),
+            land_button: "BTN_THUMB".to_owned(),
+            cut_button: "BTN_THUMB2".to_owned(),
+            poll_hz: 100.0,
             dead_zone: 0.1,
             x_scale: 0.5,
             y_scale: 0.3,
@@ -541,6 +569,8 @@ pub struct SimSection {
     pub substeps: u32,
     /// Elevation of the table, rad (default -0.5).
     pub rest_elevation_rad: f64,
+    /// Pitch of the head resting on the table, rad (default 0).
+    pub rest_pitch_rad: f64,
     /// Upper elevation stop, rad (default 0.576, about 33 deg).
     pub elevation_max_rad: f64,
     /// Pitch stops at +-this, rad (default 0.56, about 32 deg).
@@ -567,6 +597,7 @@ impl Default for SimSection {
             seed: 1,
             substeps: 4,
             rest_elevation_rad: -0.5,
+            rest_pitch_rad: 0.0,
             elevation_max_rad: 0.576,
             pitch_limit_rad: 0.56,
             thrust_front: 1.0,
@@ -702,6 +733,149 @@ impl Default for RealtimeSection {
             ring_capacity: 8192,
             log_dir: None,
             status_hz: 5.0,
+        }
+    }
+}
+
+/// Which rig the daemon flies.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum RigBackend {
+    /// The simulated rig, in real time (no hardware).
+    Sim,
+    /// The I/O board on a serial port (`heli-protocol` frames), or `heli emulate-rig`.
+    Serial,
+}
+
+impl RigBackend {
+    /// The name used in configs.
+    pub fn name(self) -> &'static str {
+        match self {
+            RigBackend::Sim => "sim",
+            RigBackend::Serial => "serial",
+        }
+    }
+}
+
+/// `[rig]`: the backend, and for `"serial"` the port and the link's limits.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct RigSection {
+    /// `"sim"` (default) or `"serial"`.
+    pub backend: RigBackend,
+    /// Serial device of the I/O board (default `"/dev/heli-io"`, the udev rule's name);
+    /// `heli run --port PATH` overrides it.
+    pub device: String,
+    /// Baud rate, 8N1 (default 1000000: a 1 kHz sample stream needs about 260 kbit/s).
+    pub baud: u32,
+    /// How long to wait at start for the device to appear and answer the handshake, s; the
+    /// rig is disarmed meanwhile (default 10).
+    pub connect_timeout_s: f64,
+    /// How long one handshake waits for the board's `HelloAck`, ms (default 500).
+    pub handshake_timeout_ms: u32,
+    /// Board watchdog: motors 0 when no motor command came for this long, ms (default 50).
+    pub watchdog_ms: u16,
+    /// Reads without a new sample before the sample counts as stale (motors cut), ticks
+    /// (default 20).
+    pub stale_after_ticks: u32,
+    /// The board's sample period, us (default 1000); gaps in its clock count as lost samples.
+    pub sample_period_us: u32,
+    /// Fraction of bad frames (CRC or framing errors) against intact samples over the window
+    /// above which the supervisor lands, 0..1 (default 0.05). Lost samples are counted apart;
+    /// a board that goes quiet is stale (`stale_after_ticks`).
+    pub max_error_rate: f64,
+    /// Frames the error rate is averaged over (default 500: half a second at 1 kHz).
+    pub error_window_frames: u32,
+}
+
+impl Default for RigSection {
+    fn default() -> Self {
+        Self {
+            backend: RigBackend::Sim,
+            device: "/dev/heli-io".to_owned(),
+            baud: 1_000_000,
+            connect_timeout_s: 10.0,
+            handshake_timeout_ms: 500,
+            watchdog_ms: 50,
+            stale_after_ticks: 20,
+            sample_period_us: 1000,
+            max_error_rate: 0.05,
+            error_window_frames: 500,
+        }
+    }
+}
+
+/// `[imu]`: the Arduino with the MPU-9250 (115200 baud 8N1; `'A'` asks for one reading).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct ImuSection {
+    /// Serial device of the IMU (default: none, no IMU).
+    pub device: Option<String>,
+    /// Baud rate (default 115200, the Arduino sketch's).
+    pub baud: u32,
+    /// How often a reading is requested, Hz (default 100).
+    pub request_hz: f64,
+    /// Use the IMU's attitude and rates as measurements in the Kalman filter (default false:
+    /// logged only). Needs `estimator.kind = "kalman"`.
+    pub use_in_estimator: bool,
+    /// Measurement noise of the accelerometer's pitch and elevation, rad^2 (default 1e-4).
+    pub accel_angle_variance_rad2: f64,
+    /// Measurement noise of the gyro's Euler rates, (rad/s)^2 (default 1e-4).
+    pub gyro_rate_variance: f64,
+}
+
+impl Default for ImuSection {
+    fn default() -> Self {
+        Self {
+            device: None,
+            baud: 115_200,
+            request_hz: 100.0,
+            use_in_estimator: false,
+            accel_angle_variance_rad2: 1e-4,
+            gyro_rate_variance: 1e-4,
+        }
+    }
+}
+
+/// `[emulator]`: `heli emulate-rig` plays the I/O board (and the IMU) with the simulated rig of
+/// `[plant]` and `[sim]`; these are its line faults and sensor noise.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct EmulatorSection {
+    /// Sample period of the board, us (default 1000).
+    pub sample_period_us: u32,
+    /// Every n-th sample frame is lost (default 0: none).
+    pub drop_every_n: u32,
+    /// Every n-th sample frame has a corrupted byte (default 0: none).
+    pub corrupt_every_n: u32,
+    /// Dropping and corrupting begin this many seconds after the host's first frame
+    /// (default 0: from the start).
+    pub faults_after_s: f64,
+    /// The board hangs this many seconds after the first byte from the host (default: never).
+    pub stall_after_s: Option<f64>,
+    /// The board hangs up (closes the line) this many seconds after the first byte from the
+    /// host (default: never).
+    pub hangup_after_s: Option<f64>,
+    /// IMU readings per second the emulated Arduino can give, Hz (default 200).
+    pub imu_rate_hz: f64,
+    /// Accelerometer noise, m/s^2 rms (default 0.05).
+    pub imu_accel_noise_m_per_s2: f64,
+    /// Gyro noise, rad/s rms (default 0.005).
+    pub imu_gyro_noise_rad_per_s: f64,
+}
+
+impl Default for EmulatorSection {
+    fn default() -> Self {
+        Self {
+            sample_period_us: 1000,
+            drop_every_n: 0,
+            corrupt_every_n: 0,
+            faults_after_s: 0.0,
+            stall_after_s: None,
+            hangup_after_s: None,
+            imu_rate_hz: 200.0,
+            imu_accel_noise_m_per_s2: 0.05,
+            imu_gyro_noise_rad_per_s: 0.005,
         }
     }
 }

@@ -401,6 +401,152 @@ fn supervisor(problems: &mut Problems, file: &ConfigFile) {
         ));
     }
     within(problems, "realtime.status_hz", r.status_hz, 0.1, 50.0, "Hz");
+    devices(problems, file);
+}
+
+fn devices(problems: &mut Problems, file: &ConfigFile) {
+    let rig = &file.rig;
+    if rig.device.trim().is_empty() {
+        problems.push(("rig.device".to_owned(), "must not be empty".to_owned()));
+    }
+    for (key, baud) in [("rig.baud", rig.baud), ("imu.baud", file.imu.baud)] {
+        if !(300..=12_000_000).contains(&baud) {
+            problems.push((
+                key.to_owned(),
+                format!("must be within [300, 12000000] baud, got {baud}"),
+            ));
+        }
+    }
+    within(
+        problems,
+        "rig.connect_timeout_s",
+        rig.connect_timeout_s,
+        0.0,
+        3600.0,
+        "s",
+    );
+    if !(10..=10_000).contains(&rig.handshake_timeout_ms) {
+        problems.push((
+            "rig.handshake_timeout_ms".to_owned(),
+            format!(
+                "must be within [10, 10000] ms, got {}",
+                rig.handshake_timeout_ms
+            ),
+        ));
+    }
+    if !(5..=1000).contains(&rig.watchdog_ms) {
+        problems.push((
+            "rig.watchdog_ms".to_owned(),
+            format!("must be within [5, 1000] ms, got {}", rig.watchdog_ms),
+        ));
+    }
+    if rig.stale_after_ticks == 0 {
+        problems.push((
+            "rig.stale_after_ticks".to_owned(),
+            "must be at least 1".to_owned(),
+        ));
+    }
+    if !(100..=100_000).contains(&rig.sample_period_us) {
+        problems.push((
+            "rig.sample_period_us".to_owned(),
+            format!(
+                "must be within [100, 100000] us, got {}",
+                rig.sample_period_us
+            ),
+        ));
+    }
+    within(
+        problems,
+        "rig.max_error_rate",
+        rig.max_error_rate,
+        0.0,
+        1.0,
+        "",
+    );
+    if rig.error_window_frames < 10 {
+        problems.push((
+            "rig.error_window_frames".to_owned(),
+            format!("must be at least 10, got {}", rig.error_window_frames),
+        ));
+    }
+    let imu = &file.imu;
+    if imu.device.as_deref().is_some_and(|d| d.trim().is_empty()) {
+        problems.push((
+            "imu.device".to_owned(),
+            "must not be empty (leave the key out for no IMU)".to_owned(),
+        ));
+    }
+    within(
+        problems,
+        "imu.request_hz",
+        imu.request_hz,
+        1.0,
+        1000.0,
+        "Hz",
+    );
+    positive(
+        problems,
+        "imu.accel_angle_variance_rad2",
+        imu.accel_angle_variance_rad2,
+    );
+    positive(problems, "imu.gyro_rate_variance", imu.gyro_rate_variance);
+    if imu.use_in_estimator && imu.device.is_none() && file.rig.backend != crate::RigBackend::Sim {
+        problems.push((
+            "imu.use_in_estimator".to_owned(),
+            "needs an IMU: set imu.device".to_owned(),
+        ));
+    }
+    if imu.use_in_estimator && file.estimator.kind != crate::EstimatorKind::Kalman {
+        problems.push((
+            "imu.use_in_estimator".to_owned(),
+            "needs estimator.kind = \"kalman\"".to_owned(),
+        ));
+    }
+    let j = &file.joystick;
+    if j.device.as_deref().is_some_and(|d| d.trim().is_empty()) {
+        problems.push((
+            "joystick.device".to_owned(),
+            "must not be empty (leave the key out for no joystick)".to_owned(),
+        ));
+    }
+    within(problems, "joystick.poll_hz", j.poll_hz, 1.0, 1000.0, "Hz");
+    let em = &file.emulator;
+    if !(100..=100_000).contains(&em.sample_period_us) {
+        problems.push((
+            "emulator.sample_period_us".to_owned(),
+            format!(
+                "must be within [100, 100000] us, got {}",
+                em.sample_period_us
+            ),
+        ));
+    }
+    non_negative(problems, "emulator.faults_after_s", em.faults_after_s);
+    for (key, v) in [
+        ("emulator.stall_after_s", em.stall_after_s),
+        ("emulator.hangup_after_s", em.hangup_after_s),
+    ] {
+        if let Some(v) = v {
+            non_negative(problems, key, v);
+        }
+    }
+    within(
+        problems,
+        "emulator.imu_rate_hz",
+        em.imu_rate_hz,
+        1.0,
+        1000.0,
+        "Hz",
+    );
+    non_negative(
+        problems,
+        "emulator.imu_accel_noise_m_per_s2",
+        em.imu_accel_noise_m_per_s2,
+    );
+    non_negative(
+        problems,
+        "emulator.imu_gyro_noise_rad_per_s",
+        em.imu_gyro_noise_rad_per_s,
+    );
 }
 
 fn weights(problems: &mut Problems, key: &str, values: &[f64], strictly_positive: bool) {

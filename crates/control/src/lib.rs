@@ -3,7 +3,8 @@
 //! This is the per-tick math of the real-time loop: joystick shaping, reference generation
 //! (elevation hold), the control laws of the lab (joystick feedforward, PD/PID, travel-rate
 //! cascade, LQR and LQR with integral action), the motor mixer with saturation, and the state
-//! estimators (filtered derivative, Luenberger observer, steady-state Kalman filter).
+//! estimators (filtered derivative, Luenberger observer, steady-state Kalman filter, also with
+//! the IMU's attitude and rates as an intermittent second sensor).
 //!
 //! Rules this crate keeps:
 //! * pure and deterministic: no clocks, threads, I/O or logging;
@@ -29,16 +30,20 @@
 
 #![deny(unsafe_code)]
 
+mod bringup;
 mod controller;
 mod error;
 mod estimator;
+mod imu;
 mod joystick;
 mod mixer;
 mod reference;
 
+pub use bringup::{HoverId, HoverIdError, HoverIdSettings, HoverPhase, HoverResult};
 pub use controller::{AntiWindup, ControlOutput, Controller, ControllerConfig, Mode, PdGains};
 pub use error::ConfigError;
-pub use estimator::{DerivativeFilter, Estimator, LinearObserver, Measurement};
+pub use estimator::{DerivativeFilter, Estimator, ImuKalman, LinearObserver, Measurement};
+pub use imu::ImuMeasurement;
 pub use joystick::JoystickShaping;
 pub use mixer::{Mixed, Mixer, Saturation};
 pub use reference::{ElevationHold, ElevationHoldConfig, ElevationRef, References};

@@ -10,6 +10,7 @@
 
 #![deny(unsafe_code)]
 
+pub mod bringup;
 pub mod supervisor;
 
 use heli_config::{
@@ -17,10 +18,11 @@ use heli_config::{
 };
 use heli_control::{
     AntiWindup, ControlOutput, Controller, ControllerConfig, DerivativeFilter, ElevationHoldConfig,
-    Estimator, LinearObserver, Measurement, Mixer, Mode, PdGains, References,
+    Estimator, ImuKalman, ImuMeasurement, LinearObserver, Measurement, Mixer, Mode, PdGains,
+    References,
 };
 use heli_gains::Gains;
-use heli_hal::{EncoderCounts, HalError, MotorCommand, Rig};
+use heli_hal::{EncoderCounts, HalError, ImuSample, MotorCommand, Rig};
 use heli_model::State;
 use heli_telemetry::{TickRecord, flags};
 
@@ -164,6 +166,14 @@ impl ControlLoop {
                 Estimator::Luenberger(
                     LinearObserver::new(g.ad, g.bd, g.l, g.measured)
                         .map_err(|e| gain_error(config, "observer.poles", &e))?,
+                )
+            }
+            EstimatorKind::Kalman if f.imu.use_in_estimator => {
+                let g = heli_gains::kalman_imu_discrete(config, gains)?;
+                let e = &g.encoders;
+                Estimator::KalmanImu(
+                    ImuKalman::new(e.ad, e.bd, e.l, g.l_imu, e.measured)
+                        .map_err(|e| gain_error(config, "imu.use_in_estimator", &e))?,
                 )
             }
             EstimatorKind::Kalman => {
@@ -322,7 +332,17 @@ impl ControlLoop {
                     }
                 }
                 self.last_measured = measured;
-                let estimate = self.estimator.update(&measured, self.applied_u);
+                // The IMU corrects only on a new sample, on this tick (not on the skipped ones).
+                let imu = if self.estimator.uses_imu() {
+                    sample
+                        .imu
+                        .and_then(|s| imu_measurement(&s, &self.estimator.estimate()))
+                } else {
+                    None
+                };
+                let estimate =
+                    self.estimator
+                        .update_with_imu(&measured, imu.as_ref(), self.applied_u);
                 let t2 = clock.now_ns();
                 Sensed {
                     counts: sample.counts,
@@ -491,6 +511,17 @@ impl ControlLoop {
     }
 }
 
+/// The estimator's IMU measurement of a sample: `None` unless the sample is fresh (a repeated
+/// one is no new data) and gives an attitude. The Euler-rate transform uses the previous
+/// estimate's pitch and elevation (less noisy than the accelerometer's).
+fn imu_measurement(s: &ImuSample, previous: &State) -> Option<ImuMeasurement> {
+    if !s.fresh {
+        return None;
+    }
+    let attitude = (previous[heli_model::idx::P], previous[heli_model::idx::E]);
+    ImuMeasurement::from_board(s.accel_m_per_s2, s.gyro_rad_per_s, Some(attitude))
+}
+
 fn elapsed(from: u64, to: u64) -> u32 {
     u32::try_from(to.saturating_sub(from)).unwrap_or(u32::MAX)
 }
@@ -525,5 +556,6 @@ pub fn supervisor_settings(config: &Config, gains: &Gains) -> supervisor::Superv
         motor_ramp_s: s.motor_ramp_s,
         blind_ramp_s: s.blind_ramp_s,
         v_s_star_v: d.v_s_star,
+        max_link_error_rate: config.file.rig.max_error_rate,
     }
 }

@@ -94,6 +94,12 @@ pub enum Trigger {
     ForcedStop,
     /// The run's time is up: land so that it ends on time (`Land`).
     TimeUp,
+    /// Too many bad frames on the rig's line (`Land`).
+    LinkErrors,
+    /// The joystick's land button (`Land`).
+    LandButton,
+    /// The joystick's emergency button (`Cut`).
+    CutButton,
     /// The landing finished: motors at 0.
     Landed,
 }
@@ -116,6 +122,9 @@ impl Trigger {
             Trigger::StopRequested => "stop requested",
             Trigger::ForcedStop => "second stop request",
             Trigger::TimeUp => "duration reached",
+            Trigger::LinkErrors => "link error rate",
+            Trigger::LandButton => "land button",
+            Trigger::CutButton => "emergency button",
             Trigger::Landed => "landed",
         }
     }
@@ -130,6 +139,8 @@ impl Trigger {
                 | Trigger::StopRequested
                 | Trigger::ForcedStop
                 | Trigger::TimeUp
+                | Trigger::LandButton
+                | Trigger::CutButton
                 | Trigger::Landed
         )
     }
@@ -185,6 +196,8 @@ pub struct SupervisorSettings {
     pub blind_ramp_s: f64,
     /// Hover voltage, V (the open-loop ramp starts there at most).
     pub v_s_star_v: f64,
+    /// Bad-frame fraction of the rig's line above which the rig lands, 0..1.
+    pub max_link_error_rate: f64,
 }
 
 impl SupervisorSettings {
@@ -221,6 +234,10 @@ pub struct SupervisorInputs {
     pub stop_requests: u32,
     /// How long since the joystick's last sample, s (`None`: no joystick in use).
     pub joystick_silence_s: Option<f64>,
+    /// The joystick's logical buttons held now ([`heli_hal::buttons`]), 0 without a joystick.
+    pub buttons: u32,
+    /// The rig's bad-frame fraction ([`heli_hal::LinkStats::error_rate`]), 0 without a line.
+    pub link_error_rate: f64,
     /// Time left in a bounded run, s (`None`: runs until stopped).
     pub remaining_s: Option<f64>,
 }
@@ -420,6 +437,14 @@ impl Supervisor {
                 raise(Failsafe::Land, Trigger::Envelope);
             }
         }
+        if i.link_error_rate > s.max_link_error_rate {
+            raise(Failsafe::Land, Trigger::LinkErrors);
+        }
+        if i.buttons & heli_hal::buttons::CUT != 0 {
+            raise(Failsafe::Cut, Trigger::CutButton);
+        } else if i.buttons & heli_hal::buttons::LAND != 0 {
+            raise(Failsafe::Land, Trigger::LandButton);
+        }
         if i.overrun_streak >= s.overrun_streak_limit {
             raise(Failsafe::Land, Trigger::OverrunStreak);
         }
@@ -491,10 +516,13 @@ impl Supervisor {
         match self.state {
             SupervisorState::Fault => {}
             SupervisorState::Disarmed => {
+                // The still window is tracked every tick, so that an arm button pressed on a
+                // rig that has been still arms at once.
+                let at_rest = self.at_rest(i);
                 if self.cause.is_none()
-                    && self.settings.auto_arm
+                    && (self.settings.auto_arm || i.buttons & heli_hal::buttons::ARM != 0)
                     && failsafe == Failsafe::None
-                    && self.at_rest(i)
+                    && at_rest
                 {
                     transition = Some(self.go(SupervisorState::Armed, Trigger::Armed, i.time_s));
                 } else if failsafe >= Failsafe::Land && self.cause.is_none() {

@@ -38,6 +38,7 @@ fn settings() -> SupervisorSettings {
         motor_ramp_s: 1.0,
         blind_ramp_s: 3.0,
         v_s_star_v: 7.3,
+        max_link_error_rate: 0.05,
     }
 }
 
@@ -60,6 +61,8 @@ fn still(t: f64, e: f64) -> SupervisorInputs {
         overrun_streak: 0,
         stop_requests: 0,
         joystick_silence_s: None,
+        buttons: 0,
+        link_error_rate: 0.0,
         remaining_s: None,
     }
 }
@@ -342,4 +345,72 @@ fn untrusted_estimates_land_with_an_open_loop_ramp() {
         "the blind ramp lasts its configured time: {k}"
     );
     assert!(last < 0.01);
+}
+
+#[test]
+fn a_noisy_line_lands_and_a_clean_one_flies_on() {
+    let (mut s, mut t) = flying();
+    for _ in 0..1000 {
+        t += DT;
+        let mut i = still(t, 0.0);
+        i.link_error_rate = 0.049;
+        s.step(&i);
+    }
+    assert_eq!(s.state(), SupervisorState::Flying, "under the limit");
+    t += DT;
+    let mut i = still(t, 0.0);
+    i.link_error_rate = 0.051;
+    let d = s.step(&i);
+    let tr = d.transition.expect("lands");
+    assert_eq!(
+        (tr.to, tr.trigger),
+        (SupervisorState::Landing, Trigger::LinkErrors)
+    );
+    assert!(
+        Trigger::LinkErrors.is_fault(),
+        "a noisy line ends the run as a fault"
+    );
+}
+
+#[test]
+fn the_joystick_buttons_arm_land_and_cut() {
+    let manual = SupervisorSettings {
+        auto_arm: false,
+        ..settings()
+    };
+    // Without the arm button a still rig stays disarmed; with it, it arms.
+    let mut s = Supervisor::new(manual);
+    let mut t = 0.0;
+    for _ in 0..500 {
+        s.step(&still(t, -0.5));
+        t += DT;
+    }
+    assert_eq!(s.state(), SupervisorState::Disarmed);
+    let mut i = still(t, -0.5);
+    i.buttons = heli_hal::buttons::ARM;
+    let d = s.step(&i);
+    assert_eq!(d.transition.map(|tr| tr.to), Some(SupervisorState::Armed));
+
+    // Land: an operator's decision, not a fault.
+    let (mut s, t) = flying();
+    let mut i = still(t + DT, 0.0);
+    i.buttons = heli_hal::buttons::LAND;
+    let tr = s.step(&i).transition.expect("lands");
+    assert_eq!(
+        (tr.to, tr.trigger),
+        (SupervisorState::Landing, Trigger::LandButton)
+    );
+    assert!(!Trigger::LandButton.is_fault());
+
+    // Cut wins over land, from flying, at once.
+    let (mut s, t) = flying();
+    let mut i = still(t + DT, 0.0);
+    i.buttons = heli_hal::buttons::LAND | heli_hal::buttons::CUT;
+    let d = s.step(&i);
+    let tr = d.transition.expect("cuts");
+    assert_eq!(
+        (tr.to, tr.trigger),
+        (SupervisorState::Fault, Trigger::CutButton)
+    );
+    assert_eq!(d.drive, Drive::Idle);
 }

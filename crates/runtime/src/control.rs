@@ -65,6 +65,10 @@ pub struct ControlReport {
     pub cause: Option<Trigger>,
     /// The rig's `stop_motors` failed at the end.
     pub stop_failed: bool,
+    /// What the rig said when its error ended the flight.
+    pub fault_detail: Option<&'static str>,
+    /// The rig's line counters at the end (a backend with a line).
+    pub link: Option<heli_hal::LinkStats>,
     /// When the loop ended (wall clock; for tests that check it never waited).
     pub ended_at: std::time::Instant,
 }
@@ -222,6 +226,8 @@ impl<R: Rig, C: Clock> ControlThread<R, C> {
         let start_ns = clock.now_ns();
         let mut deadline = start_ns;
         let mut ticks = 0u64;
+        let mut rig_armed = false;
+        let mut fault_detail = None;
         loop {
             clock.sleep_until_ns(deadline);
             let wake = clock.now_ns();
@@ -263,8 +269,20 @@ impl<R: Rig, C: Clock> ControlThread<R, C> {
                 overrun_streak: streak,
                 stop_requests: stop_requests.load(Ordering::Relaxed),
                 joystick_silence_s,
+                buttons: joystick.flatten().map_or(0, |(j, _)| j.buttons),
+                link_error_rate: rig.link_stats().map_or(0.0, |l| l.error_rate),
                 remaining_s: duration_s.map(|d| d - time_s),
             });
+            let armed = matches!(
+                decision.state,
+                SupervisorState::Armed | SupervisorState::Flying | SupervisorState::Landing
+            );
+            if armed != rig_armed {
+                // The board's own arming (and its watchdog) follows the supervisor. A refusal
+                // shows as the next read's error; nothing to do here.
+                let _ = rig.set_armed(armed);
+                rig_armed = armed;
+            }
             if let Some(transition) = decision.transition {
                 if transitions.len() < MAX_TRANSITIONS {
                     transitions.push(TimedTransition { time_s, transition });
@@ -275,7 +293,15 @@ impl<R: Rig, C: Clock> ControlThread<R, C> {
                     EventKind::Transition
                 };
                 let detail = if kind == EventKind::Fault {
-                    transition.trigger.name()
+                    // A rig error says what the backend saw ("the board's watchdog cut the
+                    // motors"), not only that there was one.
+                    match (transition.trigger, sensed.hal_error) {
+                        (Trigger::HalError | Trigger::LinkLost | Trigger::StaleSample, Some(e)) => {
+                            fault_detail = Some(e.detail);
+                            e.detail
+                        }
+                        (t, _) => t.name(),
+                    }
                 } else {
                     transition.to.name()
                 };
@@ -362,6 +388,7 @@ impl<R: Rig, C: Clock> ControlThread<R, C> {
         }
         let ended_at = std::time::Instant::now();
         let stop_failed = rig.stop_motors().is_err();
+        let link = rig.link_stats();
         let end_s = (deadline - start_ns) as f64 * 1e-9;
         let end = Entry::Event(Event {
             tick: ticks,
@@ -394,6 +421,8 @@ impl<R: Rig, C: Clock> ControlThread<R, C> {
             final_state: supervisor.state(),
             cause: supervisor.cause(),
             stop_failed,
+            fault_detail,
+            link,
             ended_at,
         }
     }

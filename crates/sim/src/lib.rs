@@ -21,6 +21,18 @@ use serde::Serialize;
 
 pub use heli_telemetry::{FlightMetrics, StepMetrics, Tracking, TrackingSummary, tracking};
 
+/// The simulated IMU: `[imu] request_hz`, the `[emulator]` noise, a seed of its own derived
+/// from `[sim] seed`.
+pub fn sim_imu_settings(config: &Config) -> heli_hal_sim::SimImuSettings {
+    let em = &config.file.emulator;
+    heli_hal_sim::SimImuSettings {
+        rate_hz: config.file.imu.request_hz,
+        accel_noise_m_per_s2: em.imu_accel_noise_m_per_s2,
+        gyro_noise_rad_per_s: em.imu_gyro_noise_rad_per_s,
+        seed: config.file.sim.seed.wrapping_add(0x1A2B_3C4D),
+    }
+}
+
 /// The simulated rig's settings from `[sim]` and `[encoders]` (the simulated encoders are the
 /// ones the config says the rig has), with the start pose the scenario asks for.
 pub fn sim_settings(config: &Config, scenario: &Scenario) -> SimSettings {
@@ -86,7 +98,7 @@ pub fn sim_settings(config: &Config, scenario: &Scenario) -> SimSettings {
         ],
         count_sign: [e.travel_sign, e.pitch_sign, e.elevation_sign],
         rest_elevation_rad: s.rest_elevation_rad,
-        rest_pitch_rad: 0.0,
+        rest_pitch_rad: s.rest_pitch_rad,
         elevation_max_rad: s.elevation_max_rad,
         pitch_limit_rad: s.pitch_limit_rad,
         thrust_front: s.thrust_front,
@@ -191,7 +203,10 @@ pub struct Prepared {
 pub fn prepare(config: &Config, scenario: &Scenario) -> Result<Prepared, SimError> {
     let gains = heli_gains::design(config).map_err(|e| SimError::Config(e.0))?;
     let control = ControlLoop::new(config, &gains).map_err(|e| SimError::Config(vec![e]))?;
-    let rig = SimRig::new(gains.plant, sim_settings(config, scenario));
+    let mut rig = SimRig::new(gains.plant, sim_settings(config, scenario));
+    if config.file.imu.use_in_estimator {
+        rig = rig.with_imu(sim_imu_settings(config));
+    }
     Ok(Prepared {
         gains,
         control,
