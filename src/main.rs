@@ -119,7 +119,72 @@ enum Command {
         /// Draw the flight's figure (as `heli log plot`) to this PNG at the end.
         #[arg(long)]
         plot: Option<PathBuf>,
+        /// The I/O board's serial device, over `[rig] device` (needs `backend = "serial"`).
+        #[arg(long)]
+        port: Option<String>,
     },
+    /// Bring a rig up step by step: encoders, motors, offsets, hover (see docs/bringup.md).
+    Bringup {
+        /// encoders | motors | offsets | hover.
+        #[arg(value_enum)]
+        step: BringupStep,
+        /// The configuration: the rig to talk to and what is known of it.
+        #[arg(long)]
+        config: Option<PathBuf>,
+        /// The I/O board's serial device, over `[rig] device`.
+        #[arg(long)]
+        port: Option<String>,
+        /// Move the motors without asking (motors, hover).
+        #[arg(long)]
+        yes: bool,
+        /// Write the results into a copy of the config here (offsets, hover).
+        #[arg(long)]
+        out: Option<PathBuf>,
+        /// Replace --out if it exists.
+        #[arg(long)]
+        force: bool,
+        /// How long encoders shows, or offsets averages, s (offsets: 3).
+        #[arg(long)]
+        duration: Option<f64>,
+        /// The motor pulses' voltage, V.
+        #[arg(long, default_value_t = 1.5)]
+        volts: f64,
+    },
+    /// Play the I/O board (the simulated rig behind the board protocol, with its watchdog and
+    /// the `[emulator]` line faults) on a pseudo-terminal, for `heli run` and `heli bringup`.
+    EmulateRig {
+        /// The configuration: `[plant]` and `[sim]` are the emulated rig, `[emulator]` its faults.
+        #[arg(long)]
+        config: Option<PathBuf>,
+        /// Create a pseudo-terminal pair and print its device (the default without --port).
+        #[arg(long)]
+        pty: bool,
+        /// Make a symbolic link to the pseudo-terminal here (e.g. /tmp/heli-io).
+        #[arg(long)]
+        link: Option<PathBuf>,
+        /// Serve an existing serial port instead (e.g. a USB-serial adapter looped to the lab PC).
+        #[arg(long)]
+        port: Option<String>,
+        /// Also play the lab's IMU on a second pseudo-terminal, with a symbolic link here.
+        #[arg(long)]
+        imu_link: Option<PathBuf>,
+        /// Stop after this long, s (default: until SIGTERM or SIGINT).
+        #[arg(long)]
+        duration: Option<f64>,
+    },
+}
+
+/// A `heli bringup` step.
+#[derive(Debug, Clone, Copy, clap::ValueEnum)]
+enum BringupStep {
+    /// Live counts and angles, to check each axis's sign by hand.
+    Encoders,
+    /// Short low-voltage pulses per motor, to check wiring and direction.
+    Motors,
+    /// The resting pitch and elevation, written as [encoders] offsets.
+    Offsets,
+    /// The hover voltage V_s_star and from it K_f, written as [plant] k_f.
+    Hover,
 }
 
 fn main() -> ExitCode {
@@ -165,6 +230,7 @@ fn main() -> ExitCode {
             json,
             stall_logger_ms,
             plot,
+            port,
         } => cmd::run::run(&cmd::run::RunArgs {
             config: config.as_deref(),
             duration_s: duration,
@@ -173,6 +239,46 @@ fn main() -> ExitCode {
             json,
             stall_logger_ms,
             plot: plot.as_deref(),
+            port: port.as_deref(),
+        }),
+        Command::EmulateRig {
+            config,
+            pty,
+            link,
+            port,
+            imu_link,
+            duration,
+        } => cmd::emulate::run(&cmd::emulate::EmulateArgs {
+            config: config.as_deref(),
+            pty,
+            link: link.as_deref(),
+            port: port.as_deref(),
+            imu_link: imu_link.as_deref(),
+            duration_s: duration,
+        }),
+        Command::Bringup {
+            step,
+            config,
+            port,
+            yes,
+            out,
+            force,
+            duration,
+            volts,
+        } => cmd::bringup::run(&cmd::bringup::BringupArgs {
+            step: match step {
+                BringupStep::Encoders => cmd::bringup::Step::Encoders,
+                BringupStep::Motors => cmd::bringup::Step::Motors,
+                BringupStep::Offsets => cmd::bringup::Step::Offsets,
+                BringupStep::Hover => cmd::bringup::Step::Hover,
+            },
+            config: config.as_deref(),
+            port: port.as_deref(),
+            yes,
+            out: out.as_deref(),
+            force,
+            duration_s: duration,
+            volts,
         }),
     };
     match outcome {

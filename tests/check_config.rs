@@ -42,6 +42,18 @@ fn each_bad_config_gives_exit_2_and_a_line_naming_the_key() {
         ),
         ("[loop]\nrate_hz = 200\n", "observer.poles"),
         ("[scenario]\nname = \"no-such-scenario\"\n", "scenario.name"),
+        (
+            "[joystick]\narm_button = \"BTN_NO_SUCH\"\n",
+            "joystick.arm_button",
+        ),
+        (
+            "[joystick]\ncut_button = \"BTN_TRIGGER\"\n",
+            "joystick.cut_button",
+        ),
+        ("[rig]\nbackend = \"usb\"\n", "rig.backend"),
+        ("[rig]\nwatchdog_ms = 2\n", "rig.watchdog_ms"),
+        ("[rig]\nmax_error_rate = 1.5\n", "rig.max_error_rate"),
+        ("[imu]\nuse_in_estimator = true\n", "imu.use_in_estimator"),
     ] {
         let (code, out, err) = check(text);
         assert_eq!(code, Some(2), "{text}: {out} {err}");
@@ -85,4 +97,53 @@ fn plots_come_with_sim_and_run() {
     let w = u32::from_be_bytes(bytes[16..20].try_into().unwrap());
     let h = u32::from_be_bytes(bytes[20..24].try_into().unwrap());
     assert_eq!((w, h), (1400, 1800));
+}
+
+#[test]
+fn a_missing_serial_device_or_joystick_is_a_rig_fault_before_anything_moves() {
+    let dir = scratch("missing-devices");
+    let serial = write_config(
+        &dir,
+        "serial.toml",
+        "[rig]\nbackend = \"serial\"\ndevice = \"/dev/heli-no-such-board\"\nconnect_timeout_s = 0.3\n",
+    );
+    let out = heli(&[
+        "run",
+        "--config",
+        serial.to_str().unwrap(),
+        "--duration",
+        "1",
+    ]);
+    assert_eq!(out.status.code(), Some(3), "{}", stderr(&out));
+    assert!(
+        stderr(&out).contains("/dev/heli-no-such-board: the I/O board did not answer"),
+        "{}",
+        stderr(&out)
+    );
+    let joystick = write_config(
+        &dir,
+        "joystick.toml",
+        "[joystick]\ndevice = \"/dev/input/heli-no-such-joystick\"\n",
+    );
+    let out = heli(&[
+        "run",
+        "--config",
+        joystick.to_str().unwrap(),
+        "--duration",
+        "1",
+    ]);
+    assert_eq!(out.status.code(), Some(3), "{}", stderr(&out));
+    assert!(
+        stderr(&out).contains("cannot open the joystick"),
+        "{}",
+        stderr(&out)
+    );
+    // --port belongs to the serial backend.
+    let out = heli(&["run", "--port", "/dev/ttyUSB0", "--duration", "1"]);
+    assert_eq!(out.status.code(), Some(2), "{}", stderr(&out));
+    assert!(
+        stderr(&out).contains("key `rig.backend`"),
+        "{}",
+        stderr(&out)
+    );
 }

@@ -7,7 +7,7 @@ mod common;
 use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};
 
-use common::{heli, root, scratch, stderr, stdout, write_config};
+use common::{heli, root, scratch, stderr, stdout, transitions, write_config};
 use serde_json::Value;
 
 /// Real-time runs one at a time: several 1 kHz loops competing for two CPUs would measure
@@ -28,20 +28,6 @@ fn json(out: &std::process::Output) -> Value {
 fn sim_toml_with(extra: &str) -> String {
     let base = std::fs::read_to_string(root().join("configs/sim.toml")).unwrap();
     format!("{base}\n{extra}\n")
-}
-
-fn transitions(s: &Value) -> Vec<(String, String)> {
-    s["transitions"]
-        .as_array()
-        .unwrap()
-        .iter()
-        .map(|t| {
-            (
-                t["to"].as_str().unwrap().to_owned(),
-                t["trigger"].as_str().unwrap().to_owned(),
-            )
-        })
-        .collect()
 }
 
 #[test]

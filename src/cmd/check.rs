@@ -76,6 +76,9 @@ pub fn run(path: &Path) -> Result<(), Failure> {
             ));
         }
     }
+    if let Err(e) = super::joystick::mapping(&config) {
+        problems.push(e);
+    }
     if let Err(e) = heli_scenario::Scenario::load(&config.file.scenario.name) {
         problems.push(config.error("scenario.name", e.to_string()));
     }

@@ -1,9 +1,13 @@
 //! The subcommands.
 
+pub mod bringup;
 pub mod check;
 pub mod design;
+pub mod emulate;
+pub mod joystick;
 pub mod latency;
 pub mod log;
+pub mod rig;
 pub mod run;
 pub mod sim;
 

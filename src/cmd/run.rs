@@ -6,10 +6,13 @@ use std::path::{Path, PathBuf};
 use std::sync::Arc;
 use std::time::Duration;
 
+use heli_config::RigBackend;
 use heli_engine::ControlLoop;
 use heli_engine::supervisor::Supervisor;
+use heli_hal::Rig;
 use heli_hal_sim::SimRig;
 use heli_runtime::clock::MonotonicClock;
+use heli_runtime::control::AdvanceRig;
 use heli_runtime::daemon::{self, DaemonReport, DaemonSettings, DaemonSpec, LogOpener};
 use heli_runtime::histogram::Percentiles;
 use heli_runtime::realtime::RealtimeSettings;
@@ -35,6 +38,8 @@ pub struct RunArgs<'a> {
     pub stall_logger_ms: Option<u64>,
     /// `--plot`.
     pub plot: Option<&'a Path>,
+    /// `--port`: the serial device, over `[rig] device`.
+    pub port: Option<&'a str>,
 }
 
 /// Latency percentiles per stage, us.
@@ -74,10 +79,24 @@ struct RunSummary {
     transitions: Vec<TransitionOut>,
     final_state: &'static str,
     exit_reason: &'static str,
+    /// What the rig said, when its error ended the flight.
+    fault_detail: Option<&'static str>,
     exit_code: u8,
     realtime: String,
     realtime_warnings: Vec<String>,
+    /// The serial line's counters (the serial backend).
+    link: Option<LinkOut>,
     log: Option<PathBuf>,
+}
+
+#[derive(Debug, Serialize)]
+struct LinkOut {
+    samples: u64,
+    crc_errors: u64,
+    frame_errors: u64,
+    lost_samples: u64,
+    reconnects: u64,
+    error_rate: f64,
 }
 
 /// A log name in `dir` with the UTC time of day: `heli-20261213-171500.cbor`.
@@ -121,7 +140,17 @@ pub fn run(args: &RunArgs<'_>) -> Result<(), Failure> {
     let control = ControlLoop::new(&config, &gains)
         .map_err(|e| Failure::config(&heli_config::ConfigErrors(vec![e])))?;
     let supervisor = Supervisor::new(heli_engine::supervisor_settings(&config, &gains));
-    let rig = SimRig::new(gains.plant, heli_sim::sim_settings(&config, &scenario));
+    let backend = config.file.rig.backend;
+    if args.port.is_some() && backend != RigBackend::Serial {
+        return Err(Failure {
+            message: format!(
+                "{}: key `rig.backend`: --port needs backend = \"serial\", got \"{}\"",
+                config.source,
+                backend.name()
+            ),
+            exit_code: EXIT_CONFIG,
+        });
+    }
 
     let mut temp_log = None;
     let log_path = match (args.log, config.file.realtime.log_dir.as_deref()) {
@@ -168,25 +197,42 @@ pub fn run(args: &RunArgs<'_>) -> Result<(), Failure> {
     };
     let mode = control.controller().mode().name();
     let pitch_steps = config.file.control.mode != heli_config::ControlMode::PdTravel;
-    let spec = DaemonSpec {
-        rig,
+    // The joystick flies when [joystick] names a device; else the scenario gives the references.
+    let joystick = super::joystick::start(&config)?;
+    let parts = Parts {
+        joystick: joystick.as_ref().map(|j| Arc::clone(&j.slot)),
         control,
         supervisor,
         scenario: scenario.clone(),
-        clock: Arc::new(MonotonicClock),
-        joystick: None,
         joystick_scale: [config.file.joystick.x_scale, config.file.joystick.y_scale],
-        advance_rig: Box::new(|rig: &mut SimRig, dt_s: f64| {
-            rig.advance(dt_s);
-            let x = rig.state();
-            let mut truth = [0.0; 6];
-            truth.copy_from_slice(x.as_slice());
-            Some(truth)
-        }),
         log: opener,
         settings,
     };
-    let report = daemon::run(spec).map_err(|e| match e {
+    let report = match backend {
+        RigBackend::Sim => {
+            let mut rig = SimRig::new(gains.plant, heli_sim::sim_settings(&config, &scenario));
+            if config.file.imu.use_in_estimator {
+                rig = rig.with_imu(heli_sim::sim_imu_settings(&config));
+            }
+            fly(
+                rig,
+                Box::new(|rig: &mut SimRig, dt_s: f64| {
+                    rig.advance(dt_s);
+                    let x = rig.state();
+                    let mut truth = [0.0; 6];
+                    truth.copy_from_slice(x.as_slice());
+                    Some(truth)
+                }),
+                parts,
+            )
+        }
+        RigBackend::Serial => {
+            // Disarmed until the supervisor arms: connecting moves nothing.
+            let rig = super::rig::connect_serial(&config, args.port)?;
+            fly(rig, Box::new(|_: &mut super::rig::BoardRig, _| None), parts)
+        }
+    }
+    .map_err(|e| match e {
         daemon::DaemonError::Log(e) => Failure::internal(format!(
             "{}: cannot create the log: {e}",
             log_path.as_deref().unwrap_or(Path::new("?")).display()
@@ -230,6 +276,36 @@ pub fn run(args: &RunArgs<'_>) -> Result<(), Failure> {
             exit_code: code,
         }),
     }
+}
+
+/// What a daemon is built from, but the rig.
+struct Parts {
+    control: ControlLoop,
+    supervisor: Supervisor,
+    scenario: heli_scenario::Scenario,
+    joystick: Option<Arc<heli_runtime::slot::JoystickSlot>>,
+    joystick_scale: [f64; 2],
+    log: Option<LogOpener<std::fs::File>>,
+    settings: DaemonSettings,
+}
+
+fn fly<R: Rig + Send + 'static>(
+    rig: R,
+    advance_rig: AdvanceRig<R>,
+    parts: Parts,
+) -> Result<DaemonReport, daemon::DaemonError> {
+    daemon::run(DaemonSpec {
+        rig,
+        control: parts.control,
+        supervisor: parts.supervisor,
+        scenario: parts.scenario,
+        clock: Arc::new(MonotonicClock),
+        joystick: parts.joystick,
+        joystick_scale: parts.joystick_scale,
+        advance_rig,
+        log: parts.log,
+        settings: parts.settings,
+    })
 }
 
 fn summarise(
@@ -282,9 +358,18 @@ fn summarise(
         exit_reason: c
             .cause
             .map_or("stopped", heli_engine::supervisor::Trigger::name),
+        fault_detail: c.fault_detail,
         exit_code,
         realtime: report.realtime.status(),
         realtime_warnings: report.realtime.warnings.clone(),
+        link: c.link.map(|l| LinkOut {
+            samples: l.samples,
+            crc_errors: l.crc_errors,
+            frame_errors: l.frame_errors,
+            lost_samples: l.lost_samples,
+            reconnects: l.reconnects,
+            error_rate: l.error_rate,
+        }),
         log,
     }
 }
@@ -331,6 +416,13 @@ fn to_text(s: &RunSummary) -> String {
         s.metrics.max_abs_elevation,
         100.0 * s.metrics.saturated_fraction
     );
+    if let Some(l) = &s.link {
+        let _ = writeln!(
+            out,
+            "serial line: {} samples, {} CRC errors, {} frame errors, {} samples lost, error rate {:.3}",
+            l.samples, l.crc_errors, l.frame_errors, l.lost_samples, l.error_rate
+        );
+    }
     if let Some(log) = &s.log {
         let _ = writeln!(out, "log: {}", log.display());
     }

@@ -41,6 +41,24 @@ pub fn stdout(o: &Output) -> String {
 #[path = "configs.rs"]
 pub mod configs;
 
+#[path = "emulator.rs"]
+pub mod emulator;
+
 pub fn stderr(o: &Output) -> String {
     String::from_utf8_lossy(&o.stderr).into_owned()
+}
+
+/// `(to, trigger)` of each transition in a `heli run --json` summary.
+pub fn transitions(s: &serde_json::Value) -> Vec<(String, String)> {
+    s["transitions"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|t| {
+            (
+                t["to"].as_str().unwrap().to_owned(),
+                t["trigger"].as_str().unwrap().to_owned(),
+            )
+        })
+        .collect()
 }

@@ -1,0 +1,276 @@
+//! Hardware-in-the-loop rehearsal over a real pseudo-terminal: `heli emulate-rig --pty` plays
+//! the I/O board with the simulated rig, `heli run --config configs/hil-emulated.toml` flies
+//! it through the serial backend. Both are separate processes, as on the lab PC; these tests
+//! take real seconds.
+
+mod common;
+
+use std::path::Path;
+use std::process::{Child, Command, Stdio};
+use std::time::{Duration, Instant};
+
+use common::emulator::Emulator;
+use common::{root, scratch, transitions};
+use serde_json::Value;
+
+/// One rehearsal at a time: two 1 kHz loops per test already share two CPUs.
+static ONE_AT_A_TIME: std::sync::Mutex<()> = std::sync::Mutex::new(());
+
+fn exclusive() -> std::sync::MutexGuard<'static, ()> {
+    ONE_AT_A_TIME
+        .lock()
+        .unwrap_or_else(std::sync::PoisonError::into_inner)
+}
+
+const CONFIG: &str = "configs/hil-emulated.toml";
+
+fn daemon(config: &str, port: &Path, log: &Path, extra: &[&str]) -> Child {
+    Command::new(env!("CARGO_BIN_EXE_heli"))
+        .args(["run", "--config", config, "--json", "--port"])
+        .arg(port)
+        .arg("--log")
+        .arg(log)
+        .args(extra)
+        .current_dir(root())
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .expect("heli run starts")
+}
+
+fn finish(child: Child) -> (Option<i32>, Value, String) {
+    let out = child.wait_with_output().unwrap();
+    let stdout = String::from_utf8_lossy(&out.stdout).into_owned();
+    let stderr = String::from_utf8_lossy(&out.stderr).into_owned();
+    let json = serde_json::from_str(&stdout).unwrap_or_else(|e| panic!("{e}: {stdout}\n{stderr}"));
+    (out.status.code(), json, stderr)
+}
+
+/// A config: the shipped hil-emulated.toml with `extra` appended to a section (TOML allows a
+/// key of a section only once, so `extra` holds keys the file leaves out or comments out).
+fn hil_with(dir: &Path, section: &str, extra: &str) -> String {
+    let base = std::fs::read_to_string(root().join(CONFIG)).unwrap();
+    let header = format!("[{section}]\n");
+    let at = base.find(&header).expect("section") + header.len();
+    let text = format!("{}{extra}\n{}", &base[..at], &base[at..]);
+    let path = dir.join("hil.toml");
+    std::fs::write(&path, text).unwrap();
+    path.to_str().unwrap().to_owned()
+}
+
+#[test]
+fn the_report_scenario_flies_end_to_end_over_a_pty() {
+    let _rt = exclusive();
+    let dir = scratch("hil-report");
+    let mut emulator = Emulator::start(&dir, CONFIG);
+    let log = dir.join("hil.cbor");
+    let run = daemon(
+        CONFIG,
+        &emulator.link,
+        &log,
+        &["--scenario", "report", "--duration", "45"],
+    );
+    emulator.wait_for("armed at", Duration::from_secs(15));
+    let (code, s, stderr) = finish(run);
+    let seen = emulator.stop();
+    assert_eq!(code, Some(0), "{stderr}\n{s}");
+    assert_eq!(s["exit_reason"], "duration reached");
+    let t = transitions(&s);
+    let states: Vec<&str> = t.iter().map(|(to, _)| to.as_str()).collect();
+    assert_eq!(states, ["armed", "flying", "landing", "disarmed"], "{t:?}");
+    // The closed-loop issue's thresholds, now through the serial line and a second process:
+    // every pitch and elevation-rate step of the report scenario settles within 0.05 (rad,
+    // rad/s) over its last second.
+    let pitch = s["tracking"]["pitch"]["steps"].as_array().unwrap();
+    let rate = s["tracking"]["elevation_rate"]["steps"].as_array().unwrap();
+    assert_eq!((pitch.len(), rate.len()), (3, 2), "{}", s["tracking"]);
+    for step in pitch {
+        let e = step["final_error"].as_f64().unwrap();
+        assert!(e < 0.05, "pitch step {step}");
+    }
+    assert!(s["level_at_s"].as_f64().unwrap() < 5.0);
+    assert_eq!(s["diverged"], false);
+    let read = heli_telemetry::read_log(&log).unwrap();
+    // Without the simulator's truth the daemon's metrics are the estimates': the elevation
+    // rate estimate carries tick-to-tick noise (sd about 0.017 rad/s here and in `heli sim`
+    // alike), so the rate is judged on its 100 ms means over the step's last second.
+    for step in rate {
+        let t0 = step["t0"].as_f64().unwrap();
+        let end = t0 + step["hold_s"].as_f64().unwrap();
+        let target = step["target"].as_f64().unwrap();
+        let window: Vec<f64> = read
+            .ticks
+            .iter()
+            .filter(|t| t.time_s >= end - 1.0 && t.time_s < end)
+            .map(|t| t.estimate[3])
+            .collect();
+        assert!(window.len() > 900, "{}", window.len());
+        let worst = window
+            .windows(100)
+            .map(|w| (w.iter().sum::<f64>() / 100.0 - target).abs())
+            .fold(0.0f64, f64::max);
+        assert!(worst < 0.05, "elevation rate step at {t0} s: {worst}");
+    }
+    // Every period ran (or was skipped and counted), nothing was dropped.
+    let periods = s["ticks"].as_u64().unwrap() + s["missed_periods"].as_u64().unwrap();
+    assert!((44_500..=45_500).contains(&periods), "{periods}");
+    assert_eq!(s["dropped_records"], 0);
+    // The emulator followed the arming and never tripped its watchdog in flight.
+    assert!(
+        seen.iter().any(|l| l.contains("host connected")),
+        "{seen:?}"
+    );
+    assert!(
+        !seen.iter().any(|l| l.contains("watchdog tripped")),
+        "{seen:?}"
+    );
+    assert!(!read.truncated);
+    assert_eq!(read.ticks.len() as u64, s["ticks"].as_u64().unwrap());
+    assert_eq!(read.header.source, "run");
+    let link = &s["link"];
+    assert_eq!(link["crc_errors"], 0, "{link}");
+    assert!(link["samples"].as_u64().unwrap() > 44_000, "{link}");
+}
+
+#[test]
+fn killing_the_emulator_in_flight_cuts_within_20_ms_and_exits_3() {
+    let _rt = exclusive();
+    let dir = scratch("hil-kill-emulator");
+    let mut emulator = Emulator::start(&dir, CONFIG);
+    let log = dir.join("kill.cbor");
+    let run = daemon(CONFIG, &emulator.link, &log, &["--scenario", "hover"]);
+    emulator.wait_for("armed at", Duration::from_secs(15));
+    std::thread::sleep(Duration::from_secs(3));
+    emulator.child.kill().unwrap();
+    let killed = Instant::now();
+    let _ = emulator.child.wait();
+    let (code, s, stderr) = finish(run);
+    let exited = killed.elapsed();
+    assert_eq!(code, Some(3), "{stderr}\n{s}");
+    assert_eq!(s["exit_reason"], "link lost", "{s}");
+    assert_eq!(s["final_state"], "fault");
+    assert!(exited < Duration::from_secs(5), "exit took {exited:?}");
+    // The log is flushed and closed, and tells when the link went: the first tick that saw
+    // the error comes at most 20 ms after the last good sample, and from then on the motors
+    // are at 0 V.
+    let read = heli_telemetry::read_log(&log).unwrap();
+    assert!(!read.truncated);
+    let flag = heli_telemetry::flags::HAL_ERROR;
+    let first_bad = read
+        .ticks
+        .iter()
+        .position(|t| t.flags & flag != 0)
+        .expect("a tick saw the lost link");
+    let last_good = &read.ticks[first_bad - 1];
+    let detected_ms = (read.ticks[first_bad].time_s - last_good.time_s) * 1000.0;
+    assert!(detected_ms <= 20.0, "lost link seen after {detected_ms} ms");
+    for t in &read.ticks[first_bad..] {
+        assert_eq!((t.v_f, t.v_b), (0.0, 0.0), "at {} s", t.time_s);
+    }
+    assert!(read.events.iter().any(|e| e.kind == "end"), "end marker");
+    eprintln!(
+        "lost link seen {detected_ms:.1} ms after the last good sample; exit after {exited:?}"
+    );
+}
+
+#[test]
+fn killing_the_daemon_lets_the_board_watchdog_cut_within_50_ms() {
+    let _rt = exclusive();
+    let dir = scratch("hil-kill-daemon");
+    let mut emulator = Emulator::start(&dir, CONFIG);
+    let log = dir.join("killed.cbor");
+    let mut run = daemon(CONFIG, &emulator.link, &log, &["--scenario", "hover"]);
+    emulator.wait_for("armed at", Duration::from_secs(15));
+    std::thread::sleep(Duration::from_secs(2));
+    run.kill().unwrap(); // SIGKILL: no landing, no stop_motors, nothing flushed
+    let _ = run.wait();
+    let line = emulator.wait_for("watchdog tripped", Duration::from_secs(2));
+    // "watchdog tripped at 3.1234 s: motors 0 V, 40.9 ms after the last motor command"
+    let ms: f64 = line
+        .split(", ")
+        .nth(1)
+        .and_then(|rest| rest.split(" ms").next())
+        .and_then(|v| v.parse().ok())
+        .unwrap_or_else(|| panic!("cannot read {line:?}"));
+    assert!(ms <= 50.0, "{line}");
+    eprintln!("{line}");
+    let seen = emulator.stop();
+    assert_eq!(
+        seen.iter()
+            .filter(|l| l.contains("watchdog tripped"))
+            .count(),
+        1,
+        "{seen:?}"
+    );
+}
+
+#[test]
+fn corrupted_bytes_below_the_limit_fly_on_above_it_the_rig_lands() {
+    let _rt = exclusive();
+    // 1 in 50 frames corrupted (2 %) is under max_error_rate 0.05: the flight goes on.
+    let dir = scratch("hil-corrupt-low");
+    let config = hil_with(&dir, "emulator", "");
+    let config_low = {
+        let text = std::fs::read_to_string(&config)
+            .unwrap()
+            .replace("corrupt_every_n = 0 ", "corrupt_every_n = 50 ");
+        std::fs::write(&config, text).unwrap();
+        config
+    };
+    let mut emulator = Emulator::start(&dir, &config_low);
+    let log = dir.join("low.cbor");
+    let run = daemon(
+        &config_low,
+        &emulator.link,
+        &log,
+        &["--scenario", "hover", "--duration", "12"],
+    );
+    emulator.wait_for("armed at", Duration::from_secs(15));
+    let (code, s, stderr) = finish(run);
+    let seen = emulator.stop();
+    assert_eq!(code, Some(0), "{stderr}\n{s}");
+    assert_eq!(s["exit_reason"], "duration reached", "{s}");
+    let corrupted: u64 = seen
+        .iter()
+        .find_map(|l| {
+            l.split(", ")
+                .find(|p| p.ends_with(" corrupted"))
+                .and_then(|p| p.trim_end_matches(" corrupted").parse().ok())
+        })
+        .unwrap_or_else(|| panic!("{seen:?}"));
+    assert!(corrupted > 100, "{seen:?}");
+    // Every corrupted frame the host read is counted: all but the ones on the line before its
+    // handshake ended or after its last read.
+    let counted = s["link"]["crc_errors"].as_u64().unwrap();
+    assert!(
+        counted <= corrupted && counted + 3 >= corrupted,
+        "host counted {counted}, board corrupted {corrupted}"
+    );
+    assert!(s["link"]["error_rate"].as_f64().unwrap() < 0.05, "{s}");
+
+    // 1 in 5 (20 %) is over it: the supervisor lands (a fault: exit 3).
+    let dir = scratch("hil-corrupt-high");
+    let config = hil_with(&dir, "emulator", "");
+    let text = std::fs::read_to_string(&config)
+        .unwrap()
+        .replace("corrupt_every_n = 0 ", "corrupt_every_n = 5 ")
+        .replace("faults_after_s = 0.0 ", "faults_after_s = 4.0 ");
+    std::fs::write(&config, text).unwrap();
+    let mut emulator = Emulator::start(&dir, &config);
+    let log = dir.join("high.cbor");
+    let run = daemon(&config, &emulator.link, &log, &["--scenario", "hover"]);
+    emulator.wait_for("armed at", Duration::from_secs(15));
+    let (code, s, stderr) = finish(run);
+    emulator.stop();
+    assert_eq!(code, Some(3), "{stderr}\n{s}");
+    assert_eq!(s["exit_reason"], "link error rate", "{s}");
+    let t = transitions(&s);
+    assert!(
+        t.iter()
+            .any(|(to, why)| to == "landing" && why == "link error rate"),
+        "{t:?}"
+    );
+    assert_eq!(s["final_state"], "disarmed", "landed, not cut: {t:?}");
+    let rate = s["link"]["error_rate"].as_f64().unwrap();
+    assert!(rate > 0.05, "{s}");
+}
