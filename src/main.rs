@@ -293,7 +293,7 @@ fn main() -> ExitCode {
 /// `tracing` to stderr; `RUST_LOG` filters (default: warnings, and the daemon's info).
 fn init_tracing() {
     let filter = tracing_subscriber::EnvFilter::try_from_default_env()
-        .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("warn,heli_runtime=info"));
+        .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("warn,heli=info,heli_runtime=info"));
     let _ = tracing_subscriber::fmt()
         .with_env_filter(filter)
         .with_writer(std::io::stderr)

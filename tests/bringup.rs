@@ -10,7 +10,7 @@ use std::process::{Command, Output, Stdio};
 use std::time::Duration;
 
 use common::emulator::Emulator;
-use common::{heli, root, scratch, stderr, stdout};
+use common::{edited, heli, root, scratch, stderr, stdout};
 
 static ONE_AT_A_TIME: std::sync::Mutex<()> = std::sync::Mutex::new(());
 
@@ -26,40 +26,26 @@ const TRUE_K_F: f64 = 0.15;
 const TRUE_PITCH_OFFSET: f64 = 0.05;
 const TRUE_ELEVATION_OFFSET: f64 = -0.52;
 
-fn shipped() -> String {
-    std::fs::read_to_string(root().join("configs/hil-emulated.toml")).unwrap()
-}
-
-fn replace_once(text: &str, from: &str, to: &str) -> String {
-    assert_eq!(text.matches(from).count(), 1, "{from:?}");
-    text.replacen(from, to, 1)
-}
-
 /// The emulator's config (the truth) and the host's (what the engineer knows), in `dir`.
 fn configs(dir: &Path) -> (String, PathBuf) {
-    let base = shipped();
-    let mut truth = replace_once(&base, "v_s_star = 7.3 ", &format!("k_f = {TRUE_K_F} # "));
-    truth = replace_once(
-        &truth,
-        "rest_elevation_rad = -0.5 ",
-        &format!("rest_elevation_rad = {TRUE_ELEVATION_OFFSET} "),
-    );
-    truth = replace_once(&truth, "thrust_back = 0.97 ", "thrust_back = 1.0 ");
-    truth = replace_once(
-        &truth,
-        "[sim]\n",
-        &format!("[sim]\nrest_pitch_rad = {TRUE_PITCH_OFFSET}\n"),
+    let k_f = TRUE_K_F.to_string();
+    let rest_e = TRUE_ELEVATION_OFFSET.to_string();
+    let rest_p = TRUE_PITCH_OFFSET.to_string();
+    let truth = edited(
+        "hil-emulated.toml",
+        &[
+            ("plant", "v_s_star", None),
+            ("plant", "k_f", Some(&k_f)),
+            ("sim", "rest_elevation_rad", Some(&rest_e)),
+            ("sim", "rest_pitch_rad", Some(&rest_p)),
+            ("sim", "thrust_front", Some("1.0")),
+            ("sim", "thrust_back", Some("1.0")),
+        ],
     );
     let truth_path = dir.join("emulated-rig.toml");
     std::fs::write(&truth_path, truth).unwrap();
-    let host = replace_once(
-        &base,
-        "[rig]\n",
-        &format!(
-            "[imu]\ndevice = \"{}\"\n\n[rig]\n",
-            dir.join("heli-imu").display()
-        ),
-    );
+    let imu = format!("\"{}\"", dir.join("heli-imu").display());
+    let host = edited("hil-emulated.toml", &[("imu", "device", Some(&imu))]);
     let host_path = dir.join("new-rig.toml");
     std::fs::write(&host_path, host).unwrap();
     (truth_path.to_str().unwrap().to_owned(), host_path)

@@ -10,7 +10,7 @@ use std::process::{Child, Command, Stdio};
 use std::time::{Duration, Instant};
 
 use common::emulator::Emulator;
-use common::{root, scratch, transitions};
+use common::{edited, root, scratch, transitions};
 use serde_json::Value;
 
 /// One rehearsal at a time: two 1 kHz loops per test already share two CPUs.
@@ -46,15 +46,10 @@ fn finish(child: Child) -> (Option<i32>, Value, String) {
     (out.status.code(), json, stderr)
 }
 
-/// A config: the shipped hil-emulated.toml with `extra` appended to a section (TOML allows a
-/// key of a section only once, so `extra` holds keys the file leaves out or comments out).
-fn hil_with(dir: &Path, section: &str, extra: &str) -> String {
-    let base = std::fs::read_to_string(root().join(CONFIG)).unwrap();
-    let header = format!("[{section}]\n");
-    let at = base.find(&header).expect("section") + header.len();
-    let text = format!("{}{extra}\n{}", &base[..at], &base[at..]);
+/// The shipped hil-emulated.toml with `edits`, written into `dir`.
+fn hil_with(dir: &Path, edits: &[(&str, &str, Option<&str>)]) -> String {
     let path = dir.join("hil.toml");
-    std::fs::write(&path, text).unwrap();
+    std::fs::write(&path, edited("hil-emulated.toml", edits)).unwrap();
     path.to_str().unwrap().to_owned()
 }
 
@@ -209,14 +204,7 @@ fn corrupted_bytes_below_the_limit_fly_on_above_it_the_rig_lands() {
     let _rt = exclusive();
     // 1 in 50 frames corrupted (2 %) is under max_error_rate 0.05: the flight goes on.
     let dir = scratch("hil-corrupt-low");
-    let config = hil_with(&dir, "emulator", "");
-    let config_low = {
-        let text = std::fs::read_to_string(&config)
-            .unwrap()
-            .replace("corrupt_every_n = 0 ", "corrupt_every_n = 50 ");
-        std::fs::write(&config, text).unwrap();
-        config
-    };
+    let config_low = hil_with(&dir, &[("emulator", "corrupt_every_n", Some("50"))]);
     let mut emulator = Emulator::start(&dir, &config_low);
     let log = dir.join("low.cbor");
     let run = daemon(
@@ -250,12 +238,13 @@ fn corrupted_bytes_below_the_limit_fly_on_above_it_the_rig_lands() {
 
     // 1 in 5 (20 %) is over it: the supervisor lands (a fault: exit 3).
     let dir = scratch("hil-corrupt-high");
-    let config = hil_with(&dir, "emulator", "");
-    let text = std::fs::read_to_string(&config)
-        .unwrap()
-        .replace("corrupt_every_n = 0 ", "corrupt_every_n = 5 ")
-        .replace("faults_after_s = 0.0 ", "faults_after_s = 4.0 ");
-    std::fs::write(&config, text).unwrap();
+    let config = hil_with(
+        &dir,
+        &[
+            ("emulator", "corrupt_every_n", Some("5")),
+            ("emulator", "faults_after_s", Some("4.0")),
+        ],
+    );
     let mut emulator = Emulator::start(&dir, &config);
     let log = dir.join("high.cbor");
     let run = daemon(&config, &emulator.link, &log, &["--scenario", "hover"]);
@@ -273,4 +262,39 @@ fn corrupted_bytes_below_the_limit_fly_on_above_it_the_rig_lands() {
     assert_eq!(s["final_state"], "disarmed", "landed, not cut: {t:?}");
     let rate = s["link"]["error_rate"].as_f64().unwrap();
     assert!(rate > 0.05, "{s}");
+}
+
+#[test]
+fn a_board_lost_while_disarmed_is_reconnected() {
+    let _rt = exclusive();
+    let dir = scratch("hil-reconnect");
+    // A real rig's config: it arms from the joystick's button, so it waits disarmed.
+    let config = hil_with(&dir, &[("supervisor", "auto_arm", Some("false"))]);
+    let mut first = Emulator::start(&dir, &config);
+    let link = first.link.clone();
+    let log = dir.join("reconnect.cbor");
+    let run = daemon(&config, &link, &log, &["--scenario", "hover"]);
+    first.wait_for("host connected", Duration::from_secs(15));
+    std::thread::sleep(Duration::from_millis(500));
+    first.child.kill().unwrap();
+    let _ = first.child.wait();
+    drop(first);
+    std::thread::sleep(Duration::from_millis(500));
+    // A new board on the same link (the cable plugged back in): the daemon finds it.
+    let mut second = Emulator::start(&dir, &config);
+    second.wait_for("host connected", Duration::from_secs(5));
+    std::thread::sleep(Duration::from_millis(500));
+    let _ = nix::sys::signal::kill(
+        nix::unistd::Pid::from_raw(run.id() as i32),
+        nix::sys::signal::Signal::SIGTERM,
+    );
+    let (code, s, stderr) = finish(run);
+    let seen = second.stop();
+    assert_eq!(code, Some(0), "{stderr}\n{s}");
+    assert_eq!(s["exit_reason"], "stop requested", "{s}");
+    assert_eq!(s["final_state"], "disarmed");
+    assert_eq!(s["link"]["reconnects"], 1, "{}", s["link"]);
+    assert!(transitions(&s).is_empty(), "never armed: {s}");
+    assert!(!seen.iter().any(|l| l.contains("armed at")), "{seen:?}");
+    assert!(stderr.contains("reconnected"), "{stderr}");
 }

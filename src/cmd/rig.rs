@@ -1,26 +1,114 @@
 //! Opening the rig a config names: the simulated one, or the serial I/O board (a real one, or
 //! `heli emulate-rig` on a pseudo-terminal).
 
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::mpsc::{Receiver, SyncSender, TryRecvError, sync_channel};
 use std::time::{Duration, Instant};
 
 use heli_config::Config;
-use heli_hal::{HalError, LinkStats, MotorCommand, Rig, RigSample};
+use heli_hal::{ErrorKind, HalError, LinkStats, MotorCommand, Rig, RigSample};
 use heli_hal_imu::{ImuPort, ImuSettings, ImuStats};
 use heli_hal_serial::{SerialRig, SerialSettings};
 use serialport::TTYPort;
 
 use crate::{EXIT_RIG_FAULT, Failure};
 
+/// The board on its serial port.
+type Board = SerialRig<TTYPort>;
+
+/// Where and how to open the board.
+#[derive(Debug, Clone)]
+struct Target {
+    path: String,
+    baud: u32,
+    settings: SerialSettings,
+}
+
+impl Target {
+    /// One attempt: open, handshake, first sample.
+    fn open(&self) -> Result<Board, HalError> {
+        let mut board = SerialRig::open(&self.path, self.baud, self.settings)?;
+        board.wait_for_sample(self.settings.handshake_timeout)?;
+        Ok(board)
+    }
+}
+
+/// Reconnects a board lost while disarmed, off the control thread: the lost board goes to
+/// this thread (which closes it and retries the open every 200 ms), the new one comes back
+/// through a bounded channel. Neither side allocates or blocks on the control thread.
+#[derive(Debug)]
+struct Reconnector {
+    lost: SyncSender<Board>,
+    found: Receiver<Board>,
+    stop: Arc<AtomicBool>,
+}
+
+impl Reconnector {
+    fn start(target: Target) -> std::io::Result<Self> {
+        let (lost, lost_rx) = sync_channel::<Board>(1);
+        let (found_tx, found) = sync_channel::<Board>(1);
+        let stop = Arc::new(AtomicBool::new(false));
+        let stopped = Arc::clone(&stop);
+        std::thread::Builder::new()
+            .name("heli-reconnect".into())
+            .spawn(move || {
+                for old in lost_rx {
+                    drop(old);
+                    tracing::warn!(
+                        device = target.path,
+                        "I/O board lost while disarmed: reconnecting (the rig stays disarmed)"
+                    );
+                    loop {
+                        if stopped.load(Ordering::Relaxed) {
+                            return;
+                        }
+                        match target.open() {
+                            Ok(board) => {
+                                tracing::info!(device = target.path, "I/O board reconnected");
+                                if found_tx.send(board).is_err() {
+                                    return;
+                                }
+                                break;
+                            }
+                            Err(_) => std::thread::sleep(Duration::from_millis(200)),
+                        }
+                    }
+                }
+            })?;
+        Ok(Self { lost, found, stop })
+    }
+}
+
+impl Drop for Reconnector {
+    fn drop(&mut self) {
+        self.stop.store(true, Ordering::Relaxed);
+    }
+}
+
 /// The real rig: the I/O board on its serial port, and the lab's IMU on its own when `[imu]
 /// device` names one. The IMU is polled (non-blocking) in every read; an IMU that goes away
 /// is dropped (the estimator falls back to the encoders) rather than ending the flight.
+///
+/// A board lost while disarmed is reconnected in the background (reads fail with `LinkLost`
+/// meanwhile, which the supervisor waits out while disarmed for up to
+/// `[rig] connect_timeout_s`); a board lost while armed stays lost.
 #[derive(Debug)]
 pub struct BoardRig {
-    board: SerialRig<TTYPort>,
+    board: Option<Board>,
+    reconnector: Reconnector,
+    /// Counters of the boards before the current one.
+    earlier: LinkStats,
+    reconnects: u64,
     imu: Option<ImuPort<TTYPort>>,
     origin: Instant,
     imu_lost: Option<HalError>,
 }
+
+const RECONNECTING: HalError = HalError::new(
+    ErrorKind::LinkLost,
+    "I/O board lost while disarmed: reconnecting",
+);
 
 impl BoardRig {
     /// The IMU's counters, if there is one.
@@ -32,11 +120,49 @@ impl BoardRig {
     pub fn imu_lost(&self) -> Option<HalError> {
         self.imu_lost
     }
+
+    /// The board, if connected; a lost one (while disarmed) goes to the reconnector.
+    fn board(&mut self) -> Result<&mut Board, HalError> {
+        if self.board.is_none() {
+            match self.reconnector.found.try_recv() {
+                Ok(board) => {
+                    self.board = Some(board);
+                    self.reconnects += 1;
+                }
+                Err(TryRecvError::Empty | TryRecvError::Disconnected) => return Err(RECONNECTING),
+            }
+        }
+        let lost_disarmed = self
+            .board
+            .as_ref()
+            .is_some_and(|b| b.is_lost() && !b.is_armed());
+        if lost_disarmed && let Some(old) = self.board.take() {
+            if let Some(s) = old.link_stats() {
+                self.earlier = add(self.earlier, s);
+            }
+            // The channel holds one board and the reconnector takes it at once; a full
+            // channel would mean it is still busy, and this board is dropped here instead.
+            let _ = self.reconnector.lost.try_send(old);
+            return Err(RECONNECTING);
+        }
+        self.board.as_mut().ok_or(RECONNECTING)
+    }
+}
+
+fn add(a: LinkStats, b: LinkStats) -> LinkStats {
+    LinkStats {
+        samples: a.samples + b.samples,
+        crc_errors: a.crc_errors + b.crc_errors,
+        frame_errors: a.frame_errors + b.frame_errors,
+        lost_samples: a.lost_samples + b.lost_samples,
+        reconnects: a.reconnects + b.reconnects,
+        error_rate: b.error_rate,
+    }
 }
 
 impl Rig for BoardRig {
     fn read(&mut self) -> Result<RigSample, HalError> {
-        let mut sample = self.board.read()?;
+        let mut sample = self.board()?.read()?;
         if let Some(imu) = self.imu.as_mut() {
             let now_ns = u64::try_from(self.origin.elapsed().as_nanos()).unwrap_or(u64::MAX);
             match imu.poll(now_ns) {
@@ -51,19 +177,31 @@ impl Rig for BoardRig {
     }
 
     fn write_motors(&mut self, cmd: MotorCommand) -> Result<(), HalError> {
-        self.board.write_motors(cmd)
+        self.board()?.write_motors(cmd)
     }
 
     fn stop_motors(&mut self) -> Result<(), HalError> {
-        self.board.stop_motors()
+        match self.board() {
+            Ok(board) => board.stop_motors(),
+            // Lost while disarmed: a disarmed board holds its motors at 0 V by itself.
+            Err(_) => Ok(()),
+        }
     }
 
     fn set_armed(&mut self, armed: bool) -> Result<(), HalError> {
-        self.board.set_armed(armed)
+        self.board()?.set_armed(armed)
     }
 
     fn link_stats(&self) -> Option<LinkStats> {
-        self.board.link_stats()
+        let now = self
+            .board
+            .as_ref()
+            .and_then(Rig::link_stats)
+            .unwrap_or_default();
+        Some(LinkStats {
+            reconnects: self.reconnects,
+            ..add(self.earlier, now)
+        })
     }
 }
 
@@ -87,61 +225,23 @@ pub fn device<'a>(config: &'a Config, port: Option<&'a str>) -> &'a str {
 
 /// Opens the I/O board and waits for its first sample. While the device is missing or does
 /// not answer (the rig is disarmed: nothing moves), it retries every 200 ms for up to
-/// `[rig] connect_timeout_s`, saying once what it waits for.
+/// `[rig] connect_timeout_s`, saying once what it waits for. Then opens `[imu] device`.
 ///
 /// # Errors
-/// Exit 3 (a rig fault) when the board did not answer in time, naming the device and why.
+/// Exit 3 (a rig fault) when the board did not answer in time or the IMU cannot be opened,
+/// naming the device and why.
 pub fn connect_serial(config: &Config, port: Option<&str>) -> Result<BoardRig, Failure> {
-    let path = device(config, port);
-    let baud = config.file.rig.baud;
-    let settings = serial_settings(config);
+    let target = Target {
+        path: device(config, port).to_owned(),
+        baud: config.file.rig.baud,
+        settings: serial_settings(config),
+    };
+    let path = target.path.as_str();
     let deadline = Instant::now() + Duration::from_secs_f64(config.file.rig.connect_timeout_s);
     let mut said = false;
-    loop {
-        let attempt = SerialRig::open(path, baud, settings).and_then(|mut rig| {
-            rig.wait_for_sample(settings.handshake_timeout)?;
-            Ok(rig)
-        });
-        match attempt {
-            Ok(board) => {
-                let firmware = board.firmware();
-                let end = firmware
-                    .iter()
-                    .position(|&b| b == 0)
-                    .unwrap_or(firmware.len());
-                tracing::info!(
-                    device = path,
-                    baud,
-                    firmware = %String::from_utf8_lossy(&firmware[..end]),
-                    "I/O board connected"
-                );
-                let imu = match &config.file.imu.device {
-                    Some(device) => Some(
-                        ImuPort::open(
-                            device,
-                            config.file.imu.baud,
-                            ImuSettings {
-                                request_hz: config.file.imu.request_hz,
-                                ..ImuSettings::default()
-                            },
-                        )
-                        .map_err(|e| Failure {
-                            message: format!(
-                                "{device}: cannot open the IMU ([imu] device in {}): {e}",
-                                config.source
-                            ),
-                            exit_code: EXIT_RIG_FAULT,
-                        })?,
-                    ),
-                    None => None,
-                };
-                return Ok(BoardRig {
-                    board,
-                    imu,
-                    origin: Instant::now(),
-                    imu_lost: None,
-                });
-            }
+    let board = loop {
+        match target.open() {
+            Ok(board) => break board,
             Err(e) if Instant::now() < deadline => {
                 if !said {
                     tracing::warn!(
@@ -164,5 +264,47 @@ pub fn connect_serial(config: &Config, port: Option<&str>) -> Result<BoardRig, F
                 });
             }
         }
-    }
+    };
+    let firmware = board.firmware();
+    let end = firmware
+        .iter()
+        .position(|&b| b == 0)
+        .unwrap_or(firmware.len());
+    tracing::info!(
+        device = path,
+        baud = target.baud,
+        firmware = %String::from_utf8_lossy(&firmware[..end]),
+        "I/O board connected"
+    );
+    let imu = match &config.file.imu.device {
+        Some(device) => Some(
+            ImuPort::open(
+                device,
+                config.file.imu.baud,
+                ImuSettings {
+                    request_hz: config.file.imu.request_hz,
+                    ..ImuSettings::default()
+                },
+            )
+            .map_err(|e| Failure {
+                message: format!(
+                    "{device}: cannot open the IMU ([imu] device in {}): {e}",
+                    config.source
+                ),
+                exit_code: EXIT_RIG_FAULT,
+            })?,
+        ),
+        None => None,
+    };
+    let reconnector = Reconnector::start(target.clone())
+        .map_err(|e| Failure::internal(format!("cannot start the reconnect thread: {e}")))?;
+    Ok(BoardRig {
+        board: Some(board),
+        reconnector,
+        earlier: LinkStats::default(),
+        reconnects: 0,
+        imu,
+        origin: Instant::now(),
+        imu_lost: None,
+    })
 }

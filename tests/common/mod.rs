@@ -62,3 +62,31 @@ pub fn transitions(s: &serde_json::Value) -> Vec<(String, String)> {
         })
         .collect()
 }
+
+/// A shipped config (`configs/NAME`) with keys set (`Some(value as TOML)`) or removed
+/// (`None`), comments kept: `edited("hil-emulated.toml", &[("emulator", "corrupt_every_n",
+/// Some("5"))])`.
+pub fn edited(name: &str, edits: &[(&str, &str, Option<&str>)]) -> String {
+    let text = std::fs::read_to_string(root().join("configs").join(name)).expect("shipped config");
+    let mut doc: toml_edit::DocumentMut = text.parse().expect("valid TOML");
+    for (section, key, value) in edits {
+        let table = doc
+            .entry(section)
+            .or_insert_with(toml_edit::table)
+            .as_table_mut()
+            .expect("a table");
+        match value {
+            Some(v) => {
+                let item = format!("x = {v}")
+                    .parse::<toml_edit::DocumentMut>()
+                    .expect("a TOML value")["x"]
+                    .clone();
+                table.insert(key, item);
+            }
+            None => {
+                table.remove(key);
+            }
+        }
+    }
+    doc.to_string()
+}

@@ -557,5 +557,6 @@ pub fn supervisor_settings(config: &Config, gains: &Gains) -> supervisor::Superv
         blind_ramp_s: s.blind_ramp_s,
         v_s_star_v: d.v_s_star,
         max_link_error_rate: config.file.rig.max_error_rate,
+        rig_wait_s: config.file.rig.connect_timeout_s,
     }
 }

@@ -198,6 +198,9 @@ pub struct SupervisorSettings {
     pub v_s_star_v: f64,
     /// Bad-frame fraction of the rig's line above which the rig lands, 0..1.
     pub max_link_error_rate: f64,
+    /// Before the first arming, a rig error (a lost link, a stale sample) is waited out this
+    /// long, s (the backend may be reconnecting; the motors are at 0 V); longer, it cuts.
+    pub rig_wait_s: f64,
 }
 
 impl SupervisorSettings {
@@ -324,6 +327,8 @@ pub struct Supervisor {
     consistency: Window,
     modelled_travel_rate: f64,
     stop_requests_seen: u32,
+    /// Since when a rig error has been waited out while disarmed.
+    rig_error_since_s: Option<f64>,
 }
 
 impl Supervisor {
@@ -343,6 +348,7 @@ impl Supervisor {
             consistency: Window::new(window_ticks),
             modelled_travel_rate: 0.0,
             stop_requests_seen: 0,
+            rig_error_since_s: None,
         }
     }
 
@@ -498,6 +504,27 @@ impl Supervisor {
         {
             failsafe = Failsafe::Cut;
             trigger = Some(Trigger::EncoderImplausible);
+        }
+        // Disarmed and never flown, the motors are at 0 V: a rig error is waited out (the
+        // backend may be reconnecting) for `rig_wait_s`, and a rig that comes back has to be
+        // still again before it arms.
+        let rig_trigger = matches!(
+            trigger,
+            Some(Trigger::LinkLost | Trigger::StaleSample | Trigger::HalError)
+        );
+        if self.state == SupervisorState::Disarmed
+            && self.cause.is_none()
+            && failsafe == Failsafe::Cut
+            && rig_trigger
+        {
+            let since = *self.rig_error_since_s.get_or_insert(i.time_s);
+            if i.time_s - since < self.settings.rig_wait_s {
+                failsafe = Failsafe::Hold;
+                self.last_measured = None;
+                self.rest_start = None;
+            }
+        } else if i.hal_error.is_none() {
+            self.rig_error_since_s = None;
         }
         if i.hal_error.is_none() && i.measured.as_array().iter().all(|v| v.is_finite()) {
             self.last_measured = Some(i.measured);

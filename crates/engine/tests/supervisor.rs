@@ -39,6 +39,7 @@ fn settings() -> SupervisorSettings {
         blind_ramp_s: 3.0,
         v_s_star_v: 7.3,
         max_link_error_rate: 0.05,
+        rig_wait_s: 2.0,
     }
 }
 
@@ -413,4 +414,71 @@ fn the_joystick_buttons_arm_land_and_cut() {
         (SupervisorState::Fault, Trigger::CutButton)
     );
     assert_eq!(d.drive, Drive::Idle);
+}
+
+#[test]
+fn a_rig_error_before_arming_is_waited_out_then_cuts() {
+    let manual = SupervisorSettings {
+        auto_arm: false,
+        ..settings()
+    };
+    let mut s = Supervisor::new(manual);
+    let mut t = 0.0;
+    for _ in 0..100 {
+        s.step(&still(t, -0.5));
+        t += DT;
+    }
+    // The link goes for 1.5 s (the backend reconnects): disarmed throughout, no fault.
+    for _ in 0..1500 {
+        let mut i = still(t, -0.5);
+        i.hal_error = Some(ErrorKind::LinkLost);
+        let d = s.step(&i);
+        assert_eq!((d.state, d.drive), (SupervisorState::Disarmed, Drive::Idle));
+        t += DT;
+    }
+    // Back, and still: the arm button arms once the still window has passed again.
+    let mut i = still(t, -0.5);
+    i.buttons = heli_hal::buttons::ARM;
+    assert_eq!(
+        s.step(&i).state,
+        SupervisorState::Disarmed,
+        "not still long enough yet"
+    );
+    for _ in 0..200 {
+        t += DT;
+        let mut i = still(t, -0.5);
+        i.buttons = heli_hal::buttons::ARM;
+        s.step(&i);
+    }
+    assert!(
+        matches!(s.state(), SupervisorState::Armed | SupervisorState::Flying),
+        "{:?}",
+        s.state()
+    );
+
+    // Gone for longer than rig_wait_s (2 s): cut, a fault.
+    let mut s = Supervisor::new(manual);
+    let mut t = 0.0;
+    let mut cut_at = None;
+    for _ in 0..3000 {
+        let mut i = still(t, -0.5);
+        i.hal_error = Some(ErrorKind::LinkLost);
+        if let Some(tr) = s.step(&i).transition {
+            assert_eq!(
+                (tr.to, tr.trigger),
+                (SupervisorState::Fault, Trigger::LinkLost)
+            );
+            cut_at = Some(t);
+            break;
+        }
+        t += DT;
+    }
+    let cut_at = cut_at.expect("cut");
+    assert!((cut_at - 2.0).abs() < 0.01, "{cut_at}");
+
+    // In flight nothing is waited out: the first lost read cuts.
+    let (mut s, t) = flying();
+    let mut i = still(t + DT, 0.0);
+    i.hal_error = Some(ErrorKind::LinkLost);
+    assert_eq!(s.step(&i).state, SupervisorState::Fault);
 }
