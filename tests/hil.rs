@@ -298,3 +298,45 @@ fn a_board_lost_while_disarmed_is_reconnected() {
     assert!(!seen.iter().any(|l| l.contains("armed at")), "{seen:?}");
     assert!(stderr.contains("reconnected"), "{stderr}");
 }
+
+#[test]
+fn the_kalman_filter_flies_with_the_imu_over_its_own_pty() {
+    let _rt = exclusive();
+    let dir = scratch("hil-imu");
+    let imu_link = dir.join("heli-imu");
+    let imu_device = format!("\"{}\"", imu_link.display());
+    let config = hil_with(
+        &dir,
+        &[
+            ("estimator", "kind", Some("\"kalman\"")),
+            ("imu", "device", Some(&imu_device)),
+            ("imu", "use_in_estimator", Some("true")),
+        ],
+    );
+    let mut emulator =
+        Emulator::start_with(&dir, &config, &["--imu-link", imu_link.to_str().unwrap()]);
+    let log = dir.join("imu.cbor");
+    let run = daemon(
+        &config,
+        &emulator.link,
+        &log,
+        &["--scenario", "hover", "--duration", "12"],
+    );
+    emulator.wait_for("armed at", Duration::from_secs(15));
+    let (code, s, stderr) = finish(run);
+    let seen = emulator.stop();
+    assert_eq!(code, Some(0), "{stderr}\n{s}");
+    assert_eq!(s["estimator"], "kalman-imu");
+    assert_eq!(s["exit_reason"], "duration reached");
+    assert!(s["level_at_s"].as_f64().unwrap() < 5.0, "{s}");
+    // About 100 readings a second were asked for and answered over the second pty.
+    let line = seen
+        .iter()
+        .find(|l| l.contains("IMU: "))
+        .unwrap_or_else(|| panic!("{seen:?}"));
+    let replies: u64 = line
+        .split(", ")
+        .find_map(|p| p.strip_suffix(" replies").and_then(|n| n.parse().ok()))
+        .unwrap_or_else(|| panic!("{line}"));
+    assert!(replies > 1000, "{line}");
+}

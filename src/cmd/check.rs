@@ -55,8 +55,25 @@ pub fn run(path: &Path) -> Result<(), Failure> {
                 fastest_estimator = config.file.estimator.derivative_cutoff_rad_per_s
             }
             EstimatorKind::Kalman => {
-                if let Err(e) = heli_gains::kalman_discrete(&config, gains) {
-                    problems.push(e);
+                // The discrete filter's error poles as continuous rates: |ln z| / T.
+                let rate = |z: &nalgebra::Complex<f64>| {
+                    nalgebra::Complex::new(z.norm().ln(), z.arg()).norm() / period_s
+                };
+                match heli_gains::kalman_discrete(&config, gains) {
+                    Ok(k) => fastest_estimator = k.poles_z.iter().map(rate).fold(0.0, f64::max),
+                    Err(e) => problems.push(e),
+                }
+                if config.file.imu.use_in_estimator {
+                    match heli_gains::kalman_imu_discrete(&config, gains) {
+                        Ok(k) => {
+                            fastest_estimator = k
+                                .poles_z_imu
+                                .iter()
+                                .map(rate)
+                                .fold(fastest_estimator, f64::max);
+                        }
+                        Err(e) => problems.push(e),
+                    }
                 }
             }
         }

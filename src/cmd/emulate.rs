@@ -295,6 +295,13 @@ pub fn run(args: &EmulateArgs<'_>) -> Result<(), Failure> {
         s.frame_errors,
         s.faults_sent
     ));
+    if let Some((emulator, ..)) = &imu {
+        let s = emulator.stats();
+        say(&format!(
+            "heli emulate-rig: IMU: {} requests, {} replies, {} overrun",
+            s.requests, s.replies, s.overruns
+        ));
+    }
     // A hang-up closes both ends of the line here; the host's next read fails.
     drop(line);
     if stop.load(Ordering::Relaxed) || args.duration_s.is_some() || end.starts_with("hang-up") {

@@ -332,7 +332,11 @@ fn summarise(
         },
         metrics: report.logger.stats.finish(pitch_steps),
         mode,
-        estimator: config.file.estimator.kind.name(),
+        estimator: if config.file.imu.use_in_estimator {
+            "kalman-imu"
+        } else {
+            config.file.estimator.kind.name()
+        },
         scenario: scenario.to_owned(),
         missed_periods: c.missed_periods,
         dropped_records: c.dropped_records,
