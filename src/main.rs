@@ -123,9 +123,10 @@ enum Command {
         #[arg(long)]
         port: Option<String>,
     },
-    /// Bring a rig up step by step: encoders, motors, offsets, hover (see docs/bringup.md).
+    /// Bring a rig up step by step: joystick, encoders, motors, offsets, hover (see
+    /// docs/bringup.md).
     Bringup {
-        /// encoders | motors | offsets | hover.
+        /// joystick | encoders | motors | offsets | hover.
         #[arg(value_enum)]
         step: BringupStep,
         /// The configuration: the rig to talk to and what is known of it.
@@ -177,6 +178,8 @@ enum Command {
 /// A `heli bringup` step.
 #[derive(Debug, Clone, Copy, clap::ValueEnum)]
 enum BringupStep {
+    /// The joysticks found, and the configured one's axes and buttons live.
+    Joystick,
     /// Live counts and angles, to check each axis's sign by hand.
     Encoders,
     /// Short low-voltage pulses per motor, to check wiring and direction.
@@ -267,6 +270,7 @@ fn main() -> ExitCode {
             volts,
         } => cmd::bringup::run(&cmd::bringup::BringupArgs {
             step: match step {
+                BringupStep::Joystick => cmd::bringup::Step::Joystick,
                 BringupStep::Encoders => cmd::bringup::Step::Encoders,
                 BringupStep::Motors => cmd::bringup::Step::Motors,
                 BringupStep::Offsets => cmd::bringup::Step::Offsets,

@@ -223,3 +223,27 @@ fn encoders_show_counts_and_angles_on_the_simulated_rig() {
     assert!(text.contains("elevation: seen from -0.50"), "{text}");
     assert!(text.matches(" counts ").count() >= 3, "{text}");
 }
+
+#[test]
+fn joystick_lists_devices_and_names_the_key_to_set() {
+    let out = heli(&["bringup", "joystick"]);
+    assert_eq!(out.status.code(), Some(0), "{}", stderr(&out));
+    assert!(
+        stdout(&out).contains("[joystick] device is not set"),
+        "{}",
+        stdout(&out)
+    );
+    let dir = scratch("bringup-joystick");
+    let config = common::write_config(
+        &dir,
+        "stick.toml",
+        "[joystick]\ndevice = \"/dev/input/heli-no-such-stick\"\n",
+    );
+    let out = heli(&["bringup", "joystick", "--config", config.to_str().unwrap()]);
+    assert_eq!(out.status.code(), Some(3), "{}", stderr(&out));
+    assert!(
+        stderr(&out).contains("cannot open the joystick"),
+        "{}",
+        stderr(&out)
+    );
+}

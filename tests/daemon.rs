@@ -75,6 +75,10 @@ fn ten_seconds_of_the_default_config_in_real_time() {
         "every missed period is a measured late wake-up"
     );
     assert!(flagged <= missed);
+    // `heli log summary` counts the same missed periods from the log alone.
+    let summary = heli(&["log", "summary", log.to_str().unwrap(), "--json"]);
+    let from_log: Value = serde_json::from_str(&stdout(&summary)).unwrap();
+    assert_eq!(from_log["missed_periods"], missed, "{from_log}");
     assert!(ticks >= 9900 - missed, "{ticks} ticks, {missed} missed");
     if missed > 100 {
         eprintln!(

@@ -1,6 +1,7 @@
 //! `heli bringup <step>`: from a new rig to a first flight, one step at a time, against the
 //! rig the config names (the simulated one, the serial I/O board, or `heli emulate-rig`).
 //!
+//! - `joystick`: the joysticks found, and the configured one's axes and buttons live;
 //! - `encoders`: live counts and angles, to check each axis's sign by moving it by hand;
 //! - `motors`: short low-voltage pulses per motor, to check wiring and direction;
 //! - `offsets`: the resting pitch and elevation (from the IMU's gravity vector, or with the
@@ -28,6 +29,8 @@ use crate::{EXIT_CONFIG, EXIT_RIG_FAULT, Failure};
 /// The step.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Step {
+    /// The joysticks found, and the configured one's axes and buttons live.
+    Joystick,
     /// Live counts and angles.
     Encoders,
     /// Motor pulses.
@@ -97,6 +100,12 @@ impl BringupRig {
             Self::Sim(s) => s.as_mut(),
             Self::Board(b) => b.as_mut(),
         }
+    }
+}
+
+impl Drop for BringupRig {
+    fn drop(&mut self) {
+        let _ = self.rig().stop_motors();
     }
 }
 
@@ -239,11 +248,17 @@ fn write_results(
             .or_insert_with(toml_edit::table)
             .as_table_mut()
             .ok_or_else(|| Failure::internal(format!("[{section}] is not a table")))?;
-        match value {
-            Some(v) => {
+        match (value, table.get_mut(key)) {
+            // A key that is there keeps its comments: only the value changes.
+            (Some(toml_edit::Item::Value(v)), Some(toml_edit::Item::Value(old))) => {
+                let decor = old.decor().clone();
+                *old = v.clone();
+                *old.decor_mut() = decor;
+            }
+            (Some(v), _) => {
                 table.insert(key, v.clone());
             }
-            None => {
+            (None, _) => {
                 table.remove(key);
             }
         }
@@ -313,16 +328,76 @@ pub fn run(args: &BringupArgs<'_>) -> Result<(), Failure> {
         });
     }
     let stop = stop_requests()?;
+    if args.step == Step::Joystick {
+        // The joystick alone: no rig needed.
+        return joystick(&config, args, &stop);
+    }
     let mut rig = BringupRig::open(&config, args.port)?;
-    let outcome = match args.step {
+    // Every exit path, a panic's unwinding too (a closed stdout), stops the motors and
+    // disarms the board: `BringupRig`'s `Drop`.
+    match args.step {
+        Step::Joystick => Ok(()),
         Step::Encoders => encoders(&config, &mut rig, args, &stop),
         Step::Motors => motors(&config, &mut rig, args, &stop),
         Step::Offsets => offsets(&config, &mut rig, args, &stop),
         Step::Hover => hover(&config, &mut rig, args, &stop),
+    }
+}
+
+/// Lists the evdev devices with two axes; with `[joystick] device`, shows its axes (as the
+/// daemon shapes them: dead zone, sign) and the logical buttons live.
+fn joystick(config: &Config, args: &BringupArgs<'_>, stop: &AtomicUsize) -> Result<(), Failure> {
+    let found = heli_hal_evdev::find_joysticks();
+    if found.is_empty() {
+        println!(
+            "no evdev device with two axes found that this user can open (is it plugged in? is the user in the input group?)"
+        );
+    }
+    for (path, name) in &found {
+        println!("{}  {name}", path.display());
+    }
+    let Some(device) = &config.file.joystick.device else {
+        println!(
+            "[joystick] device is not set in {}: put one of the above (or its /dev/input/by-id/*-event-joystick link) there",
+            config.source
+        );
+        return Ok(());
     };
-    // Every exit path: motors to 0 V and the board disarmed.
-    let _ = rig.rig().stop_motors();
-    outcome
+    let Some(reader) = super::joystick::start(config)? else {
+        return Ok(());
+    };
+    println!(
+        "{device}: move the stick and press the buttons (x: pitch or travel rate, y: elevation rate; arm {}, land {}, cut {}). Ctrl-C ends.",
+        config.file.joystick.arm_button,
+        config.file.joystick.land_button,
+        config.file.joystick.cut_button
+    );
+    let start = std::time::Instant::now();
+    let mut last_line = None;
+    while stop.load(Ordering::Relaxed) == 0
+        && args
+            .duration_s
+            .is_none_or(|d| start.elapsed().as_secs_f64() < d)
+    {
+        std::thread::sleep(std::time::Duration::from_millis(100));
+        let Some((s, _)) = reader.slot.latest() else {
+            continue;
+        };
+        let b = |bit: u32, name: &'static str| if s.buttons & bit != 0 { name } else { "" };
+        let line = format!(
+            "x {:+.2}  y {:+.2}  {} {} {}",
+            s.x,
+            s.y,
+            b(heli_hal::buttons::ARM, "ARM"),
+            b(heli_hal::buttons::LAND, "LAND"),
+            b(heli_hal::buttons::CUT, "CUT")
+        );
+        if last_line.as_ref() != Some(&line) {
+            println!("{line}");
+            last_line = Some(line);
+        }
+    }
+    Ok(())
 }
 
 fn read(rig: &mut BringupRig, dt_s: f64) -> Result<RigSample, HalError> {

@@ -710,8 +710,8 @@ pub struct RealtimeSection {
     /// Stack the control thread pre-faults, bytes (default 262144).
     pub prefault_stack_bytes: usize,
     /// Wake-up latency to ask the kernel's power management for while running, us (default
-    /// 0: no deep idle states, as cyclictest does; unset the key to leave power management
-    /// alone).
+    /// 0: no deep idle states, as cyclictest does). A large value (e.g. 100000) asks for
+    /// nothing the idle states do not already give, which leaves power management as it is.
     pub cpu_dma_latency_us: Option<u32>,
     /// Telemetry ring capacity, records (default 8192: 8 s at 1 kHz).
     pub ring_capacity: usize,

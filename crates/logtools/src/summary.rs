@@ -32,8 +32,9 @@ pub struct LogSummary {
     pub tick_gaps: u64,
     /// Records the writer said it dropped: the sum of the `dropout` events' values.
     pub dropped_records: u64,
-    /// Control periods that did not run on time: `deadline_missed` plus the tick numbers
-    /// missing from the sequence that the dropout events do not account for.
+    /// Control periods that did not run: a late wake-up skips to the next deadline, so the
+    /// loop time jumps by more periods than the tick numbers do (`heli run`'s
+    /// `missed_periods`; dropped records leave both gaps alike and do not count).
     pub missed_periods: u64,
     /// Supervisor state changes, in order.
     pub transitions: Vec<TransitionMark>,
@@ -182,7 +183,17 @@ pub fn summary(log: &Log) -> LogSummary {
             _ => {}
         }
     }
-    let missed_periods = deadline_missed + tick_gaps.saturating_sub(dropped_records);
+    let missed_periods: u64 = if period > 0.0 {
+        ticks
+            .windows(2)
+            .map(|w| {
+                let periods = ((w[1].time_s - w[0].time_s) / period).round().max(0.0) as u64;
+                periods.saturating_sub(w[1].tick.saturating_sub(w[0].tick))
+            })
+            .sum()
+    } else {
+        0
+    };
 
     let latency_us = timing_column(log, |t| u64::from(t.timing_ns[0]));
     let stages = [

@@ -184,10 +184,11 @@ fn summary_counts_a_runs_events_misses_and_latency_percentiles() {
     assert_eq!(s.ticks, 1000);
     assert!((s.duration_s - 1.005).abs() < 1e-12, "{}", s.duration_s);
     assert_eq!(s.deadline_missed, 5);
-    assert_eq!(s.tick_gaps, 5);
+    assert_eq!(s.tick_gaps, 3);
     assert_eq!(s.dropped_records, 3);
-    // 5 flagged + the 2 absent tick numbers no dropout accounts for.
-    assert_eq!(s.missed_periods, 7);
+    // The 2 periods the loop time jumps over that the tick numbers do not (the 3 dropped
+    // records leave a gap in both).
+    assert_eq!(s.missed_periods, 2);
     let states: Vec<(f64, &str)> = s
         .transitions
         .iter()
@@ -236,11 +237,11 @@ fn summary_counts_a_runs_events_misses_and_latency_percentiles() {
 
     let json = serde_json::to_value(&s).unwrap();
     assert_eq!(json["latency_us"]["p99"], 990.0);
-    assert_eq!(json["missed_periods"], 7);
+    assert_eq!(json["missed_periods"], 2);
     assert_eq!(json["transitions"][1]["state"], "flying");
     let text = s.to_text();
     for needle in [
-        "missed periods 7",
+        "missed periods 2 (5 deadlines missed, 3 tick numbers absent)",
         "3 records dropped",
         "flying",
         "pitch encoder frozen",

@@ -87,15 +87,20 @@ pub const MISSED: [usize; 5] = [10, 20, 30, 40, 999];
 /// order; stage times read 20 us, estimate 30 us, control 1..=1000 ns, write 0; no truth;
 /// transitions, a fault, a phase and the end.
 pub fn run_like_log() -> Log {
-    let tick_numbers: Vec<u64> = (0..1005u64)
-        .filter(|n| !DROPPED.contains(n) && !SKIPPED.contains(n))
+    // As the daemon numbers them: a tick number per tick run, the loop time per period. A
+    // skipped period leaves a jump in time only; a dropped record, a gap in both.
+    let periods: Vec<(u64, u64)> = (0..1005u64)
+        .filter(|p| !SKIPPED.contains(p))
+        .enumerate()
+        .map(|(tick, period)| (tick as u64, period))
+        .filter(|(tick, _)| !DROPPED.contains(tick))
         .collect();
-    assert_eq!(tick_numbers.len(), 1000);
-    let ticks = tick_numbers
+    assert_eq!(periods.len(), 1000);
+    let ticks = periods
         .iter()
         .enumerate()
-        .map(|(i, &n)| {
-            let t = n as f64 * 1e-3;
+        .map(|(i, &(n, period))| {
+            let t = period as f64 * 1e-3;
             let k = i as u32;
             // 7919 is prime to 1000: a permutation of 0..1000.
             let wake_us = (k * 7919) % 1000 + 1;
