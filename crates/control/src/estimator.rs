@@ -244,6 +244,12 @@ impl LinearObserver {
         self.commit(&next)
     }
 
+    /// One tick without a measurement: the estimate moves on by the model alone.
+    pub fn predict_only(&mut self, applied_u: [f64; 2]) -> State {
+        let x_bar = self.predict(applied_u);
+        self.commit(&x_bar)
+    }
+
     /// `x_bar = Ad x_hat + Bd u` (non-finite input components taken as 0 and counted).
     fn predict(&mut self, applied_u: [f64; 2]) -> State {
         let mut u = Vector2::zeros();
@@ -466,6 +472,17 @@ impl Estimator {
             Estimator::FilteredDerivative(f) => f.update(measured),
             Estimator::Luenberger(o) | Estimator::Kalman(o) => o.update(measured, applied_u),
             Estimator::KalmanImu(k) => k.update(measured, imu, applied_u),
+        }
+    }
+
+    /// One tick without a new measurement (the rig's sample is the previous one again, or
+    /// older than this tick): the observers move on by the model alone; the filtered
+    /// derivative holds its angles and rates.
+    pub fn predict_only(&mut self, applied_u: [f64; 2]) -> State {
+        match self {
+            Estimator::FilteredDerivative(f) => f.estimate(),
+            Estimator::Luenberger(o) | Estimator::Kalman(o) => o.predict_only(applied_u),
+            Estimator::KalmanImu(k) => k.observer.predict_only(applied_u),
         }
     }
 

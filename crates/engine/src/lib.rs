@@ -318,7 +318,31 @@ impl ControlLoop {
                     self.started = true;
                     self.last_measured = measured;
                 }
-                let skipped = periods.max(1) - 1;
+                // How many loop periods the sample covers: all of them for a rig that samples
+                // at the read (the simulated one); for a board that stamps its samples, the
+                // board time since the previous one (0: no new sample), at most the loop's.
+                let host_periods = periods.max(1);
+                let sample_periods = sample.board_elapsed_us.map_or(host_periods, |us| {
+                    let p = (f64::from(us) * 1e-6 / self.dt_s).round();
+                    (p.clamp(0.0, f64::from(host_periods))) as u32
+                });
+                if sample_periods == 0 {
+                    // Nothing new: the model alone, for every period since the last tick.
+                    let mut estimate = self.estimator.estimate();
+                    for _ in 0..host_periods {
+                        estimate = self.estimator.predict_only(self.applied_u);
+                    }
+                    let t2 = clock.now_ns();
+                    return Sensed {
+                        counts: sample.counts,
+                        measured,
+                        estimate,
+                        hal_error: None,
+                        stage_ns: [elapsed(t0, t1), elapsed(t1, t2)],
+                        started_ns: t2,
+                    };
+                }
+                let skipped = sample_periods - 1;
                 if skipped > 0 {
                     let (a, b) = (self.last_measured.as_array(), measured.as_array());
                     for j in 1..=skipped {
@@ -340,9 +364,14 @@ impl ControlLoop {
                 } else {
                     None
                 };
-                let estimate =
+                let mut estimate =
                     self.estimator
                         .update_with_imu(&measured, imu.as_ref(), self.applied_u);
+                // A sample older than this tick (the board's clock says it was taken periods
+                // ago): corrected at its time, then predicted on to now.
+                for _ in sample_periods..host_periods {
+                    estimate = self.estimator.predict_only(self.applied_u);
+                }
                 let t2 = clock.now_ns();
                 Sensed {
                     counts: sample.counts,

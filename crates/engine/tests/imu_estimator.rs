@@ -59,6 +59,7 @@ impl Rig for Fixed {
         Ok(RigSample {
             counts: self.counts,
             imu: self.imu,
+            board_elapsed_us: None,
         })
     }
     fn write_motors(&mut self, _cmd: MotorCommand) -> Result<(), HalError> {

@@ -132,6 +132,12 @@ pub struct RigSample {
     pub counts: EncoderCounts,
     /// IMU reading, `None` if the backend has no IMU (or it never answered).
     pub imu: Option<ImuSample>,
+    /// The rig's own time from the sample the previous read returned to this one, µs: 0 when
+    /// no new sample came (the counts are the previous ones again), `None` when the backend
+    /// does not know (the simulated rig, whose sample is always taken at the read). A serial
+    /// board stamps its samples, so a consumer can tell a sample that is older than the time
+    /// since its last read (after a stall) from a fresh one.
+    pub board_elapsed_us: Option<u32>,
 }
 
 /// Voltages for both motors at the DAC, in volts (before the amplifier gain).
@@ -344,6 +350,7 @@ mod tests {
                     ..EncoderCounts::default()
                 },
                 imu: None,
+                board_elapsed_us: None,
             })
         }
         fn write_motors(&mut self, cmd: MotorCommand) -> Result<(), HalError> {

@@ -165,6 +165,8 @@ pub struct SerialRig<L: Link> {
     /// `tx_seq` when the host armed: samples echoing a later `seq` show the board's state
     /// after this arming (older ones may still be in the pipe).
     armed_at_seq: u16,
+    /// Board time of the sample the last successful read returned.
+    returned_board_us: Option<u32>,
     firmware: [u8; FIRMWARE_ID_LEN],
 }
 
@@ -220,6 +222,7 @@ impl<L: Link> SerialRig<L> {
             lost: false,
             armed: false,
             armed_at_seq: 0,
+            returned_board_us: None,
             firmware: [0; FIRMWARE_ID_LEN],
         };
         rig.handshake()?;
@@ -336,6 +339,7 @@ impl<L: Link> SerialRig<L> {
         rig.rx.error_rate = 0.0;
         rig.rx.newest = None;
         rig.rx.fresh = false;
+        rig.returned_board_us = None;
         Ok(())
     }
 
@@ -459,7 +463,8 @@ impl<L: Link> SerialRig<L> {
 }
 
 impl<L: Link> Rig for SerialRig<L> {
-    /// The newest sample's encoder counts (`imu` is `None`: the IMU is a separate port).
+    /// The newest sample's encoder counts (`imu` is `None`: the IMU is a separate port), with
+    /// the board time since the sample the previous read returned (0: no new sample).
     ///
     /// # Errors
     /// [`ErrorKind::Stale`] before the first sample and after `stale_after_ticks` reads
@@ -501,6 +506,10 @@ impl<L: Link> Rig for SerialRig<L> {
                 "the board reports an encoder error",
             ));
         }
+        let board_elapsed_us = self
+            .returned_board_us
+            .map(|prev| s.board_time_us.wrapping_sub(prev));
+        self.returned_board_us = Some(s.board_time_us);
         Ok(RigSample {
             counts: EncoderCounts {
                 travel: s.travel,
@@ -508,6 +517,7 @@ impl<L: Link> Rig for SerialRig<L> {
                 elevation: s.elevation,
             },
             imu: None,
+            board_elapsed_us,
         })
     }
 

@@ -544,6 +544,7 @@ impl Rig for SimRig {
                 elevation: c[2],
             },
             imu: self.imu.as_mut().map(|imu| imu.read(t, &x)),
+            board_elapsed_us: None,
         })
     }
 
