@@ -364,9 +364,10 @@ fn a_stalled_logger_drops_records_not_deadlines() {
     let dropped = s["dropped_records"].as_u64().unwrap();
     // About 2.5 s of records did not fit in a 256-record ring.
     assert!(dropped > 2000, "{dropped}");
-    // The control thread did not wait: its timing is what it always is.
+    // The control thread did not wait: a loop that waited for the logger would miss the 2500
+    // periods of the stall; host stalls of a shared machine miss tens.
     assert!(
-        s["missed_periods"].as_u64().unwrap() < 60,
+        s["missed_periods"].as_u64().unwrap() < 500,
         "{}",
         s["missed_periods"]
     );

@@ -400,6 +400,27 @@ fn joystick(config: &Config, args: &BringupArgs<'_>, stop: &AtomicUsize) -> Resu
     Ok(())
 }
 
+/// The supervisor's flight envelope (`[supervisor] envelope_*`), checked every tick of a step
+/// that moves a motor: outside it, the step ends with the motors cut (exit 3).
+fn inside_envelope(
+    config: &Config,
+    m: &Measurement,
+    step: &str,
+    hint: &str,
+) -> Result<(), Failure> {
+    let env = &config.file.supervisor;
+    if m.p_rad.abs() > env.envelope_pitch_rad || m.e_rad > env.envelope_elevation_max_rad {
+        return Err(Failure {
+            message: format!(
+                "{step}: the rig left the envelope (pitch {:+.3}, elevation {:+.3} rad): motors cut{hint}",
+                m.p_rad, m.e_rad
+            ),
+            exit_code: EXIT_RIG_FAULT,
+        });
+    }
+    Ok(())
+}
+
 fn read(rig: &mut BringupRig, dt_s: f64) -> Result<RigSample, HalError> {
     rig.advance(dt_s);
     rig.rig().read()
@@ -473,7 +494,6 @@ fn motors(
     stop: &AtomicUsize,
 ) -> Result<(), Failure> {
     let conv = EncoderConversion::from_config(config);
-    let env = &config.file.supervisor;
     let mut ticker = Ticker::new(config.file.control_loop.rate_hz);
     let dt = ticker.dt_s();
     let first = read(rig, 0.0).map_err(|e| rig_fault("reading the encoders", e))?;
@@ -509,15 +529,7 @@ fn motors(
             }
             let s = read(rig, dt).map_err(|e| rig_fault("during the pulse", e))?;
             let m = conv.measure(s.counts);
-            if m.p_rad.abs() > env.envelope_pitch_rad || m.e_rad > env.envelope_elevation_max_rad {
-                return Err(Failure {
-                    message: format!(
-                        "heli bringup motors: the rig left the envelope (pitch {:+.3}, elevation {:+.3} rad): motors cut; lower --volts",
-                        m.p_rad, m.e_rad
-                    ),
-                    exit_code: EXIT_RIG_FAULT,
-                });
-            }
+            inside_envelope(config, &m, "heli bringup motors", "; lower --volts")?;
             dp_max = dp_max.max(m.p_rad - rest.p_rad);
             dp_min = dp_min.min(m.p_rad - rest.p_rad);
             de_max = de_max.max(m.e_rad - rest.e_rad);
@@ -704,7 +716,6 @@ fn hover(
     let mut id = HoverId::new(settings)
         .map_err(|e| Failure::internal(format!("hover identification: {e}")))?;
     let conv = EncoderConversion::from_config(config);
-    let env = &config.file.supervisor;
     let mut ticker = Ticker::new(config.file.control_loop.rate_hz);
     let dt = ticker.dt_s();
     read(rig, 0.0).map_err(|e| rig_fault("reading the encoders", e))?;
@@ -733,15 +744,7 @@ fn hover(
         }
         let s = read(rig, dt).map_err(|e| rig_fault("in flight", e))?;
         let m = conv.measure(s.counts);
-        if m.p_rad.abs() > env.envelope_pitch_rad || m.e_rad > env.envelope_elevation_max_rad {
-            return Err(Failure {
-                message: format!(
-                    "heli bringup hover: the rig left the envelope (pitch {:+.3}, elevation {:+.3} rad): motors cut",
-                    m.p_rad, m.e_rad
-                ),
-                exit_code: EXIT_RIG_FAULT,
-            });
-        }
+        inside_envelope(config, &m, "heli bringup hover", "")?;
         let v = id.step(&m);
         rig.rig()
             .write_motors(MotorCommand::new(v.front, v.back))

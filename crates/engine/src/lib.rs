@@ -22,7 +22,7 @@ use heli_control::{
     References,
 };
 use heli_gains::Gains;
-use heli_hal::{EncoderCounts, HalError, ImuSample, MotorCommand, Rig};
+use heli_hal::{EncoderCounts, HalError, ImuSample, MotorCommand, Rig, RigSample};
 use heli_model::State;
 use heli_telemetry::{TickRecord, flags};
 
@@ -326,49 +326,13 @@ impl ControlLoop {
                     let p = (f64::from(us) * 1e-6 / self.dt_s).round();
                     (p.clamp(0.0, f64::from(host_periods))) as u32
                 });
-                if sample_periods == 0 {
-                    // Nothing new: the model alone, for every period since the last tick.
-                    let mut estimate = self.estimator.estimate();
-                    for _ in 0..host_periods {
-                        estimate = self.estimator.predict_only(self.applied_u);
-                    }
-                    let t2 = clock.now_ns();
-                    return Sensed {
-                        counts: sample.counts,
-                        measured,
-                        estimate,
-                        hal_error: None,
-                        stage_ns: [elapsed(t0, t1), elapsed(t1, t2)],
-                        started_ns: t2,
-                    };
+                let mut estimate = self.estimator.estimate();
+                if sample_periods > 0 {
+                    estimate = self.correct(&sample, measured, sample_periods);
                 }
-                let skipped = sample_periods - 1;
-                if skipped > 0 {
-                    let (a, b) = (self.last_measured.as_array(), measured.as_array());
-                    for j in 1..=skipped {
-                        let w = f64::from(j) / f64::from(skipped + 1);
-                        let between = Measurement {
-                            p_rad: a[0] + w * (b[0] - a[0]),
-                            e_rad: a[1] + w * (b[1] - a[1]),
-                            lambda_rad: a[2] + w * (b[2] - a[2]),
-                        };
-                        self.estimator.update(&between, self.applied_u);
-                    }
-                }
-                self.last_measured = measured;
-                // The IMU corrects only on a new sample, on this tick (not on the skipped ones).
-                let imu = if self.estimator.uses_imu() {
-                    sample
-                        .imu
-                        .and_then(|s| imu_measurement(&s, &self.estimator.estimate()))
-                } else {
-                    None
-                };
-                let mut estimate =
-                    self.estimator
-                        .update_with_imu(&measured, imu.as_ref(), self.applied_u);
-                // A sample older than this tick (the board's clock says it was taken periods
-                // ago): corrected at its time, then predicted on to now.
+                // Nothing new: the model alone, for every period since the last tick. A
+                // sample older than this tick (the board's clock says it was taken periods
+                // ago): corrected at its time above, then predicted on to now.
                 for _ in sample_periods..host_periods {
                     estimate = self.estimator.predict_only(self.applied_u);
                 }
@@ -395,6 +359,36 @@ impl ControlLoop {
                 started_ns: t1,
             },
         }
+    }
+
+    /// Corrects the estimator with `measured`, a sample covering `sample_periods` (at least 1)
+    /// loop periods since the previous one: the periods before it with angles interpolated
+    /// between the two samples, then the sample itself (and the IMU on it, if fresh).
+    fn correct(&mut self, sample: &RigSample, measured: Measurement, sample_periods: u32) -> State {
+        let skipped = sample_periods - 1;
+        if skipped > 0 {
+            let (a, b) = (self.last_measured.as_array(), measured.as_array());
+            for j in 1..=skipped {
+                let w = f64::from(j) / f64::from(skipped + 1);
+                let between = Measurement {
+                    p_rad: a[0] + w * (b[0] - a[0]),
+                    e_rad: a[1] + w * (b[1] - a[1]),
+                    lambda_rad: a[2] + w * (b[2] - a[2]),
+                };
+                self.estimator.update(&between, self.applied_u);
+            }
+        }
+        self.last_measured = measured;
+        // The IMU corrects only on a new sample, on this tick (not on the skipped ones).
+        let imu = if self.estimator.uses_imu() {
+            sample
+                .imu
+                .and_then(|s| imu_measurement(&s, &self.estimator.estimate()))
+        } else {
+            None
+        };
+        self.estimator
+            .update_with_imu(&measured, imu.as_ref(), self.applied_u)
     }
 
     /// The second half: control (as `drive` says), mix, write the motors, fill the record.
