@@ -105,6 +105,13 @@ fn the_report_scenario_flies_end_to_end_over_a_pty() {
             .map(|w| (w.iter().sum::<f64>() / 100.0 - target).abs())
             .fold(0.0f64, f64::max);
         assert!(worst < 0.05, "elevation rate step at {t0} s: {worst}");
+        eprintln!("elevation-rate step at {t0} s: worst 100 ms mean error {worst:.4} rad/s");
+    }
+    for step in pitch {
+        eprintln!(
+            "pitch step at {} s: final error {:.4} rad",
+            step["t0"], step["final_error"]
+        );
     }
     // Every period ran (or was skipped and counted), nothing was dropped.
     let periods = s["ticks"].as_u64().unwrap() + s["missed_periods"].as_u64().unwrap();
