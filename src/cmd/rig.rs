@@ -32,10 +32,23 @@ impl Target {
         board.wait_for_sample(self.settings.handshake_timeout)?;
         Ok(board)
     }
+
+    /// One attempt at giving the lost `board` a new port ([`SerialRig::reconnect`], which
+    /// keeps its counters and refuses while armed), then its first sample.
+    fn reconnect(&self, board: &mut Board) -> Result<(), HalError> {
+        let port = heli_hal_serial::open_port(
+            &self.path,
+            self.baud,
+            "serial device not found",
+            "cannot open the serial port",
+        )?;
+        board.reconnect(port)?;
+        board.wait_for_sample(self.settings.handshake_timeout)
+    }
 }
 
 /// Reconnects a board lost while disarmed, off the control thread: the lost board goes to
-/// this thread (which closes it and retries the open every 200 ms), the new one comes back
+/// this thread (which retries [`Target::reconnect`] every 200 ms), and comes back connected
 /// through a bounded channel. Neither side allocates or blocks on the control thread.
 #[derive(Debug)]
 struct Reconnector {
@@ -53,8 +66,7 @@ impl Reconnector {
         std::thread::Builder::new()
             .name("heli-reconnect".into())
             .spawn(move || {
-                for old in lost_rx {
-                    drop(old);
+                for mut board in lost_rx {
                     tracing::warn!(
                         device = target.path,
                         "I/O board lost while disarmed: reconnecting (the rig stays disarmed)"
@@ -63,8 +75,8 @@ impl Reconnector {
                         if stopped.load(Ordering::Relaxed) {
                             return;
                         }
-                        match target.open() {
-                            Ok(board) => {
+                        match target.reconnect(&mut board) {
+                            Ok(()) => {
                                 tracing::info!(device = target.path, "I/O board reconnected");
                                 if found_tx.send(board).is_err() {
                                     return;
@@ -97,9 +109,8 @@ impl Drop for Reconnector {
 pub struct BoardRig {
     board: Option<Board>,
     reconnector: Reconnector,
-    /// Counters of the boards before the current one.
-    earlier: LinkStats,
-    reconnects: u64,
+    /// The counters while the board is away reconnecting.
+    away: Option<LinkStats>,
     imu: Option<ImuPort<TTYPort>>,
     origin: Instant,
     imu_lost: Option<HalError>,
@@ -125,10 +136,7 @@ impl BoardRig {
     fn board(&mut self) -> Result<&mut Board, HalError> {
         if self.board.is_none() {
             match self.reconnector.found.try_recv() {
-                Ok(board) => {
-                    self.board = Some(board);
-                    self.reconnects += 1;
-                }
+                Ok(board) => self.board = Some(board),
                 Err(TryRecvError::Empty | TryRecvError::Disconnected) => return Err(RECONNECTING),
             }
         }
@@ -136,27 +144,14 @@ impl BoardRig {
             .board
             .as_ref()
             .is_some_and(|b| b.is_lost() && !b.is_armed());
-        if lost_disarmed && let Some(old) = self.board.take() {
-            if let Some(s) = old.link_stats() {
-                self.earlier = add(self.earlier, s);
-            }
+        if lost_disarmed && let Some(lost) = self.board.take() {
+            self.away = lost.link_stats();
             // The channel holds one board and the reconnector takes it at once; a full
             // channel would mean it is still busy, and this board is dropped here instead.
-            let _ = self.reconnector.lost.try_send(old);
+            let _ = self.reconnector.lost.try_send(lost);
             return Err(RECONNECTING);
         }
         self.board.as_mut().ok_or(RECONNECTING)
-    }
-}
-
-fn add(a: LinkStats, b: LinkStats) -> LinkStats {
-    LinkStats {
-        samples: a.samples + b.samples,
-        crc_errors: a.crc_errors + b.crc_errors,
-        frame_errors: a.frame_errors + b.frame_errors,
-        lost_samples: a.lost_samples + b.lost_samples,
-        reconnects: a.reconnects + b.reconnects,
-        error_rate: b.error_rate,
     }
 }
 
@@ -193,15 +188,7 @@ impl Rig for BoardRig {
     }
 
     fn link_stats(&self) -> Option<LinkStats> {
-        let now = self
-            .board
-            .as_ref()
-            .and_then(Rig::link_stats)
-            .unwrap_or_default();
-        Some(LinkStats {
-            reconnects: self.reconnects,
-            ..add(self.earlier, now)
-        })
+        self.board.as_ref().map_or(self.away, Rig::link_stats)
     }
 }
 
@@ -301,8 +288,7 @@ pub fn connect_serial(config: &Config, port: Option<&str>) -> Result<BoardRig, F
     Ok(BoardRig {
         board: Some(board),
         reconnector,
-        earlier: LinkStats::default(),
-        reconnects: 0,
+        away: None,
         imu,
         origin: Instant::now(),
         imu_lost: None,
