@@ -10,13 +10,6 @@ use clap::{Parser, Subcommand};
 
 mod cmd;
 
-/// Exit status of a configuration or design error: nothing moved.
-pub const EXIT_CONFIG: u8 = 2;
-/// Exit status of a rig fault: a failsafe ended the flight, motors at 0 V.
-pub const EXIT_RIG_FAULT: u8 = 3;
-/// Exit status of an internal error (a bug or an I/O failure outside the rig).
-pub const EXIT_INTERNAL: u8 = 4;
-
 #[derive(Debug, Parser)]
 #[command(
     name = "heli",
@@ -40,8 +33,8 @@ enum Command {
         #[arg(long)]
         json: bool,
     },
-    /// Fly the closed loop against the simulated rig on a virtual clock (no sleeping) and
-    /// print the tracking summary.
+    /// Fly the daemon's supervised loop against the simulated rig on a virtual clock (no
+    /// sleeping) and print the tracking summary. Exit 3 when a failsafe ended the flight.
     Sim {
         /// The configuration file (default: configs/sim.toml, built in).
         #[arg(long)]
@@ -62,6 +55,9 @@ enum Command {
         /// Draw the flight's figure (as `heli log plot`) to this PNG at the end.
         #[arg(long)]
         plot: Option<PathBuf>,
+        /// Land so that the rig is on the table when --duration is up, as `heli run` does.
+        #[arg(long)]
+        land: bool,
     },
     /// Measure how late this machine wakes a real-time thread, with the control loop's timer
     /// and thread setup (like cyclictest). Exits 1 when the maximum exceeds --max-us.
@@ -202,6 +198,7 @@ fn main() -> ExitCode {
             log,
             json,
             plot,
+            land,
         } => cmd::sim::run(&cmd::sim::SimArgs {
             config: config.as_deref(),
             duration_s: duration,
@@ -209,6 +206,7 @@ fn main() -> ExitCode {
             log: log.as_deref(),
             json,
             plot: plot.as_deref(),
+            land,
         }),
         Command::Log { command } => cmd::log::run(&command),
         Command::CheckConfig { file } => cmd::check::run(&file),
@@ -303,30 +301,4 @@ fn init_tracing() {
         .with_writer(std::io::stderr)
         .with_target(false)
         .try_init();
-}
-
-/// Why a command did not succeed: what to print and the exit status.
-#[derive(Debug)]
-pub struct Failure {
-    /// Printed on stderr, one problem per line.
-    pub message: String,
-    /// The documented exit status.
-    pub exit_code: u8,
-}
-
-impl Failure {
-    /// A configuration or design problem (exit 2).
-    pub fn config(errors: &heli_config::ConfigErrors) -> Self {
-        Self {
-            message: errors.to_string(),
-            exit_code: EXIT_CONFIG,
-        }
-    }
-    /// An internal error (exit 4).
-    pub fn internal(message: impl Into<String>) -> Self {
-        Self {
-            message: message.into(),
-            exit_code: EXIT_INTERNAL,
-        }
-    }
 }

@@ -5,15 +5,16 @@ mod common;
 
 use common::configs::shipped_with;
 use heli_config::Config;
+use heli_flight::sim::{SimOptions, Summary};
 use heli_scenario::Scenario;
-use heli_sim::{RunOptions, Summary};
 
 fn fly(config: &Config, scenario: &Scenario, duration_s: f64) -> Summary {
-    heli_sim::run::<std::io::Sink>(
+    heli_flight::sim::run::<std::io::Sink>(
         config,
-        RunOptions {
-            scenario,
+        scenario,
+        SimOptions {
             duration_s,
+            land_at_end: false,
             log: None,
             progress: None,
         },
@@ -225,14 +226,16 @@ fn fly_logged(
         source: "sim",
         program: "test".into(),
         loop_rate_hz: 1000.0,
+        estimator: None,
         realtime: None,
     };
     let mut log = heli_telemetry::LogWriter::new(Vec::new(), &info, config).unwrap();
-    let s = heli_sim::run(
+    let s = heli_flight::sim::run(
         config,
-        RunOptions {
-            scenario,
+        scenario,
+        SimOptions {
             duration_s,
+            land_at_end: false,
             log: Some(&mut log),
             progress: None,
         },

@@ -91,7 +91,7 @@ fn ten_seconds_of_the_default_config_in_real_time() {
         "real time: {wall:?}"
     );
     assert_eq!(s["exit_code"], 0);
-    assert_eq!(s["final_state"], "disarmed");
+    assert_eq!(s["supervisor_state"], "disarmed");
     let t = transitions(&s);
     let states: Vec<&str> = t.iter().map(|(to, _)| to.as_str()).collect();
     assert_eq!(states, ["armed", "flying", "landing", "disarmed"], "{t:?}");
@@ -102,7 +102,7 @@ fn ten_seconds_of_the_default_config_in_real_time() {
         "{}",
         s["level_at_s"]
     );
-    let e_end = s["final_state"]
+    let e_end = s["supervisor_state"]
         .as_str()
         .map(|_| ())
         .and(s.get("max_abs_elevation"));
@@ -290,7 +290,7 @@ fn each_injected_fault_ends_in_its_failsafe_with_the_motors_at_0_and_exit_3() {
             .iter()
             .any(|(to, why)| to == "landing" && why == "flight envelope")
     );
-    assert_eq!(s["final_state"], "disarmed");
+    assert_eq!(s["supervisor_state"], "disarmed");
     let last = log.ticks.last().unwrap();
     assert_eq!((last.v_f, last.v_b), (0.0, 0.0));
 
@@ -300,7 +300,7 @@ fn each_injected_fault_ends_in_its_failsafe_with_the_motors_at_0_and_exit_3() {
         "kind = \"encoder-freeze\"\nat_s = 4.0\naxis = \"pitch\"",
     );
     assert_eq!(code, Some(3), "{s}");
-    assert_eq!(s["final_state"], "fault");
+    assert_eq!(s["supervisor_state"], "fault");
     assert!(
         s["exit_reason"].as_str().unwrap().contains("implausible"),
         "{s}"

@@ -150,7 +150,7 @@ fn killing_the_emulator_in_flight_cuts_within_20_ms_and_exits_3() {
     let exited = killed.elapsed();
     assert_eq!(code, Some(3), "{stderr}\n{s}");
     assert_eq!(s["exit_reason"], "link lost", "{s}");
-    assert_eq!(s["final_state"], "fault");
+    assert_eq!(s["supervisor_state"], "fault");
     assert!(exited < Duration::from_secs(5), "exit took {exited:?}");
     // The log is flushed and closed, and tells when the link went: the first tick that saw
     // the error comes at most 20 ms after the last good sample, and from then on the motors
@@ -270,7 +270,7 @@ fn corrupted_bytes_below_the_limit_fly_on_above_it_the_rig_lands() {
             .any(|(to, why)| to == "landing" && why == "link error rate"),
         "{t:?}"
     );
-    assert_eq!(s["final_state"], "disarmed", "landed, not cut: {t:?}");
+    assert_eq!(s["supervisor_state"], "disarmed", "landed, not cut: {t:?}");
     let rate = s["link"]["error_rate"].as_f64().unwrap();
     assert!(rate > 0.05, "{s}");
 }
@@ -303,7 +303,7 @@ fn a_board_lost_while_disarmed_is_reconnected() {
     let seen = second.stop();
     assert_eq!(code, Some(0), "{stderr}\n{s}");
     assert_eq!(s["exit_reason"], "stop requested", "{s}");
-    assert_eq!(s["final_state"], "disarmed");
+    assert_eq!(s["supervisor_state"], "disarmed");
     assert_eq!(s["link"]["reconnects"], 1, "{}", s["link"]);
     assert!(transitions(&s).is_empty(), "never armed: {s}");
     assert!(!seen.iter().any(|l| l.contains("armed at")), "{seen:?}");

@@ -17,14 +17,16 @@ use std::path::Path;
 use std::sync::Arc;
 use std::sync::atomic::{AtomicUsize, Ordering};
 
-use heli_config::{Config, RigBackend};
-use heli_control::{HoverId, HoverPhase, Measurement};
+use heli_bringup::{
+    BringupError, EncoderWatch, Ended, HoverId, Limits, MotorCheck, MotorName, OffsetsMeasurement,
+    Procedure, PulseVerdict,
+};
+use heli_config::Config;
 use heli_engine::EncoderConversion;
-use heli_hal::{EncoderCounts, HalError, ImuSample, MotorCommand, Rig, RigSample};
-use heli_hal_sim::SimRig;
-use heli_runtime::clock::{Clock, MonotonicClock};
-
-use crate::{EXIT_CONFIG, EXIT_RIG_FAULT, Failure};
+use heli_flight::rig::{BackendRig, Purpose};
+use heli_flight::{EXIT_CONFIG, Failure, Preflight, settings};
+use heli_runtime::clock::MonotonicClock;
+use heli_runtime::ticker::Ticker;
 
 /// The step.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -62,90 +64,6 @@ pub struct BringupArgs<'a> {
     pub volts: f64,
 }
 
-/// The rig for bring-up: the simulated one stepped in real time, or the I/O board.
-enum BringupRig {
-    Sim(Box<SimRig>),
-    Board(Box<super::rig::BoardRig>),
-}
-
-impl BringupRig {
-    fn open(config: &Config, port: Option<&str>) -> Result<Self, Failure> {
-        match config.file.rig.backend {
-            RigBackend::Sim => {
-                let plant = config
-                    .plant()
-                    .map_err(|e| Failure::config(&heli_config::ConfigErrors(vec![e])))?;
-                let scenario = heli_scenario::Scenario::hover();
-                let mut settings = heli_sim::sim_settings(config, &scenario);
-                settings.start = heli_hal_sim::Start::Rest;
-                // The simulated rig has its IMU, so that `offsets` works against it too.
-                let rig = SimRig::new(plant, settings).with_imu(heli_sim::sim_imu_settings(config));
-                Ok(Self::Sim(Box::new(rig)))
-            }
-            RigBackend::Serial => Ok(Self::Board(Box::new(super::rig::connect_serial(
-                config, port,
-            )?))),
-        }
-    }
-
-    /// Moves simulated time on; the board's time moves by itself.
-    fn advance(&mut self, dt_s: f64) {
-        if let Self::Sim(s) = self {
-            s.advance(dt_s);
-        }
-    }
-
-    fn rig(&mut self) -> &mut dyn Rig {
-        match self {
-            Self::Sim(s) => s.as_mut(),
-            Self::Board(b) => b.as_mut(),
-        }
-    }
-}
-
-impl Drop for BringupRig {
-    fn drop(&mut self) {
-        let _ = self.rig().stop_motors();
-    }
-}
-
-/// A fixed-rate loop on the monotonic clock (bring-up is not hard real time: a late tick just
-/// runs late).
-struct Ticker {
-    clock: MonotonicClock,
-    period_ns: u64,
-    deadline: u64,
-    t0: u64,
-}
-
-impl Ticker {
-    fn new(rate_hz: f64) -> Self {
-        let clock = MonotonicClock;
-        let now = clock.now_ns();
-        Self {
-            clock,
-            period_ns: (1e9 / rate_hz).round().max(1.0) as u64,
-            deadline: now,
-            t0: now,
-        }
-    }
-
-    /// Sleeps to the next period; returns the seconds since the start.
-    fn tick(&mut self) -> f64 {
-        self.deadline += self.period_ns;
-        let now = self.clock.now_ns();
-        if self.deadline < now {
-            self.deadline = now;
-        }
-        self.clock.sleep_until_ns(self.deadline);
-        (self.clock.now_ns() - self.t0) as f64 * 1e-9
-    }
-
-    fn dt_s(&self) -> f64 {
-        self.period_ns as f64 * 1e-9
-    }
-}
-
 /// SIGINT/SIGTERM count: the first asks a step to finish safely, the second cuts.
 fn stop_requests() -> Result<Arc<AtomicUsize>, Failure> {
     let count = Arc::new(AtomicUsize::new(0));
@@ -162,13 +80,6 @@ fn stop_requests() -> Result<Arc<AtomicUsize>, Failure> {
         });
     }
     Ok(count)
-}
-
-fn rig_fault(what: &str, e: HalError) -> Failure {
-    Failure {
-        message: format!("heli bringup: {what}: {e} (motors at 0 V)"),
-        exit_code: EXIT_RIG_FAULT,
-    }
 }
 
 /// Asks on the terminal (`prompt` on stderr) and returns the line typed; without a terminal to
@@ -216,7 +127,7 @@ fn config_text(path: Option<&Path>) -> Result<String, Failure> {
     match path {
         Some(p) => std::fs::read_to_string(p)
             .map_err(|e| Failure::internal(format!("{}: cannot read: {e}", p.display()))),
-        None => Ok(super::DEFAULT_CONFIG.to_owned()),
+        None => Ok(heli_flight::DEFAULT_CONFIG.to_owned()),
     }
 }
 
@@ -294,7 +205,8 @@ fn out_required(args: &BringupArgs<'_>) -> Result<(), Failure> {
 
 /// Runs `heli bringup`.
 pub fn run(args: &BringupArgs<'_>) -> Result<(), Failure> {
-    let config = super::load_config(args.config)?;
+    let config = heli_flight::load_config(args.config)?;
+    let preflight = heli_flight::preflight(&config, None)?;
     if matches!(args.step, Step::Offsets | Step::Hover) {
         out_required(args)?;
     }
@@ -307,41 +219,66 @@ pub fn run(args: &BringupArgs<'_>) -> Result<(), Failure> {
             args.yes,
         )?;
     }
-    if let Some(d) = args.duration_s
-        && !(d.is_finite() && d > 0.0)
-    {
-        return Err(Failure {
-            message: format!("--duration must be a positive number of seconds, got {d}"),
-            exit_code: EXIT_CONFIG,
-        });
-    }
-    if !(args.volts.is_finite()
-        && args.volts > 0.0
-        && args.volts <= config.file.control.motor_max_v)
-    {
-        return Err(Failure {
-            message: format!(
-                "--volts must be within (0, {}] V ([control] motor_max_v), got {}",
-                config.file.control.motor_max_v, args.volts
-            ),
-            exit_code: EXIT_CONFIG,
-        });
+    heli_flight::positive_seconds("--duration", args.duration_s)?;
+    let motor_max_v = config.file.control.motor_max_v;
+    if !(args.volts.is_finite() && args.volts > 0.0 && args.volts <= motor_max_v) {
+        return Err(Failure::usage(format!(
+            "--volts must be within (0, {motor_max_v}] V ([control] motor_max_v), got {}",
+            args.volts
+        )));
     }
     let stop = stop_requests()?;
     if args.step == Step::Joystick {
         // The joystick alone: no rig needed.
         return joystick(&config, args, &stop);
     }
-    let mut rig = BringupRig::open(&config, args.port)?;
     // Every exit path, a panic's unwinding too (a closed stdout), stops the motors and
-    // disarms the board: `BringupRig`'s `Drop`.
+    // disarms the board: the rig's `Drop`.
+    let mut rig = heli_flight::rig::open(&preflight, args.port, Purpose::Bringup)?;
     match args.step {
         Step::Joystick => Ok(()),
-        Step::Encoders => encoders(&config, &mut rig, args, &stop),
-        Step::Motors => motors(&config, &mut rig, args, &stop),
-        Step::Offsets => offsets(&config, &mut rig, args, &stop),
-        Step::Hover => hover(&config, &mut rig, args, &stop),
+        Step::Encoders => encoders(&preflight, &mut rig, args, &stop),
+        Step::Motors => motors(&preflight, &mut rig, args, &stop),
+        Step::Offsets => offsets(&preflight, &mut rig, args, &stop),
+        Step::Hover => hover(&preflight, &mut rig, args, &stop),
     }
+}
+
+/// Drives `procedure` on the rig at the loop rate with the envelope of `[supervisor]`
+/// (`conversion`: counts to radians), printing what `observe` says.
+fn drive<P: Procedure>(
+    preflight: &Preflight,
+    rig: &mut BackendRig,
+    conversion: EncoderConversion,
+    stop: &AtomicUsize,
+    procedure: &mut P,
+    observe: &mut dyn FnMut(&P, f64),
+) -> Result<Ended, BringupError> {
+    let mut ticker = Ticker::at_rate_hz(MonotonicClock, preflight.config.file.control_loop.rate_hz);
+    heli_bringup::run(
+        rig,
+        &mut |rig: &mut BackendRig, dt_s| {
+            rig.advance(dt_s);
+        },
+        &mut ticker,
+        &Limits {
+            conversion,
+            envelope: preflight.supervisor.envelope(),
+        },
+        stop,
+        procedure,
+        observe,
+    )
+}
+
+/// A failed step as the user sees it: the motors were cut (exit 3).
+fn cut(step: &str, e: &BringupError, hint: &str) -> Failure {
+    let hint = if matches!(e, BringupError::Envelope(_)) {
+        hint
+    } else {
+        ""
+    };
+    Failure::rig(format!("heli bringup {step}: {e}: motors cut{hint}"))
 }
 
 /// Lists the evdev devices with two axes; with `[joystick] device`, shows its axes (as the
@@ -363,7 +300,7 @@ fn joystick(config: &Config, args: &BringupArgs<'_>, stop: &AtomicUsize) -> Resu
         );
         return Ok(());
     };
-    let Some(reader) = super::joystick::start(config)? else {
+    let Some(reader) = heli_flight::joystick::start(config)? else {
         return Ok(());
     };
     println!(
@@ -400,63 +337,25 @@ fn joystick(config: &Config, args: &BringupArgs<'_>, stop: &AtomicUsize) -> Resu
     Ok(())
 }
 
-/// The supervisor's flight envelope (`[supervisor] envelope_*`), checked every tick of a step
-/// that moves a motor: outside it, the step ends with the motors cut (exit 3).
-fn inside_envelope(
-    config: &Config,
-    m: &Measurement,
-    step: &str,
-    hint: &str,
-) -> Result<(), Failure> {
-    let env = &config.file.supervisor;
-    if m.p_rad.abs() > env.envelope_pitch_rad || m.e_rad > env.envelope_elevation_max_rad {
-        return Err(Failure {
-            message: format!(
-                "{step}: the rig left the envelope (pitch {:+.3}, elevation {:+.3} rad): motors cut{hint}",
-                m.p_rad, m.e_rad
-            ),
-            exit_code: EXIT_RIG_FAULT,
-        });
-    }
-    Ok(())
-}
-
-fn read(rig: &mut BringupRig, dt_s: f64) -> Result<RigSample, HalError> {
-    rig.advance(dt_s);
-    rig.rig().read()
-}
-
 fn encoders(
-    config: &Config,
-    rig: &mut BringupRig,
+    preflight: &Preflight,
+    rig: &mut BackendRig,
     args: &BringupArgs<'_>,
     stop: &AtomicUsize,
 ) -> Result<(), Failure> {
-    let conv = EncoderConversion::from_config(config);
     let terminal = std::io::stderr().is_terminal();
     println!(
         "Move each axis by hand and check its sign: pitch + is front motor up, elevation + is \
          the head up (0 is the arm level), travel + is the way the arm turns when the head \
          pitches front down. Ctrl-C ends."
     );
-    let mut ticker = Ticker::new(config.file.control_loop.rate_hz);
+    let mut watch = EncoderWatch::new(args.duration_s);
     let mut next_line_s = 0.0;
-    let mut last: Option<(EncoderCounts, Measurement)> = None;
-    let mut min_max = [(f64::INFINITY, f64::NEG_INFINITY); 3];
-    loop {
-        let t = ticker.tick();
-        if stop.load(Ordering::Relaxed) > 0 || args.duration_s.is_some_and(|d| t >= d) {
-            break;
-        }
-        let sample = read(rig, ticker.dt_s()).map_err(|e| rig_fault("reading the encoders", e))?;
-        let m = conv.measure(sample.counts);
-        for (k, v) in [m.lambda_rad, m.p_rad, m.e_rad].into_iter().enumerate() {
-            min_max[k].0 = min_max[k].0.min(v);
-            min_max[k].1 = min_max[k].1.max(v);
-        }
-        last = Some((sample.counts, m));
-        if t >= next_line_s {
-            let c = sample.counts;
+    let conversion = settings::encoder_conversion(&preflight.config);
+    drive(preflight, rig, conversion, stop, &mut watch, &mut |w, t| {
+        if let Some((c, m)) = w.last()
+            && t >= next_line_s
+        {
             let text = format!(
                 "travel {:+7} counts {:+.3} rad | pitch {:+6} counts {:+.3} rad | elevation {:+6} counts {:+.3} rad",
                 c.travel, m.lambda_rad, c.pitch, m.p_rad, c.elevation, m.e_rad
@@ -468,17 +367,18 @@ fn encoders(
             }
             next_line_s = t + if terminal { 0.1 } else { 0.5 };
         }
-    }
+    })
+    .map_err(|e| cut("encoders", &e, ""))?;
     if terminal {
         eprintln!();
     }
-    if let Some((c, m)) = last {
+    if let Some((c, m)) = watch.last() {
         println!(
             "last: travel {} counts ({:+.4} rad), pitch {} counts ({:+.4} rad), elevation {} counts ({:+.4} rad)",
             c.travel, m.lambda_rad, c.pitch, m.p_rad, c.elevation, m.e_rad
         );
         let names = ["travel", "pitch", "elevation"];
-        for (name, (lo, hi)) in names.iter().zip(min_max) {
+        for (name, (lo, hi)) in names.iter().zip(watch.range_rad()) {
             println!("{name}: seen from {lo:+.4} to {hi:+.4} rad");
         }
     }
@@ -488,125 +388,71 @@ fn encoders(
 /// Motor pulses: each motor alone at `--volts` for a second, twice, with what the encoders
 /// saw.
 fn motors(
-    config: &Config,
-    rig: &mut BringupRig,
+    preflight: &Preflight,
+    rig: &mut BackendRig,
     args: &BringupArgs<'_>,
     stop: &AtomicUsize,
 ) -> Result<(), Failure> {
-    let conv = EncoderConversion::from_config(config);
-    let mut ticker = Ticker::new(config.file.control_loop.rate_hz);
-    let dt = ticker.dt_s();
-    let first = read(rig, 0.0).map_err(|e| rig_fault("reading the encoders", e))?;
-    let rest = conv.measure(first.counts);
-    rig.rig()
-        .set_armed(true)
-        .map_err(|e| rig_fault("arming the board", e))?;
-    // (motor name, front V, back V, the pitch direction a correctly wired motor gives)
-    let pulses = [
-        ("front", args.volts, 0.0, 1.0),
-        ("back", 0.0, args.volts, -1.0),
-        ("front", args.volts, 0.0, 1.0),
-        ("back", 0.0, args.volts, -1.0),
-    ];
-    let pulse_s = 1.0;
-    let pause_s = 1.0;
-    let mut wrong = Vec::new();
-    for (name, front, back, expect) in pulses {
-        println!(
-            "{name} motor at {:.1} V for {pulse_s:.1} s",
-            front.max(back)
-        );
-        let (mut dp_max, mut dp_min, mut de_max) = (0.0f64, 0.0f64, 0.0f64);
-        let start = ticker.tick();
-        loop {
-            let t = ticker.tick() - start;
-            if t >= pulse_s + pause_s {
-                break;
+    let mut check = MotorCheck::new(args.volts, 1.0, 1.0);
+    let (mut announced, mut judged) = (None, 0);
+    let conversion = settings::encoder_conversion(&preflight.config);
+    let ended = drive(preflight, rig, conversion, stop, &mut check, &mut |c, t| {
+        for r in c.results().skip(judged) {
+            judged += 1;
+            let dp = r.pitch_change_rad;
+            let de = r.elevation_rise_rad;
+            match r.verdict {
+                PulseVerdict::TooLittle => println!(
+                    "  pitch moved {dp:+.3} rad, elevation {de:+.3} rad: too little to tell the direction (expected at low voltage on the table). Watch the propeller: it must blow down."
+                ),
+                PulseVerdict::Right => println!(
+                    "  pitch moved {dp:+.3} rad ({}), elevation {de:+.3} rad: direction right",
+                    if dp > 0.0 { "front up" } else { "front down" }
+                ),
+                PulseVerdict::Wrong => println!(
+                    "  pitch moved {dp:+.3} rad, the wrong way: motor wires swapped, propeller reversed, or encoders.pitch_sign wrong"
+                ),
             }
-            if stop.load(Ordering::Relaxed) > 0 {
-                println!("stopped: motors 0 V");
-                return Ok(());
-            }
-            let s = read(rig, dt).map_err(|e| rig_fault("during the pulse", e))?;
-            let m = conv.measure(s.counts);
-            inside_envelope(config, &m, "heli bringup motors", "; lower --volts")?;
-            dp_max = dp_max.max(m.p_rad - rest.p_rad);
-            dp_min = dp_min.min(m.p_rad - rest.p_rad);
-            de_max = de_max.max(m.e_rad - rest.e_rad);
-            let cmd = if t < pulse_s {
-                MotorCommand::new(front, back)
-            } else {
-                MotorCommand::ZERO
-            };
-            rig.rig()
-                .write_motors(cmd)
-                .map_err(|e| rig_fault("writing the motors", e))?;
         }
-        let dp = if dp_max >= -dp_min { dp_max } else { dp_min };
-        if dp.abs() < 0.01 {
+        if let Some((k, motor)) = c.pulse_at(t)
+            && announced != Some(k)
+        {
+            announced = Some(k);
             println!(
-                "  pitch moved {dp:+.3} rad, elevation {de_max:+.3} rad: too little to tell the direction (expected at low voltage on the table). Watch the propeller: it must blow down."
+                "{} motor at {:.1} V for {:.1} s",
+                motor.name(),
+                c.volts(),
+                c.pulse_s()
             );
-        } else if dp.signum() == expect {
-            println!(
-                "  pitch moved {dp:+.3} rad ({}), elevation {de_max:+.3} rad: direction right",
-                if expect > 0.0 {
-                    "front up"
-                } else {
-                    "front down"
-                }
-            );
-        } else {
-            println!(
-                "  pitch moved {dp:+.3} rad, the wrong way: motor wires swapped, propeller reversed, or encoders.pitch_sign wrong"
-            );
-            wrong.push(name);
         }
+    })
+    .map_err(|e| cut("motors", &e, "; lower --volts"))?;
+    if ended == Ended::Stopped {
+        println!("stopped: motors 0 V");
+        return Ok(());
     }
-    rig.rig()
-        .stop_motors()
-        .map_err(|e| rig_fault("stopping the motors", e))?;
+    let wrong: Vec<&str> = check.wrong().map(MotorName::name).collect();
     if wrong.is_empty() {
         println!("motors: done, motors 0 V");
         Ok(())
     } else {
-        Err(Failure {
-            message: format!(
-                "heli bringup motors: the {} motor moved the pitch the wrong way",
-                wrong.join(" and ")
-            ),
-            exit_code: EXIT_RIG_FAULT,
-        })
+        Err(Failure::rig(format!(
+            "heli bringup motors: the {} motor moved the pitch the wrong way",
+            wrong.join(" and ")
+        )))
     }
-}
-
-/// Pitch and elevation of gravity as the IMU sees it (helicopter frame).
-fn imu_attitude(imu: &ImuSample) -> Option<(f64, f64)> {
-    let a = heli_protocol::imu::remap_to_heli(imu.accel_m_per_s2);
-    heli_protocol::imu::accel_attitude(a)
-        .map(|att| (f64::from(att.pitch), f64::from(att.elevation)))
 }
 
 /// The resting offsets: `offset = true angle at rest - encoder angle at rest`, the true angle
 /// from the IMU's gravity vector (averaged), or, without an IMU, level by hand.
 fn offsets(
-    config: &Config,
-    rig: &mut BringupRig,
+    preflight: &Preflight,
+    rig: &mut BackendRig,
     args: &BringupArgs<'_>,
     stop: &AtomicUsize,
 ) -> Result<(), Failure> {
-    let mut zero_offsets = config.clone();
-    zero_offsets.file.encoders.pitch_offset_rad = 0.0;
-    zero_offsets.file.encoders.elevation_offset_rad = 0.0;
-    let conv = EncoderConversion::from_config(&zero_offsets);
     let average_s = args.duration_s.unwrap_or(3.0);
-    let mut ticker = Ticker::new(config.file.control_loop.rate_hz);
-    let dt = ticker.dt_s();
-    read(rig, 0.0).map_err(|e| rig_fault("reading the encoders", e))?;
-    let with_imu = match rig {
-        BringupRig::Sim(_) => true,
-        BringupRig::Board(b) => b.imu_stats().is_some(),
-    };
+    let with_imu = rig.has_imu();
     if !with_imu {
         ask(
             "No IMU: hold the arm level (spirit level on the arm and on the head) and press Enter: ",
@@ -617,65 +463,51 @@ fn offsets(
             "Leave the helicopter resting on the table; averaging {average_s:.1} s of the IMU's gravity vector."
         );
     }
-    let (mut enc_p, mut enc_e, mut n_enc) = (0.0, 0.0, 0u64);
-    let (mut imu_p, mut imu_e, mut n_imu) = (0.0, 0.0, 0u64);
-    let start = ticker.tick();
-    while ticker.tick() - start < average_s {
-        if stop.load(Ordering::Relaxed) > 0 {
-            return Err(Failure {
-                message: "heli bringup offsets: stopped; nothing written".to_owned(),
-                exit_code: EXIT_CONFIG,
-            });
-        }
-        let s = read(rig, dt).map_err(|e| rig_fault("reading the encoders", e))?;
-        let m = conv.measure(s.counts);
-        enc_p += m.p_rad;
-        enc_e += m.e_rad;
-        n_enc += 1;
-        if let Some(imu) = s.imu.filter(|i| i.fresh)
-            && let Some((p, e)) = imu_attitude(&imu)
-        {
-            imu_p += p;
-            imu_e += e;
-            n_imu += 1;
-        }
+    // The encoders without offsets: the offsets are what is measured.
+    let mut zero_offsets = settings::encoder_conversion(&preflight.config);
+    zero_offsets.offset_rad = [0.0; 3];
+    let mut measurement = OffsetsMeasurement::new(average_s, with_imu);
+    let ended = drive(
+        preflight,
+        rig,
+        zero_offsets,
+        stop,
+        &mut measurement,
+        &mut |_, _| {},
+    )
+    .map_err(|e| cut("offsets", &e, ""))?;
+    if ended == Ended::Stopped {
+        return Err(Failure::usage(
+            "heli bringup offsets: stopped; nothing written",
+        ));
     }
-    let (enc_p, enc_e) = (enc_p / n_enc.max(1) as f64, enc_e / n_enc.max(1) as f64);
-    let (true_p, true_e, how) = if with_imu {
-        if n_imu < 10 {
-            let why = match rig {
-                BringupRig::Board(b) => match (b.imu_lost(), b.imu_stats()) {
-                    (Some(e), _) => format!(" (the IMU was lost: {e})"),
-                    (None, Some(s)) => format!(
-                        " ({} requests, {} replies, {} timeouts, {} bad)",
-                        s.requests, s.replies, s.timeouts, s.bad_replies
-                    ),
-                    (None, None) => String::new(),
-                },
-                BringupRig::Sim(_) => String::new(),
-            };
-            return Err(Failure {
-                message: format!(
-                    "heli bringup offsets: only {n_imu} IMU readings in {average_s} s: is the IMU answering?{why}"
-                ),
-                exit_code: EXIT_RIG_FAULT,
-            });
-        }
-        (
-            imu_p / n_imu as f64,
-            imu_e / n_imu as f64,
-            format!("IMU gravity vector, {n_imu} readings"),
-        )
-    } else {
-        (0.0, 0.0, "held level by hand".to_owned())
+    let Some(r) = measurement.result() else {
+        let why = match rig.imu_report() {
+            Some((_, Some(e))) => format!(" (the IMU was lost: {e})"),
+            Some((Some(s), None)) => format!(
+                " ({} requests, {} replies, {} timeouts, {} bad)",
+                s.requests, s.replies, s.timeouts, s.bad_replies
+            ),
+            _ => String::new(),
+        };
+        return Err(Failure::rig(format!(
+            "heli bringup offsets: only {} IMU readings in {average_s} s: is the IMU answering?{why}",
+            measurement.imu_readings()
+        )));
     };
-    let pitch_offset = true_p - enc_p;
-    let elevation_offset = true_e - enc_e;
+    let how = if with_imu {
+        format!("IMU gravity vector, {} readings", r.imu_readings)
+    } else {
+        "held level by hand".to_owned()
+    };
     println!(
-        "resting: encoders pitch {enc_p:+.4} rad, elevation {enc_e:+.4} rad (without offsets); true pitch {true_p:+.4} rad, elevation {true_e:+.4} rad ({how})"
+        "resting: encoders pitch {:+.4} rad, elevation {:+.4} rad (without offsets); true pitch {:+.4} rad, elevation {:+.4} rad ({how})",
+        r.encoder_pitch_rad, r.encoder_elevation_rad, r.true_pitch_rad, r.true_elevation_rad
     );
     println!(
-        "encoders.pitch_offset_rad = {pitch_offset:.4}\nencoders.elevation_offset_rad = {elevation_offset:.4}"
+        "encoders.pitch_offset_rad = {:.4}\nencoders.elevation_offset_rad = {:.4}",
+        r.pitch_offset_rad(),
+        r.elevation_offset_rad()
     );
     let out = args.out.unwrap_or(Path::new("-"));
     write_results(
@@ -686,12 +518,12 @@ fn offsets(
             (
                 "encoders",
                 "pitch_offset_rad",
-                Some(toml_edit::value(round4(pitch_offset))),
+                Some(toml_edit::value(round4(r.pitch_offset_rad()))),
             ),
             (
                 "encoders",
                 "elevation_offset_rad",
-                Some(toml_edit::value(round4(elevation_offset))),
+                Some(toml_edit::value(round4(r.elevation_offset_rad()))),
             ),
         ],
         &format!("[encoders] offsets from `heli bringup offsets` ({how})."),
@@ -706,49 +538,26 @@ fn round4(x: f64) -> f64 {
 
 /// The hover identification, flown at the loop rate with the envelope checked every tick.
 fn hover(
-    config: &Config,
-    rig: &mut BringupRig,
+    preflight: &Preflight,
+    rig: &mut BackendRig,
     args: &BringupArgs<'_>,
     stop: &AtomicUsize,
 ) -> Result<(), Failure> {
-    let gains = heli_gains::design(config).map_err(|e| Failure::config(&e))?;
-    let settings = heli_engine::bringup::hover_id_settings(config, &gains);
+    let settings = settings::hover_id_settings(&preflight.config, &preflight.gains);
     let mut id = HoverId::new(settings)
         .map_err(|e| Failure::internal(format!("hover identification: {e}")))?;
-    let conv = EncoderConversion::from_config(config);
-    let mut ticker = Ticker::new(config.file.control_loop.rate_hz);
-    let dt = ticker.dt_s();
-    read(rig, 0.0).map_err(|e| rig_fault("reading the encoders", e))?;
-    rig.rig()
-        .set_armed(true)
-        .map_err(|e| rig_fault("arming the board", e))?;
     println!(
         "raising V_s from {:.2} V at {:.2} V/s until the arm holds level, then averaging {:.0} s",
         settings.start_v_s, settings.ramp_v_per_s, settings.measure_s
     );
     let mut phase = id.phase();
-    let mut landing_asked = false;
-    while id.phase() != HoverPhase::Done {
-        ticker.tick();
-        let stops = stop.load(Ordering::Relaxed);
-        if stops >= 2 {
-            return Err(Failure {
-                message: "heli bringup hover: second stop request: motors cut".to_owned(),
-                exit_code: EXIT_RIG_FAULT,
-            });
-        }
-        if stops == 1 && !landing_asked {
+    let mut landing_said = false;
+    let conversion = heli_flight::settings::encoder_conversion(&preflight.config);
+    drive(preflight, rig, conversion, stop, &mut id, &mut |id, _| {
+        if stop.load(Ordering::Relaxed) > 0 && !landing_said {
             println!("stop requested: landing (a second request cuts the motors)");
-            id.abort();
-            landing_asked = true;
+            landing_said = true;
         }
-        let s = read(rig, dt).map_err(|e| rig_fault("in flight", e))?;
-        let m = conv.measure(s.counts);
-        inside_envelope(config, &m, "heli bringup hover", "")?;
-        let v = id.step(&m);
-        rig.rig()
-            .write_motors(MotorCommand::new(v.front, v.back))
-            .map_err(|e| rig_fault("writing the motors", e))?;
         if id.phase() != phase {
             phase = id.phase();
             println!(
@@ -756,20 +565,17 @@ fn hover(
                 id.time_s(),
                 phase.name(),
                 id.v_s(),
-                m.e_rad
+                id.elevation_rad()
             );
         }
-    }
-    rig.rig()
-        .stop_motors()
-        .map_err(|e| rig_fault("stopping the motors", e))?;
+    })
+    .map_err(|e| cut("hover", &e, ""))?;
     let r = match id.result() {
         Some(Ok(r)) => r,
         Some(Err(e)) => {
-            return Err(Failure {
-                message: format!("heli bringup hover: {e}; landed, nothing written"),
-                exit_code: EXIT_RIG_FAULT,
-            });
+            return Err(Failure::rig(format!(
+                "heli bringup hover: {e}; landed, nothing written"
+            )));
         }
         None => {
             return Err(Failure::internal(
@@ -777,8 +583,14 @@ fn hover(
             ));
         }
     };
-    let plant = &gains.plant;
-    let k_f = plant.params().geometry().hover_torque_nm() / (plant.params().l_h * r.v_s_star);
+    let k_f = r
+        .motor_constant_n_per_v(preflight.gains.plant.params().geometry())
+        .ok_or_else(|| {
+            Failure::rig(format!(
+                "heli bringup hover: V_s_star = {} V gives no K_f",
+                r.v_s_star
+            ))
+        })?;
     println!(
         "V_s_star = {:.4} V (sd {:.3} V over {} ticks, mean elevation {:+.4} rad)\nK_f = {:.5} N/V",
         r.v_s_star, r.v_s_sd, r.samples, r.mean_elevation_rad, k_f

@@ -8,11 +8,11 @@ use heli_gains::Gains;
 use nalgebra::{DMatrix, Dim, Matrix, RawStorage};
 use serde_json::{Value, json};
 
-use crate::Failure;
+use heli_flight::Failure;
 
 /// Runs `heli design`.
 pub fn run(config: Option<&Path>, as_json: bool) -> Result<(), Failure> {
-    let config = super::load_config(config)?;
+    let config = heli_flight::load_config(config)?;
     let gains = heli_gains::design(&config).map_err(|e| Failure::config(&e))?;
     if as_json {
         let text = serde_json::to_string_pretty(&to_json(&gains))

@@ -8,7 +8,7 @@ use heli_runtime::clock::MonotonicClock;
 use heli_runtime::realtime::RealtimeSettings;
 use serde::Serialize;
 
-use crate::Failure;
+use heli_flight::Failure;
 
 /// Exit status when the maximum latency exceeds `--max-us`.
 pub const EXIT_TOO_LATE: u8 = 1;
@@ -50,7 +50,7 @@ pub fn run(args: &LatencyArgs) -> Result<(), Failure> {
         return Err(Failure {
             message: "--duration must be positive, --interval-us at least 1, --priority 0..99"
                 .to_owned(),
-            exit_code: crate::EXIT_CONFIG,
+            exit_code: heli_flight::EXIT_CONFIG,
         });
     }
     let settings = RealtimeSettings {

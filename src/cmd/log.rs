@@ -7,7 +7,7 @@ use std::path::{Path, PathBuf};
 use clap::Subcommand;
 use heli_telemetry::{Log, LogError};
 
-use crate::Failure;
+use heli_flight::Failure;
 
 /// What to do with a log.
 #[derive(Debug, Subcommand)]

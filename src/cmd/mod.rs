@@ -1,33 +1,39 @@
-//! The subcommands.
+//! The subcommands: arguments in, printing out; the flight itself is built by `heli-flight`.
 
 pub mod bringup;
 pub mod check;
 pub mod design;
 pub mod emulate;
-pub mod joystick;
 pub mod latency;
 pub mod log;
-pub mod rig;
 pub mod run;
 pub mod sim;
 
 use std::path::Path;
 
-use heli_config::Config;
+use heli_flight::Failure;
 
-use crate::Failure;
+/// Draws a log's figure (the `heli log plot` figure) to a PNG.
+pub fn plot_log(log: &Path, png: &Path) -> Result<(), Failure> {
+    let read = heli_telemetry::read_log(log)
+        .map_err(|e| Failure::internal(format!("{}: {e}", log.display())))?;
+    heli_logtools::plot(&read, png, 1400, 1800)
+        .map_err(|e| Failure::internal(format!("{}: cannot draw the plot: {e}", png.display())))
+}
 
-/// The program's default configuration: `configs/sim.toml`, built into the binary so that
-/// an installed `heli` has it too.
-pub const DEFAULT_CONFIG: &str = include_str!("../../configs/sim.toml");
-
-/// How messages name the built-in default configuration.
-pub const DEFAULT_CONFIG_NAME: &str = "configs/sim.toml (built in)";
-
-/// Loads the configuration a command was given, or the program's default.
-pub fn load_config(path: Option<&Path>) -> Result<Config, Failure> {
-    match path {
-        Some(path) => Config::load(path).map_err(|e| Failure::config(&e)),
-        None => Config::parse(DEFAULT_CONFIG, DEFAULT_CONFIG_NAME).map_err(|e| Failure::config(&e)),
+/// Draws the plot of a run that kept its log at `log` (removing the log afterwards when it
+/// was a temporary one).
+pub fn plot_and_clean(
+    plot: Option<&Path>,
+    log: Option<&Path>,
+    temporary: bool,
+) -> Result<(), Failure> {
+    let (Some(plot), Some(log)) = (plot, log) else {
+        return Ok(());
+    };
+    let drawn = plot_log(log, plot);
+    if temporary {
+        let _ = std::fs::remove_file(log);
     }
+    drawn
 }

@@ -1,13 +1,12 @@
-//! `heli sim`: the closed loop against the simulated rig on a virtual clock.
+//! `heli sim`: the daemon's supervised flight against the simulated rig on a virtual clock.
 
 use std::fmt::Write as _;
 use std::path::Path;
 
-use heli_scenario::Scenario;
-use heli_sim::{RunOptions, SimError, Summary};
-use heli_telemetry::{LogWriter, RunInfo};
-
-use crate::Failure;
+use heli_flight::Failure;
+use heli_flight::report::SimSummary;
+use heli_flight::sim::SimOptions;
+use heli_telemetry::LogWriter;
 
 /// The command's arguments.
 #[derive(Debug)]
@@ -24,47 +23,21 @@ pub struct SimArgs<'a> {
     pub json: bool,
     /// `--plot`.
     pub plot: Option<&'a Path>,
-}
-
-/// The scenario a command was asked for: `--scenario`, else the config's `[scenario] name`.
-pub fn load_scenario(arg: Option<&str>, config: &heli_config::Config) -> Result<Scenario, Failure> {
-    let name = arg.unwrap_or(&config.file.scenario.name);
-    Scenario::load(name).map_err(|e| Failure {
-        message: e.to_string(),
-        exit_code: crate::EXIT_CONFIG,
-    })
-}
-
-/// The header facts of a log written by this program.
-pub fn run_info(source: &'static str, config: &heli_config::Config) -> RunInfo {
-    RunInfo {
-        source,
-        program: format!("heli {}", env!("CARGO_PKG_VERSION")),
-        loop_rate_hz: config.file.control_loop.rate_hz,
-        realtime: None,
-    }
+    /// `--land`: land at the end, as `heli run --duration` does.
+    pub land: bool,
 }
 
 /// Runs `heli sim`.
 pub fn run(args: &SimArgs<'_>) -> Result<(), Failure> {
-    let config = super::load_config(args.config)?;
-    let scenario = load_scenario(args.scenario, &config)?;
-    let duration_s = args.duration_s.unwrap_or(scenario.duration_s);
-    if !(duration_s.is_finite() && duration_s > 0.0) {
-        return Err(Failure {
-            message: format!("--duration must be a positive number of seconds, got {duration_s}"),
-            exit_code: crate::EXIT_CONFIG,
-        });
-    }
+    let config = heli_flight::load_config(args.config)?;
     // Refuse a config that cannot be flown before creating any file.
-    let prepared = heli_sim::prepare(&config, &scenario).map_err(sim_failure)?;
-    // A plot needs the log: without --log it goes to a temporary file, removed afterwards.
-    let temp_log = (args.plot.is_some() && args.log.is_none())
-        .then(|| std::env::temp_dir().join(format!("heli-sim-{}.cbor", std::process::id())));
-    let log_path = args.log.map(Path::to_path_buf).or_else(|| temp_log.clone());
+    let preflight = heli_flight::preflight(&config, args.scenario)?;
+    let duration_s = heli_flight::positive_seconds("--duration", args.duration_s)?
+        .unwrap_or(preflight.scenario.duration_s);
+    let (log_path, temporary) = heli_flight::log_path(args.log, None, args.plot.is_some(), "sim");
     let mut log = match &log_path {
         Some(path) => Some(
-            LogWriter::create(path, &run_info("sim", &config), &config).map_err(|e| {
+            LogWriter::create(path, &preflight.run_info("sim"), &config).map_err(|e| {
                 Failure::internal(format!("{}: cannot create the log: {e}", path.display()))
             })?,
         ),
@@ -72,29 +45,22 @@ pub fn run(args: &SimArgs<'_>) -> Result<(), Failure> {
     };
     let mut bar = Progress::new(duration_s);
     let mut tick = |fraction: f64| bar.update(fraction);
-    let summary = heli_sim::run_prepared(
-        prepared,
-        &config,
-        RunOptions {
-            scenario: &scenario,
+    let summary = heli_flight::sim::simulate(
+        &preflight,
+        SimOptions {
             duration_s,
+            land_at_end: args.land,
             log: log.as_mut(),
             progress: Some(&mut tick),
         },
-    )
-    .map_err(sim_failure)?;
+    )?;
     bar.finish();
     if let Some(log) = log {
         log.finish()
             .map_err(|e| Failure::internal(format!("cannot finish the log: {e}")))?;
     }
-    if let (Some(plot), Some(log_path)) = (args.plot, &log_path) {
-        let drawn = plot_log(log_path, plot);
-        if let Some(temp) = &temp_log {
-            let _ = std::fs::remove_file(temp);
-        }
-        drawn?;
-    }
+    super::plot_and_clean(args.plot, log_path.as_deref(), temporary)?;
+    let summary = SimSummary::of(&summary);
     if args.json {
         let text = serde_json::to_string_pretty(&summary)
             .map_err(|e| Failure::internal(format!("cannot encode the summary: {e}")))?;
@@ -102,27 +68,30 @@ pub fn run(args: &SimArgs<'_>) -> Result<(), Failure> {
     } else {
         print!("{}", to_text(&summary));
     }
-    Ok(())
-}
-
-fn sim_failure(e: SimError) -> Failure {
-    match e {
-        SimError::Config(_) => Failure {
-            message: e.to_string(),
-            exit_code: crate::EXIT_CONFIG,
-        },
-        SimError::Log(_) => Failure::internal(e.to_string()),
+    match summary.ending.exit_code {
+        0 => Ok(()),
+        code => Err(Failure {
+            message: format!("heli sim: {} (motors at 0 V)", summary.ending.exit_reason),
+            exit_code: code,
+        }),
     }
 }
 
 /// The summary as text.
-pub fn to_text(s: &Summary) -> String {
+fn to_text(s: &SimSummary) -> String {
     let mut out = String::new();
     let _ = writeln!(
         out,
         "heli sim: {} with {}, scenario {}, {:.1} s simulated ({} ticks) in {:.3} s wall: {:.0}x real time",
         s.mode, s.estimator, s.scenario, s.duration_s, s.ticks, s.wall_s, s.speed
     );
+    for t in &s.ending.transitions {
+        let _ = writeln!(
+            out,
+            "  {:8.3} s  {} -> {}  ({})",
+            t.time_s, t.from, t.to, t.trigger
+        );
+    }
     let _ = writeln!(out, "tracking (true state against the references used):");
     out.push_str(&s.metrics.tracking.pitch.to_text("pitch", "rad"));
     out.push_str(
@@ -149,15 +118,12 @@ pub fn to_text(s: &Summary) -> String {
             ""
         }
     );
+    let _ = writeln!(
+        out,
+        "ended: {} ({})",
+        s.ending.exit_reason, s.ending.supervisor_state
+    );
     out
-}
-
-/// Draws a log's figure (the `heli log plot` figure) to a PNG.
-pub fn plot_log(log: &Path, png: &Path) -> Result<(), Failure> {
-    let read = heli_telemetry::read_log(log)
-        .map_err(|e| Failure::internal(format!("{}: {e}", log.display())))?;
-    heli_logtools::plot(&read, png, 1400, 1800)
-        .map_err(|e| Failure::internal(format!("{}: cannot draw the plot: {e}", png.display())))
 }
 
 /// A progress bar on stderr for runs that take longer than a second of wall time, only when

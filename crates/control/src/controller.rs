@@ -3,7 +3,7 @@
 use heli_model::{MotorVolts, State, idx};
 use nalgebra::{SMatrix, SVector, Vector2, Vector3};
 
-use crate::error::{ConfigError, all_finite, finite, positive};
+use crate::error::{SettingsError, all_finite, finite, positive};
 use crate::mixer::{Mixed, Mixer};
 use crate::reference::{ElevationHold, ElevationHoldConfig, ElevationRef, References};
 
@@ -44,7 +44,7 @@ impl PdGains {
         }
     }
 
-    fn validate(&self) -> Result<(), ConfigError> {
+    fn validate(&self) -> Result<(), SettingsError> {
         for (field, v) in [
             ("k_ep", self.k_ep),
             ("k_ei", self.k_ei),
@@ -55,7 +55,7 @@ impl PdGains {
             crate::error::non_negative(field, v)?;
         }
         if self.integral_limit_v.is_nan() || self.integral_limit_v < 0.0 {
-            return Err(ConfigError::new("integral_limit_v", "must be >= 0"));
+            return Err(SettingsError::new("integral_limit_v", "must be >= 0"));
         }
         Ok(())
     }
@@ -122,7 +122,7 @@ impl Mode {
     ///
     /// # Errors
     /// The first offending field.
-    pub fn validate(&self) -> Result<(), ConfigError> {
+    pub fn validate(&self) -> Result<(), SettingsError> {
         match self {
             Mode::Feedforward { gain_s_v, gain_d_v } => {
                 finite("gain_s_v", *gain_s_v)?;
@@ -136,7 +136,7 @@ impl Mode {
             } => {
                 pd.validate()?;
                 if !(k_rp.is_finite() && *k_rp < 0.0) {
-                    return Err(ConfigError::new(
+                    return Err(SettingsError::new(
                         "k_rp",
                         "must be finite and < 0 (positive pitch drives travel negative)",
                     ));
@@ -219,12 +219,12 @@ impl ControllerConfig {
     ///
     /// # Errors
     /// The first offending field.
-    pub fn validate(&self) -> Result<(), ConfigError> {
+    pub fn validate(&self) -> Result<(), SettingsError> {
         positive("dt_s", self.dt_s)?;
         positive("v_s_star_v", self.v_s_star_v)?;
         positive("integrator_limit_v", self.integrator_limit_v)?;
         if self.pitch_integral_band_rad.is_nan() || self.pitch_integral_band_rad <= 0.0 {
-            return Err(ConfigError::new(
+            return Err(SettingsError::new(
                 "pitch_integral_band_rad",
                 "must be > 0 (infinity: always integrate)",
             ));
@@ -234,7 +234,7 @@ impl ControllerConfig {
         let [lo, hi] = self.elevation_ref_limits_rad;
         all_finite("elevation_ref_limits_rad", &[lo, hi])?;
         if lo >= hi {
-            return Err(ConfigError::new(
+            return Err(SettingsError::new(
                 "elevation_ref_limits_rad",
                 "min must be below max",
             ));
@@ -320,7 +320,7 @@ impl Controller {
     ///
     /// # Errors
     /// Invalid gains or settings.
-    pub fn new(mode: Mode, config: ControllerConfig) -> Result<Self, ConfigError> {
+    pub fn new(mode: Mode, config: ControllerConfig) -> Result<Self, SettingsError> {
         config.validate()?;
         mode.validate()?;
         let hold = ElevationHold::new(config.elevation_hold, config.dt_s)?;
@@ -349,7 +349,7 @@ impl Controller {
     ///
     /// # Errors
     /// Invalid gains; the controller is unchanged then.
-    pub fn set_mode(&mut self, mode: Mode, x_hat: &State) -> Result<(), ConfigError> {
+    pub fn set_mode(&mut self, mode: Mode, x_hat: &State) -> Result<(), SettingsError> {
         mode.validate()?;
         self.mode = mode;
         self.reset(x_hat);

@@ -4,7 +4,7 @@
 use heli_model::{State, idx};
 use nalgebra::{SMatrix, SVector, Vector2, Vector3};
 
-use crate::error::{ConfigError, all_finite, positive};
+use crate::error::{SettingsError, all_finite, positive};
 use crate::imu::{IMU_STATE, ImuMeasurement};
 
 /// The encoder angles of one tick, rad.
@@ -65,7 +65,7 @@ impl DerivativeFilter {
     ///
     /// # Errors
     /// Non-positive or non-finite cutoff or period.
-    pub fn new(cutoff_rad_per_s: f64, dt_s: f64) -> Result<Self, ConfigError> {
+    pub fn new(cutoff_rad_per_s: f64, dt_s: f64) -> Result<Self, SettingsError> {
         positive("cutoff_rad_per_s", cutoff_rad_per_s)?;
         positive("dt_s", dt_s)?;
         let wt = cutoff_rad_per_s * dt_s;
@@ -156,12 +156,12 @@ impl LinearObserver {
         bd: SMatrix<f64, 6, 2>,
         l: SMatrix<f64, 6, 3>,
         measured: [bool; 3],
-    ) -> Result<Self, ConfigError> {
+    ) -> Result<Self, SettingsError> {
         all_finite("ad", ad.as_slice())?;
         all_finite("bd", bd.as_slice())?;
         all_finite("l", l.as_slice())?;
         if !measured.iter().any(|&m| m) {
-            return Err(ConfigError::new(
+            return Err(SettingsError::new(
                 "measured",
                 "at least one output must be measured",
             ));
@@ -326,7 +326,7 @@ impl ImuKalman {
         l: SMatrix<f64, 6, 3>,
         l_imu: SMatrix<f64, 6, 7>,
         measured: [bool; 3],
-    ) -> Result<Self, ConfigError> {
+    ) -> Result<Self, SettingsError> {
         all_finite("l_imu", l_imu.as_slice())?;
         let observer = LinearObserver::new(ad, bd, l, measured)?;
         let mut l_imu = l_imu;
@@ -437,10 +437,11 @@ pub enum Estimator {
 }
 
 impl Estimator {
-    /// A short name for logs and telemetry.
+    /// The estimator's one name, as configs (`estimator.kind`), summaries and logs say it;
+    /// the Kalman filter with the IMU is `kalman-imu`.
     pub fn name(&self) -> &'static str {
         match self {
-            Estimator::FilteredDerivative(_) => "filtered-derivative",
+            Estimator::FilteredDerivative(_) => "derivative",
             Estimator::Luenberger(_) => "luenberger",
             Estimator::Kalman(_) => "kalman",
             Estimator::KalmanImu(_) => "kalman-imu",

@@ -1,6 +1,6 @@
 //! Joystick axis shaping: dead zone, rescaling, per-axis gain and sign.
 
-use crate::error::{ConfigError, finite, non_negative};
+use crate::error::{SettingsError, finite, non_negative};
 
 /// Shaping of one joystick axis, as in the lab's Simulink template: a dead zone of `+-0.1`
 /// followed by a gain of `10/9`, so that full deflection still maps to `+-1`; then a per-axis
@@ -48,10 +48,10 @@ impl JoystickShaping {
     ///
     /// # Errors
     /// The first offending field.
-    pub fn validate(&self) -> Result<(), ConfigError> {
+    pub fn validate(&self) -> Result<(), SettingsError> {
         non_negative("dead_zone", self.dead_zone)?;
         if self.dead_zone >= 1.0 {
-            return Err(ConfigError::new("dead_zone", "must be < 1"));
+            return Err(SettingsError::new("dead_zone", "must be < 1"));
         }
         non_negative("gain", self.gain)?;
         finite("scale", self.scale)

@@ -30,7 +30,6 @@
 
 #![deny(unsafe_code)]
 
-mod bringup;
 mod controller;
 mod error;
 mod estimator;
@@ -39,9 +38,8 @@ mod joystick;
 mod mixer;
 mod reference;
 
-pub use bringup::{HoverId, HoverIdError, HoverIdSettings, HoverPhase, HoverResult};
 pub use controller::{AntiWindup, ControlOutput, Controller, ControllerConfig, Mode, PdGains};
-pub use error::ConfigError;
+pub use error::SettingsError;
 pub use estimator::{DerivativeFilter, Estimator, ImuKalman, LinearObserver, Measurement};
 pub use imu::ImuMeasurement;
 pub use joystick::JoystickShaping;

@@ -2,7 +2,7 @@
 
 use heli_model::MotorVolts;
 
-use crate::error::{ConfigError, finite};
+use crate::error::{SettingsError, finite};
 
 /// Whether a motor voltage was clipped, and at which bound.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
@@ -88,7 +88,7 @@ impl Mixer {
     ///
     /// # Errors
     /// Non-finite bounds or `min_v >= max_v`.
-    pub fn new(min_v: f64, max_v: f64) -> Result<Self, ConfigError> {
+    pub fn new(min_v: f64, max_v: f64) -> Result<Self, SettingsError> {
         let m = Self { min_v, max_v };
         m.validate()?;
         Ok(m)
@@ -98,11 +98,11 @@ impl Mixer {
     ///
     /// # Errors
     /// Non-finite bounds or `min_v >= max_v`.
-    pub fn validate(&self) -> Result<(), ConfigError> {
+    pub fn validate(&self) -> Result<(), SettingsError> {
         finite("mixer.min_v", self.min_v)?;
         finite("mixer.max_v", self.max_v)?;
         if self.min_v >= self.max_v {
-            return Err(ConfigError::new(
+            return Err(SettingsError::new(
                 "mixer.max_v",
                 "must be greater than min_v",
             ));

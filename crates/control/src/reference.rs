@@ -1,6 +1,6 @@
 //! References and the elevation-angle hold.
 
-use crate::error::{ConfigError, positive};
+use crate::error::{SettingsError, positive};
 
 /// The elevation reference: a rate (what the joystick's y axis gives and what the LQR modes
 /// control) or an angle (lift-off, landing, hold).
@@ -68,11 +68,11 @@ impl ElevationHoldConfig {
     /// # Errors
     /// A non-positive or non-finite gain or rate bound, or a non-positive (or NaN)
     /// acceleration bound (`+inf` is allowed).
-    pub fn validate(&self) -> Result<(), ConfigError> {
+    pub fn validate(&self) -> Result<(), SettingsError> {
         positive("elevation_hold.gain_per_s", self.gain_per_s)?;
         positive("elevation_hold.max_rate_rad_per_s", self.max_rate_rad_per_s)?;
         if self.max_accel_rad_per_s2.is_nan() || self.max_accel_rad_per_s2 <= 0.0 {
-            return Err(ConfigError::new(
+            return Err(SettingsError::new(
                 "elevation_hold.max_accel_rad_per_s2",
                 "must be > 0 (infinity disables the slew limit)",
             ));
@@ -100,7 +100,7 @@ impl ElevationHold {
     ///
     /// # Errors
     /// Invalid config or `dt_s` not finite and positive.
-    pub fn new(config: ElevationHoldConfig, dt_s: f64) -> Result<Self, ConfigError> {
+    pub fn new(config: ElevationHoldConfig, dt_s: f64) -> Result<Self, SettingsError> {
         config.validate()?;
         positive("dt_s", dt_s)?;
         Ok(Self {

@@ -219,7 +219,7 @@ fn observer_reset_uses_measured_angles_only() {
     let mut est = Estimator::FilteredDerivative(DerivativeFilter::new(50.0, DT_S).unwrap());
     est.reset(&m);
     assert_eq!(est.estimate(), State::from([0.3, 0.0, -0.4, 0.0, 1.0, 0.0]));
-    assert_eq!(est.name(), "filtered-derivative");
+    assert_eq!(est.name(), "derivative");
     assert!(LinearObserver::new(ad, bd, per_axis_gain(50.0), [false; 3]).is_err());
 }
 

@@ -5,8 +5,8 @@ mod common;
 use approx::assert_relative_eq;
 use common::{DT_S, feedforward, lqr_i_reference, lqr3, plant};
 use heli_control::{
-    ConfigError, Controller, ControllerConfig, ElevationHold, ElevationHoldConfig, ElevationRef,
-    JoystickShaping, Mixer, Mode, PdGains, References, Saturation,
+    Controller, ControllerConfig, ElevationHold, ElevationHoldConfig, ElevationRef,
+    JoystickShaping, Mixer, Mode, PdGains, References, Saturation, SettingsError,
 };
 use heli_model::{MotorVolts, State, idx};
 
@@ -223,7 +223,7 @@ fn elevation_hold_bounds_the_rate_and_its_slew() {
 
 #[test]
 fn construction_rejects_unusable_settings_and_names_the_field() {
-    let field = |r: Result<Controller, ConfigError>| r.unwrap_err().field;
+    let field = |r: Result<Controller, SettingsError>| r.unwrap_err().field;
     let ok = ControllerConfig::new(DT_S, 7.3);
     let pd = Mode::Pd(PdGains::lab(0.54));
     assert!(Controller::new(pd, ok).is_ok());

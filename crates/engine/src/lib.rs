@@ -1,28 +1,32 @@
 //! One control period, used unchanged by `heli sim` (lockstep on a virtual clock) and by the
-//! real-time daemon: read the rig, convert counts to radians, estimate, control, mix and
-//! saturate, write the motors, and fill a telemetry record. Only the clock and the threads
-//! differ between the two, and both are outside this crate: the caller passes the loop time
-//! and a [`StageClock`] for the per-stage compute times.
+//! real-time daemon.
 //!
-//! Everything is built from a configuration and its designed gains before the first tick;
-//! [`ControlLoop::tick`] allocates nothing, blocks only as long as the rig's `read` and
-//! `write_motors` do, and logs nothing.
+//! - [`ControlLoop`]: read the rig, convert counts to radians, estimate, control, mix and
+//!   saturate, write the motors, and fill a telemetry record ([`ControlLoop::sense`] and
+//!   [`ControlLoop::act`]; [`ControlLoop::tick`] is the two without a supervisor).
+//! - [`supervisor::Supervisor`]: arming, the failsafes, landing.
+//! - [`SupervisedLoop`]: the period both `heli sim` and the daemon fly: sense, supervise
+//!   (the board's arming follows), choose the references (the supervisor's, the joystick's
+//!   or the scenario's), act, record. Only the clock and the threads differ between the two,
+//!   and both are outside this crate: the caller says how many periods passed and passes a
+//!   [`StageClock`] for the per-stage compute times.
+//!
+//! Everything is built from domain settings before the first tick (the assembly crate turns
+//! a configuration into them); a step allocates nothing, blocks only as long as the rig's
+//! `read` and `write_motors` do, and logs nothing.
 
 #![deny(unsafe_code)]
 
-pub mod bringup;
+pub mod supervised;
 pub mod supervisor;
 
-use heli_config::{
-    AntiWindupMode, Config, ConfigError, ControlMode, EstimatorKind, LqrIFeedforward,
+pub use supervised::{
+    FlightOutcome, JoystickInput, MAX_TRANSITIONS, ReferenceSource, StepInputs, StepOutcome,
+    SupervisedLoop, TimedTransition,
 };
-use heli_control::{
-    AntiWindup, ControlOutput, Controller, ControllerConfig, DerivativeFilter, ElevationHoldConfig,
-    Estimator, ImuKalman, ImuMeasurement, LinearObserver, Measurement, Mixer, Mode, PdGains,
-    References,
-};
-use heli_gains::Gains;
-use heli_hal::{EncoderCounts, HalError, ImuSample, MotorCommand, Rig, RigSample};
+
+use heli_control::{ControlOutput, Controller, Estimator, ImuMeasurement, Measurement, References};
+use heli_hal::{EncoderCounts, HalError, ImuSample, Rig, RigSample};
 use heli_model::State;
 use heli_telemetry::{TickRecord, flags};
 
@@ -36,17 +40,15 @@ pub struct EncoderConversion {
 }
 
 impl EncoderConversion {
-    /// From the `[encoders]` section.
-    pub fn from_config(config: &Config) -> Self {
-        let e = &config.file.encoders;
-        let scale = |sign: i8, cpr: u32| f64::from(sign) * std::f64::consts::TAU / f64::from(cpr);
+    /// Counts per revolution `[travel, pitch, elevation]`, their signs (+1 or -1) and the
+    /// offsets added after scaling (rad; travel has none).
+    pub fn new(counts_per_rev: [u32; 3], sign: [i8; 3], offset_rad: [f64; 3]) -> Self {
+        let scale = |i: usize| {
+            f64::from(sign[i]) * std::f64::consts::TAU / f64::from(counts_per_rev[i].max(1))
+        };
         Self {
-            rad_per_count: [
-                scale(e.travel_sign, e.travel_counts_per_rev),
-                scale(e.pitch_sign, e.pitch_counts_per_rev),
-                scale(e.elevation_sign, e.elevation_counts_per_rev),
-            ],
-            offset_rad: [0.0, e.pitch_offset_rad, e.elevation_offset_rad],
+            rad_per_count: [scale(0), scale(1), scale(2)],
+            offset_rad,
         }
     }
 
@@ -142,109 +144,28 @@ pub struct ControlLoop {
     last_measured: Measurement,
 }
 
-fn gain_error(config: &Config, key: &str, e: &heli_control::ConfigError) -> ConfigError {
-    config.error(key, e.to_string())
-}
-
 impl ControlLoop {
-    /// Builds the loop the configuration describes, with the designed gains.
-    ///
-    /// # Errors
-    /// An estimator that cannot be designed at the loop rate, or settings the controller
-    /// refuses, naming the key.
-    pub fn new(config: &Config, gains: &Gains) -> Result<Self, ConfigError> {
-        let f = &config.file;
-        let dt_s = heli_gains::loop_period_s(config);
-        let v_s_star_v = gains.plant.derived().v_s_star;
-        let estimator = match f.estimator.kind {
-            EstimatorKind::Derivative => Estimator::FilteredDerivative(
-                DerivativeFilter::new(f.estimator.derivative_cutoff_rad_per_s, dt_s)
-                    .map_err(|e| gain_error(config, "estimator.derivative_cutoff_rad_per_s", &e))?,
-            ),
-            EstimatorKind::Luenberger => {
-                let g = heli_gains::luenberger_discrete(config, gains)?;
-                Estimator::Luenberger(
-                    LinearObserver::new(g.ad, g.bd, g.l, g.measured)
-                        .map_err(|e| gain_error(config, "observer.poles", &e))?,
-                )
-            }
-            EstimatorKind::Kalman if f.imu.use_in_estimator => {
-                let g = heli_gains::kalman_imu_discrete(config, gains)?;
-                let e = &g.encoders;
-                Estimator::KalmanImu(
-                    ImuKalman::new(e.ad, e.bd, e.l, g.l_imu, e.measured)
-                        .map_err(|e| gain_error(config, "imu.use_in_estimator", &e))?,
-                )
-            }
-            EstimatorKind::Kalman => {
-                let g = heli_gains::kalman_discrete(config, gains)?;
-                Estimator::Kalman(
-                    LinearObserver::new(g.ad, g.bd, g.l, g.measured)
-                        .map_err(|e| gain_error(config, "kalman.q", &e))?,
-                )
-            }
-        };
-        let pd = PdGains {
-            k_ep: f.pd.k_ep.unwrap_or(15.0),
-            k_ei: f.pd.k_ei.unwrap_or(5.0),
-            k_ed: f.pd.k_ed.unwrap_or(12.0),
-            k_pp: gains.pd.k_pp,
-            k_pd: gains.pd.k_pd,
-            integral_limit_v: f.pd.integral_limit_v.unwrap_or(3.0),
-        };
-        let mode = match f.control.mode {
-            ControlMode::Feedforward => Mode::Feedforward {
-                gain_s_v: f.feedforward.gain_s_v,
-                gain_d_v: f.feedforward.gain_d_v,
-            },
-            ControlMode::Pd => Mode::Pd(pd),
-            ControlMode::PdTravel => Mode::PdTravel {
-                pd,
-                k_rp: gains.travel.k_rp,
-                max_pitch_ref_rad: f.travel.max_pitch_ref_rad,
-            },
-            ControlMode::Lqr => Mode::Lqr {
-                k: gains.lqr.k,
-                p: gains.lqr.p,
-            },
-            ControlMode::LqrI => Mode::LqrI {
-                k: gains.lqr_i.k,
-                p: match f.control.lqr_i_feedforward {
-                    LqrIFeedforward::Own => gains.lqr_i.p,
-                    LqrIFeedforward::Lqr => gains.lqr.p,
-                },
-            },
-        };
-        let mut settings = ControllerConfig::new(dt_s, v_s_star_v);
-        settings.mixer = Mixer::new(f.control.motor_min_v, f.control.motor_max_v)
-            .map_err(|e| gain_error(config, "control.motor_max_v", &e))?;
-        settings.elevation_hold = ElevationHoldConfig {
-            gain_per_s: f.elevation_hold.gain_per_s,
-            max_rate_rad_per_s: f.elevation_hold.max_rate_rad_per_s,
-            max_accel_rad_per_s2: f.elevation_hold.max_accel_rad_per_s2,
-        };
-        settings.anti_windup = match f.control.anti_windup {
-            AntiWindupMode::Clamp => AntiWindup::Clamp,
-            AntiWindupMode::Conditional => AntiWindup::Conditional,
-            AntiWindupMode::Off => AntiWindup::Off,
-        };
-        settings.integrator_limit_v = f.control.integrator_limit_v;
-        settings.pitch_integral_band_rad =
-            f.control.pitch_integral_band_rad.unwrap_or(f64::INFINITY);
-        let controller =
-            Controller::new(mode, settings).map_err(|e| gain_error(config, "control.mode", &e))?;
-        Ok(Self {
-            conversion: EncoderConversion::from_config(config),
+    /// The loop from its parts, built before the first tick: the counts-to-radians
+    /// conversion, the estimator and the controller (whose settings give the loop period and
+    /// the hover voltage).
+    pub fn new(
+        conversion: EncoderConversion,
+        estimator: Estimator,
+        controller: Controller,
+    ) -> Self {
+        let settings = controller.config();
+        Self {
+            conversion,
             estimator,
+            dt_s: settings.dt_s,
+            v_s_star_v: settings.v_s_star_v,
             controller,
-            dt_s,
-            v_s_star_v,
             applied_u: [0.0; 2],
             tick: 0,
             started: false,
             was_flying: false,
             last_measured: Measurement::default(),
-        })
+        }
     }
 
     /// The loop period, s.
@@ -265,6 +186,11 @@ impl ControlLoop {
     /// The controller (mode, integrators).
     pub fn controller(&self) -> &Controller {
         &self.controller
+    }
+
+    /// The estimator.
+    pub fn estimator(&self) -> &Estimator {
+        &self.estimator
     }
 
     /// The conversion from counts.
@@ -459,10 +385,7 @@ impl ControlLoop {
         };
         let t3 = clock.now_ns();
         let motors = output.motors;
-        let written = rig.write_motors(MotorCommand {
-            front_volts: motors.front,
-            back_volts: motors.back,
-        });
+        let written = rig.write_motors(motors);
         let t4 = clock.now_ns();
         self.applied_u = output.applied_u();
         let c = sensed.counts;
@@ -547,39 +470,4 @@ fn imu_measurement(s: &ImuSample, previous: &State) -> Option<ImuMeasurement> {
 
 fn elapsed(from: u64, to: u64) -> u32 {
     u32::try_from(to.saturating_sub(from)).unwrap_or(u32::MAX)
-}
-
-/// The supervisor's settings from `[supervisor]`, the loop rate and the plant (the table is
-/// where the elevation encoder's zero is, `encoders.elevation_offset_rad`).
-pub fn supervisor_settings(config: &Config, gains: &Gains) -> supervisor::SupervisorSettings {
-    let s = &config.file.supervisor;
-    let d = gains.plant.derived();
-    supervisor::SupervisorSettings {
-        dt_s: heli_gains::loop_period_s(config),
-        auto_arm: s.auto_arm,
-        arm_window_s: s.arm_window_s,
-        at_rest_motion_rad: s.at_rest_motion_rad,
-        arm_delay_s: s.arm_delay_s,
-        max_rate_rad_per_s: s.max_rate_rad_per_s,
-        count_rad: EncoderConversion::from_config(config)
-            .rad_per_count
-            .map(f64::abs),
-        envelope_pitch_rad: s.envelope_pitch_rad,
-        envelope_elevation_max_rad: s.envelope_elevation_max_rad,
-        consistency_window_s: s.consistency_window_s,
-        consistency_threshold_rad_per_s: s.consistency_threshold_rad_per_s,
-        travel_accel_per_v: d.l4 / d.j_lambda,
-        joystick_hold_after_s: s.joystick_hold_after_s,
-        joystick_land_after_s: s.joystick_land_after_s,
-        overrun_streak_limit: s.overrun_streak_limit,
-        table_elevation_rad: config.file.encoders.elevation_offset_rad,
-        landing_rate_rad_per_s: s.landing_rate_rad_per_s,
-        touchdown_margin_rad: s.touchdown_margin_rad,
-        touchdown_rate_rad_per_s: s.touchdown_rate_rad_per_s,
-        motor_ramp_s: s.motor_ramp_s,
-        blind_ramp_s: s.blind_ramp_s,
-        v_s_star_v: d.v_s_star,
-        max_link_error_rate: config.file.rig.max_error_rate,
-        rig_wait_s: config.file.rig.connect_timeout_s,
-    }
 }

@@ -71,6 +71,12 @@ pub enum Trigger {
     TakeOff,
     /// The rig reported an error (`Cut`).
     HalError,
+    /// The rig's own watchdog stopped the motors (`Cut`).
+    WatchdogTripped,
+    /// The rig reports a fault of its own (`Cut`).
+    DeviceFault,
+    /// The rig's encoder interface reports an error (`Cut`).
+    EncoderFault,
     /// The link to the rig was lost (`Cut`).
     LinkLost,
     /// The rig's sample was stale (`Cut`).
@@ -111,6 +117,9 @@ impl Trigger {
             Trigger::Armed => "armed",
             Trigger::TakeOff => "take-off",
             Trigger::HalError => "rig error",
+            Trigger::WatchdogTripped => "rig watchdog tripped",
+            Trigger::DeviceFault => "rig fault",
+            Trigger::EncoderFault => "encoder fault",
             Trigger::LinkLost => "link lost",
             Trigger::StaleSample => "stale sample",
             Trigger::EncoderJump => "encoder jump",
@@ -127,6 +136,31 @@ impl Trigger {
             Trigger::CutButton => "emergency button",
             Trigger::Landed => "landed",
         }
+    }
+
+    /// The trigger of a rig error of this kind (`Cut`).
+    pub fn of_rig_error(kind: ErrorKind) -> Self {
+        match kind {
+            ErrorKind::LinkLost => Trigger::LinkLost,
+            ErrorKind::Stale => Trigger::StaleSample,
+            ErrorKind::WatchdogTripped => Trigger::WatchdogTripped,
+            ErrorKind::DeviceFault => Trigger::DeviceFault,
+            ErrorKind::EncoderFault => Trigger::EncoderFault,
+            _ => Trigger::HalError,
+        }
+    }
+
+    /// Whether this trigger is an error the rig reported (the log names what the rig said).
+    pub fn is_rig_error(self) -> bool {
+        matches!(
+            self,
+            Trigger::HalError
+                | Trigger::LinkLost
+                | Trigger::StaleSample
+                | Trigger::WatchdogTripped
+                | Trigger::DeviceFault
+                | Trigger::EncoderFault
+        )
     }
 
     /// Whether this trigger is a fault of the rig (as opposed to an operator's or the
@@ -203,7 +237,32 @@ pub struct SupervisorSettings {
     pub rig_wait_s: f64,
 }
 
+/// The flight envelope: the pitch and elevation the rig may fly in. The supervisor lands
+/// outside it; bring-up cuts the motors outside it.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Envelope {
+    /// Largest `|pitch|`, rad.
+    pub pitch_rad: f64,
+    /// Highest elevation, rad.
+    pub elevation_max_rad: f64,
+}
+
+impl Envelope {
+    /// Whether the measured angles are inside (a NaN is not).
+    pub fn contains(&self, m: &Measurement) -> bool {
+        m.p_rad.abs() <= self.pitch_rad && m.e_rad <= self.elevation_max_rad
+    }
+}
+
 impl SupervisorSettings {
+    /// The flight envelope of these settings.
+    pub fn envelope(&self) -> Envelope {
+        Envelope {
+            pitch_rad: self.envelope_pitch_rad,
+            elevation_max_rad: self.envelope_elevation_max_rad,
+        }
+    }
+
     /// Time a landing from elevation `e_rad` needs, s: the descent, settling, the ramp.
     pub fn landing_time_s(&self, e_rad: f64) -> f64 {
         let descent = (e_rad - self.table_elevation_rad).max(0.0) / self.landing_rate_rad_per_s;
@@ -332,6 +391,15 @@ pub struct Supervisor {
 }
 
 impl Supervisor {
+    /// A supervisor in flight from the first tick: the rig starts in the air (a simulated
+    /// rig at the equilibrium), so there is nothing to arm.
+    pub fn in_flight(settings: SupervisorSettings) -> Self {
+        Self {
+            state: SupervisorState::Flying,
+            ..Self::new(settings)
+        }
+    }
+
     /// A disarmed supervisor.
     pub fn new(settings: SupervisorSettings) -> Self {
         let window_ticks = (settings.consistency_window_s / settings.dt_s)
@@ -403,11 +471,8 @@ impl Supervisor {
                 worst = (f, Some(t));
             }
         };
-        match i.hal_error {
-            Some(ErrorKind::LinkLost) => raise(Failsafe::Cut, Trigger::LinkLost),
-            Some(ErrorKind::Stale) => raise(Failsafe::Cut, Trigger::StaleSample),
-            Some(_) => raise(Failsafe::Cut, Trigger::HalError),
-            None => {}
+        if let Some(kind) = i.hal_error {
+            raise(Failsafe::Cut, Trigger::of_rig_error(kind));
         }
         if i.non_finite {
             raise(Failsafe::Cut, Trigger::NonFinite);
@@ -437,9 +502,7 @@ impl Supervisor {
                     }
                 }
             }
-            if i.measured.p_rad.abs() > s.envelope_pitch_rad
-                || i.measured.e_rad > s.envelope_elevation_max_rad
-            {
+            if !s.envelope().contains(&i.measured) {
                 raise(Failsafe::Land, Trigger::Envelope);
             }
         }
@@ -508,10 +571,7 @@ impl Supervisor {
         // Disarmed and never flown, the motors are at 0 V: a rig error is waited out (the
         // backend may be reconnecting) for `rig_wait_s`, and a rig that comes back has to be
         // still again before it arms.
-        let rig_trigger = matches!(
-            trigger,
-            Some(Trigger::LinkLost | Trigger::StaleSample | Trigger::HalError)
-        );
+        let rig_trigger = trigger.is_some_and(Trigger::is_rig_error);
         if self.state == SupervisorState::Disarmed
             && self.cause.is_none()
             && failsafe == Failsafe::Cut
@@ -603,9 +663,8 @@ impl Supervisor {
             return false;
         }
         let s = self.settings;
-        let plausible = i.measured.p_rad.abs() <= s.envelope_pitch_rad
-            && i.measured.e_rad >= s.table_elevation_rad - 0.2
-            && i.measured.e_rad <= s.envelope_elevation_max_rad;
+        let plausible =
+            s.envelope().contains(&i.measured) && i.measured.e_rad >= s.table_elevation_rad - 0.2;
         if !plausible {
             self.rest_start = None;
             return false;

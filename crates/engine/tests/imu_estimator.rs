@@ -7,7 +7,7 @@
 use heli_config::Config;
 use heli_control::{ElevationRef, References};
 use heli_engine::{ControlLoop, Drive, NoClock};
-use heli_hal::{EncoderCounts, HalError, ImuSample, MotorCommand, Rig, RigSample};
+use heli_hal::{EncoderCounts, HalError, ImuSample, MotorVolts, Rig, RigSample};
 use heli_hal_sim::{SimImuSettings, SimRig, SimSettings, Start, imu_from_state, imu_sample};
 use heli_model::{State, idx};
 
@@ -62,7 +62,7 @@ impl Rig for Fixed {
             board_elapsed_us: None,
         })
     }
-    fn write_motors(&mut self, _cmd: MotorCommand) -> Result<(), HalError> {
+    fn write_motors(&mut self, _cmd: MotorVolts) -> Result<(), HalError> {
         Ok(())
     }
 }
@@ -104,8 +104,12 @@ fn a_stale_imu_sample_leaves_the_correction_out() {
     let plain_cfg = config(false, "");
     let imu_cfg = config(true, "");
     let gains = heli_gains::design(&imu_cfg).unwrap();
-    let mut plain = ControlLoop::new(&plain_cfg, &gains).unwrap();
-    let mut with_imu = ControlLoop::new(&imu_cfg, &gains).unwrap();
+    let mut plain = heli_flight::settings::control_loop(&plain_cfg, &gains)
+        .map(|(c, _)| c)
+        .unwrap();
+    let mut with_imu = heli_flight::settings::control_loop(&imu_cfg, &gains)
+        .map(|(c, _)| c)
+        .unwrap();
     let reference = fly_fixed(&mut plain, &mut Fixed { counts, imu: None }, 500, 0);
     // Stale samples only (the IMU answered once, before the loop, and then never again):
     // bit for bit the encoder-only filter.
@@ -116,11 +120,15 @@ fn a_stale_imu_sample_leaves_the_correction_out() {
     let stale_run = fly_fixed(&mut with_imu, &mut stale, 500, 0);
     assert_eq!(stale_run, reference);
     // No IMU at all: the same.
-    let mut with_imu = ControlLoop::new(&imu_cfg, &gains).unwrap();
+    let mut with_imu = heli_flight::settings::control_loop(&imu_cfg, &gains)
+        .map(|(c, _)| c)
+        .unwrap();
     let none_run = fly_fixed(&mut with_imu, &mut Fixed { counts, imu: None }, 500, 0);
     assert_eq!(none_run, reference);
     // Fresh every 10th tick: the lying IMU pulls the estimate, and only on those ticks.
-    let mut with_imu = ControlLoop::new(&imu_cfg, &gains).unwrap();
+    let mut with_imu = heli_flight::settings::control_loop(&imu_cfg, &gains)
+        .map(|(c, _)| c)
+        .unwrap();
     let mut fresh = Fixed {
         counts,
         imu: Some(lying_imu(true)),
@@ -164,7 +172,9 @@ fn exciting_refs(t: f64) -> References {
 /// `seconds` under LQR-I on the estimate; the rig has the IMU of `imu` (if any).
 fn flight(config: &Config, imu: Option<SimImuSettings>, seconds: f64) -> Errors {
     let gains = heli_gains::design(config).unwrap();
-    let mut control = ControlLoop::new(config, &gains).unwrap();
+    let mut control = heli_flight::settings::control_loop(config, &gains)
+        .map(|(c, _)| c)
+        .unwrap();
     let settings = SimSettings {
         start: Start::Hover,
         seed: 5,

@@ -3,7 +3,7 @@
 
 use heli_config::Config;
 use heli_control::{ElevationRef, References};
-use heli_engine::{ControlLoop, Drive, NoClock};
+use heli_engine::{Drive, NoClock};
 use heli_hal_sim::{SimRig, SimSettings};
 
 #[global_allocator]
@@ -31,7 +31,9 @@ fn steady_state_ticks_allocate_nothing() {
             );
             let config = Config::parse(&text, "test.toml").expect("valid");
             let gains = heli_gains::design(&config).expect("designs");
-            let mut control = ControlLoop::new(&config, &gains).expect("builds");
+            let mut control = heli_flight::settings::control_loop(&config, &gains)
+                .map(|(c, _)| c)
+                .expect("builds");
             let mut rig = SimRig::new(gains.plant, SimSettings::default());
             let mut clock = NoClock;
             let dt = control.period_s();

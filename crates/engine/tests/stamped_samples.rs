@@ -4,8 +4,8 @@
 //! predicted on, so that a late tick does not read as the rig stopping.
 
 use heli_config::Config;
-use heli_engine::{ControlLoop, NoClock};
-use heli_hal::{EncoderCounts, HalError, MotorCommand, Rig, RigSample};
+use heli_engine::NoClock;
+use heli_hal::{EncoderCounts, HalError, MotorVolts, Rig, RigSample};
 use heli_model::idx;
 
 /// Travel turning at a constant rate; `board_time_us` is when the board took the sample the
@@ -33,7 +33,7 @@ impl Rig for Turning {
             board_elapsed_us: if self.stamped { elapsed } else { None },
         })
     }
-    fn write_motors(&mut self, _cmd: MotorCommand) -> Result<(), HalError> {
+    fn write_motors(&mut self, _cmd: MotorVolts) -> Result<(), HalError> {
         Ok(())
     }
 }
@@ -44,7 +44,9 @@ impl Rig for Turning {
 fn late_tick_with_an_old_sample(stamped: bool) -> (f64, f64) {
     let config = Config::parse("[sim]\nideal = true\n", "t.toml").unwrap();
     let gains = heli_gains::design(&config).unwrap();
-    let mut control = ControlLoop::new(&config, &gains).unwrap();
+    let mut control = heli_flight::settings::control_loop(&config, &gains)
+        .map(|(c, _)| c)
+        .unwrap();
     let mut rig = Turning {
         rate_rad_per_s: -0.68,
         board_time_us: 0,
@@ -80,7 +82,9 @@ fn an_old_sample_after_a_stall_is_corrected_at_its_time_and_predicted_on() {
 fn no_new_sample_predicts_instead_of_correcting_with_the_old_one() {
     let config = Config::parse("[sim]\nideal = true\n", "t.toml").unwrap();
     let gains = heli_gains::design(&config).unwrap();
-    let mut control = ControlLoop::new(&config, &gains).unwrap();
+    let mut control = heli_flight::settings::control_loop(&config, &gains)
+        .map(|(c, _)| c)
+        .unwrap();
     let mut rig = Turning {
         rate_rad_per_s: -0.68,
         board_time_us: 0,

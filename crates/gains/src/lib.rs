@@ -57,7 +57,7 @@ pub struct ObserverGains {
 
 /// The PD pitch controller `V_d = k_pp (p_c - p) - k_pd p_dot` on `p_ddot = K1 V_d`.
 #[derive(Debug, Clone, PartialEq)]
-pub struct PdGains {
+pub struct PitchPdGains {
     /// V/rad.
     pub k_pp: f64,
     /// V s/rad.
@@ -89,7 +89,7 @@ pub struct Gains {
     /// `[observer]`.
     pub observer: ObserverGains,
     /// `[pd]`.
-    pub pd: PdGains,
+    pub pd: PitchPdGains,
     /// `[travel]`.
     pub travel: TravelGains,
 }
@@ -273,11 +273,13 @@ fn quadratic_roots(a1: f64, a0: f64) -> [Complex<f64>; 2] {
     }
 }
 
-fn pd(config: &Config, plant: &Plant) -> PdGains {
+fn pd(config: &Config, plant: &Plant) -> PitchPdGains {
     let k1 = plant.derived().k1;
-    let k_pp = config.file.pd.k_pp.unwrap_or(4.0 / k1);
-    let k_pd = config.file.pd.k_pd.unwrap_or(2.0 / k1);
-    PdGains {
+    // The report's tuned choice unless the config sets them.
+    let lab = heli_control::PdGains::lab(k1);
+    let k_pp = config.file.pd.k_pp.unwrap_or(lab.k_pp);
+    let k_pd = config.file.pd.k_pd.unwrap_or(lab.k_pd);
+    PitchPdGains {
         k_pp,
         k_pd,
         poles: quadratic_roots(k1 * k_pd, k1 * k_pp),

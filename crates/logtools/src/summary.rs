@@ -19,6 +19,8 @@ pub struct LogSummary {
     pub loop_rate_hz: f64,
     /// The daemon's real-time setup as its header says (`None` for a simulation).
     pub realtime: Option<String>,
+    /// The estimator that flew, as the header names it (`None` from an older writer).
+    pub estimator: Option<String>,
     /// Time the ticks cover, s: from the first tick to the end of the last control period
     /// (one period after the last tick's time; 0 without ticks).
     pub duration_s: f64,
@@ -242,6 +244,7 @@ pub fn summary(log: &Log) -> LogSummary {
         source: log.header.source.clone(),
         loop_rate_hz: log.header.loop_rate_hz,
         realtime: log.header.realtime.clone(),
+        estimator: log.header.estimator.clone(),
         duration_s,
         ticks: n as u64,
         truncated: log.truncated,
@@ -298,6 +301,9 @@ impl LogSummary {
                 ""
             }
         );
+        if let Some(estimator) = &self.estimator {
+            let _ = writeln!(out, "estimator: {estimator}");
+        }
         if let Some(rt) = &self.realtime {
             let _ = writeln!(out, "{rt}");
         }

@@ -158,14 +158,22 @@ fn summary_of_a_sim_log_agrees_with_the_simulator() {
     // The last record's state is the truth before the last step of the plant.
     let last = log.ticks.last().unwrap();
     assert_eq!(s.metrics.final_state, last.truth);
-    // A lockstep simulation: no timing, no missed periods, no events but the end.
+    // A lockstep simulation: no timing, no missed periods; the supervisor's events as the
+    // daemon logs them (the report scenario starts on the table: it arms and takes off).
     assert_eq!(s.latency_us, None);
     assert_eq!(s.stage_us, None);
     assert_eq!(
         (s.missed_periods, s.dropped_records, s.tick_gaps),
         (0, 0, 0)
     );
-    assert!(s.transitions.is_empty() && s.faults.is_empty());
+    let states: Vec<&str> = s.transitions.iter().map(|t| t.state.as_str()).collect();
+    assert_eq!(states, ["armed", "flying"], "{:?}", s.transitions);
+    assert!(s.faults.is_empty());
+    assert_eq!(
+        s.estimator.as_deref(),
+        Some(sim.estimator),
+        "one name for the estimator"
+    );
     assert_eq!(s.end_reason.as_deref(), Some("duration reached"));
 
     let json = serde_json::to_value(&s).unwrap();

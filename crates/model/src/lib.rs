@@ -40,32 +40,7 @@ pub mod idx {
     pub const NAMES: [&str; 6] = ["p", "p_dot", "e", "e_dot", "lambda", "lambda_dot"];
 }
 
-/// Motor voltages per motor, in volts (front, back).
-#[derive(Debug, Clone, Copy, PartialEq, Default)]
-pub struct MotorVolts {
-    /// Front motor, V.
-    pub front: f64,
-    /// Back motor, V.
-    pub back: f64,
-}
-
-impl MotorVolts {
-    /// From the sum `V_s` and difference `V_d` (V): `V_f = (V_s + V_d)/2`, `V_b = (V_s - V_d)/2`.
-    pub fn from_sum_diff(v_s: f64, v_d: f64) -> Self {
-        Self {
-            front: 0.5 * (v_s + v_d),
-            back: 0.5 * (v_s - v_d),
-        }
-    }
-    /// `V_s = V_f + V_b`, V.
-    pub fn sum(self) -> f64 {
-        self.front + self.back
-    }
-    /// `V_d = V_f - V_b`, V.
-    pub fn diff(self) -> f64 {
-        self.front - self.back
-    }
-}
+pub use heli_hal::MotorVolts;
 
 /// The helicopter plant: parameters with their derived constants.
 #[derive(Debug, Clone, Copy, PartialEq)]

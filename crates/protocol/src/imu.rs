@@ -25,8 +25,11 @@
 //! For small angles this is `φ̇ ≈ p`, `θ̇ ≈ q`, `ψ̇ ≈ r`. It is singular at `θ = ±90°`
 //! (`|cos θ| <` [`MIN_COS_ELEVATION`] gives `None`).
 
+use heli_hal::ImuSample;
+
 /// The byte the host sends to request one reading.
 pub const IMU_REQUEST: u8 = b'A';
+
 /// Length of one reply.
 pub const IMU_REPLY_LEN: usize = 40;
 /// Accel vectors shorter than this (m/s²) give no attitude.
@@ -48,6 +51,30 @@ pub struct ImuReading {
     pub mag: [f32; 3],
     /// Die temperature, °C.
     pub temperature: f32,
+}
+
+/// The HAL's [`ImuSample`] (sensor frame, as delivered) of a reply; `fresh` says whether it
+/// arrived since the previous read.
+#[must_use]
+pub fn imu_sample(r: &ImuReading, fresh: bool) -> ImuSample {
+    ImuSample {
+        accel_m_per_s2: r.accel,
+        gyro_rad_per_s: r.gyro,
+        mag_ut: r.mag,
+        temperature_c: r.temperature,
+        fresh,
+    }
+}
+
+/// The reply of a HAL [`ImuSample`] (the `fresh` flag is dropped).
+#[must_use]
+pub fn imu_reading(s: &ImuSample) -> ImuReading {
+    ImuReading {
+        accel: s.accel_m_per_s2,
+        gyro: s.gyro_rad_per_s,
+        mag: s.mag_ut,
+        temperature: s.temperature_c,
+    }
 }
 
 /// Why an IMU reply was rejected.

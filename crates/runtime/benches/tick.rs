@@ -9,8 +9,8 @@ use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, AtomicU32};
 
 use heli_config::Config;
-use heli_engine::ControlLoop;
 use heli_engine::supervisor::Supervisor;
+use heli_engine::{ReferenceSource, SupervisedLoop};
 use heli_hal_sim::{SimRig, SimSettings, Start};
 use heli_runtime::clock::MonotonicClock;
 use heli_runtime::control::{ControlThread, LoopBuffers};
@@ -25,8 +25,8 @@ fn main() {
     )
     .expect("valid");
     let gains = heli_gains::design(&config).expect("designs");
-    let control = ControlLoop::new(&config, &gains).expect("builds");
-    let supervisor = Supervisor::new(heli_engine::supervisor_settings(&config, &gains));
+    let (control, _) = heli_flight::settings::control_loop(&config, &gains).expect("builds");
+    let supervisor = Supervisor::new(heli_flight::settings::supervisor_settings(&config, &gains));
     let rig = SimRig::new(
         gains.plant,
         SimSettings {
@@ -45,17 +45,21 @@ fn main() {
     });
     let thread = ControlThread {
         rig,
-        control,
-        supervisor,
-        scenario: Scenario::steps(),
+        flight: SupervisedLoop::new(
+            control,
+            supervisor,
+            ReferenceSource {
+                scenario: Scenario::steps(),
+                joystick_scale: [0.5, 0.3],
+            },
+            Some(10.0),
+        ),
         clock: Arc::new(MonotonicClock),
         ring: producer,
         status: Arc::new(StatusBoard::default()),
         stop_requests: Arc::new(AtomicU32::new(0)),
         done: Arc::clone(&done),
         joystick: None,
-        joystick_scale: [0.5, 0.3],
-        duration_s: Some(10.0),
         advance_rig: Box::new(|rig: &mut SimRig, dt: f64| {
             rig.advance(dt);
             None
@@ -71,7 +75,7 @@ fn main() {
             prefault_stack_bytes: 256 * 1024,
             cpu_dma_latency_us: Some(0),
         });
-        (thread.run(1000.0), rt)
+        (thread.run(), rt)
     })
     .join()
     .expect("the loop ran");

@@ -16,6 +16,24 @@ pub trait Clock: Send + Sync {
     fn sleep_until_ns(&self, deadline_ns: u64);
 }
 
+impl<C: Clock + ?Sized> Clock for std::sync::Arc<C> {
+    fn now_ns(&self) -> u64 {
+        (**self).now_ns()
+    }
+    fn sleep_until_ns(&self, deadline_ns: u64) {
+        (**self).sleep_until_ns(deadline_ns);
+    }
+}
+
+impl<C: Clock + ?Sized> Clock for &C {
+    fn now_ns(&self) -> u64 {
+        (**self).now_ns()
+    }
+    fn sleep_until_ns(&self, deadline_ns: u64) {
+        (**self).sleep_until_ns(deadline_ns);
+    }
+}
+
 /// `CLOCK_MONOTONIC`, sleeping with `clock_nanosleep(TIMER_ABSTIME)`.
 #[derive(Debug, Clone, Copy, Default)]
 pub struct MonotonicClock;

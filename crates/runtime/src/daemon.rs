@@ -9,10 +9,9 @@ use std::sync::atomic::{AtomicBool, AtomicU32, Ordering};
 use std::thread;
 use std::time::{Duration, Instant};
 
-use heli_engine::ControlLoop;
-use heli_engine::supervisor::{Supervisor, SupervisorState};
+use heli_engine::SupervisedLoop;
+use heli_engine::supervisor::SupervisorState;
 use heli_hal::Rig;
-use heli_scenario::Scenario;
 use heli_telemetry::{Entry, EventKind, FlightStats, LogWriter};
 
 use crate::clock::Clock;
@@ -20,19 +19,15 @@ use crate::control::{AdvanceRig, ControlReport, ControlThread, LoopBuffers};
 use crate::realtime::{RealtimeReport, RealtimeSettings, setup_current_thread};
 use crate::slot::{JoystickSlot, StatusBoard};
 
-/// How the daemon runs.
+/// How the daemon runs (the loop rate and the run's length are the flight's).
 #[derive(Debug, Clone, PartialEq)]
 pub struct DaemonSettings {
-    /// Loop rate, Hz.
-    pub rate_hz: f64,
     /// Real-time setup of the control thread.
     pub realtime: RealtimeSettings,
     /// Telemetry ring capacity, entries.
     pub ring_capacity: usize,
     /// Live status rate on a terminal, Hz.
     pub status_hz: f64,
-    /// The run's length, s (`None`: until a signal).
-    pub duration_s: Option<f64>,
     /// Watch SIGTERM and SIGINT (off in tests that run several daemons in one process).
     pub handle_signals: bool,
     /// Test hook: the logger sleeps this long before draining anything.
@@ -48,18 +43,12 @@ pub type LogOpener<W> = Box<dyn FnOnce(&RealtimeReport) -> std::io::Result<LogWr
 pub struct DaemonSpec<R: Rig, C: Clock, W: Write> {
     /// The rig.
     pub rig: R,
-    /// The engine.
-    pub control: ControlLoop,
-    /// The supervisor.
-    pub supervisor: Supervisor,
-    /// References when no joystick flies.
-    pub scenario: Scenario,
+    /// The flight: the engine's supervised loop with its references and duration.
+    pub flight: SupervisedLoop,
     /// The clock.
     pub clock: Arc<C>,
     /// The joystick slot, when a reader thread feeds one.
     pub joystick: Option<Arc<JoystickSlot>>,
-    /// Joystick full scales `[x, y]`.
-    pub joystick_scale: [f64; 2],
     /// The simulated backend's time step and truth (see [`ControlThread::advance_rig`]).
     pub advance_rig: AdvanceRig<R>,
     /// Opens the log, if one is written, once the real-time setup is known (its header says
@@ -377,27 +366,21 @@ where
         None
     };
 
+    let rate_hz = 1.0 / spec.flight.period_s();
     let control_thread = ControlThread {
         rig: spec.rig,
-        control: spec.control,
-        supervisor: spec.supervisor,
-        scenario: spec.scenario,
+        flight: spec.flight,
         clock: spec.clock,
         ring: producer,
         status: Arc::clone(&status),
         stop_requests: Arc::clone(&stop_requests),
         done: Arc::clone(&done),
         joystick: spec.joystick,
-        joystick_scale: spec.joystick_scale,
-        duration_s: settings.duration_s,
         advance_rig: spec.advance_rig,
-        status_window_ticks: (settings.rate_hz / settings.status_hz.max(0.1))
-            .round()
-            .max(1.0) as u64,
+        status_window_ticks: (rate_hz / settings.status_hz.max(0.1)).round().max(1.0) as u64,
         buffers: LoopBuffers::default(),
     };
     let rt = settings.realtime;
-    let rate = settings.rate_hz;
     let (report_tx, report_rx) = std::sync::mpsc::channel::<RealtimeReport>();
     let (go_tx, go_rx) = std::sync::mpsc::channel::<bool>();
     let control = thread::Builder::new()
@@ -414,7 +397,7 @@ where
             if go_rx.recv() != Ok(true) {
                 return None;
             }
-            Some((control_thread.run(rate), report))
+            Some((control_thread.run(), report))
         })
         .map_err(DaemonError::Spawn)?;
     let realtime_report = report_rx.recv().unwrap_or_default();

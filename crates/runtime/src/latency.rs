@@ -6,6 +6,7 @@ use std::sync::Arc;
 use crate::clock::Clock;
 use crate::histogram::Histogram;
 use crate::realtime::{RealtimeReport, RealtimeSettings, setup_current_thread};
+use crate::ticker::Ticker;
 
 /// The measurement.
 #[derive(Debug)]
@@ -36,17 +37,17 @@ pub fn measure<C: Clock + 'static>(
             let realtime = setup_current_thread(&settings);
             let mut histogram = Histogram::new();
             let mut missed = 0;
-            let start = clock.now_ns();
-            let mut deadline = start + interval_ns;
-            let end = start + samples * interval_ns;
-            while deadline <= end {
-                clock.sleep_until_ns(deadline);
-                let late = clock.now_ns().saturating_sub(deadline);
-                histogram.record(late);
-                // As the control loop does: never a burst of late wake-ups to catch up.
-                let skipped = late / interval_ns;
-                missed += skipped;
-                deadline += (1 + skipped) * interval_ns;
+            // The control loop's own ticker: absolute deadlines, late wake-ups skip ahead.
+            let mut ticker = Ticker::new(&*clock, interval_ns);
+            // The first deadline is the start itself; the measurement is of the ones after.
+            ticker.wait();
+            loop {
+                let wake = ticker.wait();
+                histogram.record(wake.late_ns);
+                missed += wake.skipped;
+                if wake.index >= samples {
+                    break;
+                }
             }
             LatencyReport {
                 histogram,

@@ -14,3 +14,4 @@ pub mod joystick;
 pub mod latency;
 pub mod realtime;
 pub mod slot;
+pub mod ticker;

@@ -16,7 +16,7 @@ use heli_telemetry::{Entry, EventKind, LogReader, LogWriter, ReadEntry, RunInfo}
 fn ticks_land_on_absolute_deadlines() {
     let clock = Arc::new(ManualClock::new(5_000_000));
     let (thread, mut consumer) = common::thread(2.0, 4096, Arc::clone(&clock));
-    let report = thread.run(1000.0);
+    let report = thread.run();
     assert_eq!(report.missed_periods, 0);
     assert_eq!(
         report.wake_latency.quantile_ns(1.0),
@@ -57,7 +57,7 @@ fn a_late_wake_skips_to_the_next_deadline_and_counts_the_missed_periods() {
         }),
         ..thread
     };
-    let report = thread.run(1000.0);
+    let report = thread.run();
     let late_ticks = report.ticks - 500;
     assert!(report.ticks > 1000, "{} ticks", report.ticks);
     let expected = 2 * late_ticks;
@@ -69,11 +69,12 @@ fn a_late_wake_skips_to_the_next_deadline_and_counts_the_missed_periods() {
     // The streak of overruns is a fault for the supervisor: it lands.
     assert!(
         report
+            .outcome
             .transitions
             .iter()
             .any(|t| t.transition.to == SupervisorState::Landing),
         "{:?}",
-        report.transitions
+        report.outcome.transitions
     );
     let mut flagged = 0;
     while let Ok(e) = consumer.pop() {
@@ -89,9 +90,9 @@ fn a_late_wake_skips_to_the_next_deadline_and_counts_the_missed_periods() {
     );
     // The landing on the overrun streak is a fault: the run ends early.
     assert!(
-        report.cause.is_some_and(|c| c.is_fault()),
+        report.outcome.cause.is_some_and(|c| c.is_fault()),
         "{:?}",
-        report.cause
+        report.outcome.cause
     );
 }
 
@@ -192,8 +193,9 @@ fn a_joystick_that_goes_quiet_makes_the_rig_hold_then_land() {
         0,
     );
     thread.joystick = Some(Arc::clone(&slot));
-    let report = thread.run(1000.0);
+    let report = thread.run();
     let landing = report
+        .outcome
         .transitions
         .iter()
         .find(|t| t.transition.to == SupervisorState::Landing)
@@ -226,27 +228,24 @@ fn spec<W: std::io::Write + Send + 'static>(
     duration_s: f64,
     stall_logger: Option<Duration>,
 ) -> DaemonSpec<heli_hal_sim::SimRig, ManualClock, W> {
-    let p = common::parts();
+    let p = common::parts(duration_s);
     let info = RunInfo {
         source: "run",
         program: "test".into(),
         loop_rate_hz: 1000.0,
+        estimator: None,
         realtime: None,
     };
     let config = common::config();
     let opener: daemon::LogOpener<W> = Box::new(move |_| LogWriter::new(writer, &info, &config));
     DaemonSpec {
         rig: p.rig,
-        control: p.control,
-        supervisor: p.supervisor,
-        scenario: p.scenario,
+        flight: p.flight,
         clock: Arc::new(ManualClock::new(0)),
         joystick: None,
-        joystick_scale: [0.5, 0.3],
         advance_rig: common::advance_rig(),
         log: Some(opener),
         settings: DaemonSettings {
-            rate_hz: 1000.0,
             realtime: RealtimeSettings {
                 priority: 0,
                 cpu: None,
@@ -256,7 +255,6 @@ fn spec<W: std::io::Write + Send + 'static>(
             },
             ring_capacity,
             status_hz: 5.0,
-            duration_s: Some(duration_s),
             handle_signals: false,
             stall_logger,
             notify_systemd: false,

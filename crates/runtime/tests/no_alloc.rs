@@ -18,9 +18,13 @@ fn a_whole_run_of_the_loop_allocates_nothing() {
     // 20 s: arming, the pitch steps at 5, 10 and 15 s, and the landing the time limit calls.
     let clock = Arc::new(ManualClock::new(1_000_000_000));
     let (thread, consumer) = common::thread(20.0, 40_000, Arc::clone(&clock));
-    let (report, n) = heli_alloc_counter::allocations_in(|| thread.run(1000.0));
+    let (report, n) = heli_alloc_counter::allocations_in(|| thread.run());
     assert!(report.ticks > 19_000, "{} ticks", report.ticks);
-    assert!(report.transitions.len() >= 4, "{:?}", report.transitions);
+    assert!(
+        report.outcome.transitions.len() >= 4,
+        "{:?}",
+        report.outcome.transitions
+    );
     assert_eq!(n, 0, "{n} allocations in {} ticks", report.ticks);
     drop(consumer);
 }

@@ -7,8 +7,8 @@
 use std::time::Instant;
 
 use heli_config::Config;
+use heli_flight::sim::SimOptions;
 use heli_scenario::Scenario;
-use heli_sim::RunOptions;
 use heli_telemetry::{LogWriter, RunInfo};
 
 fn config() -> Config {
@@ -43,6 +43,7 @@ fn main() {
         source: "sim",
         program: "heli bench".into(),
         loop_rate_hz: config.file.control_loop.rate_hz,
+        estimator: None,
         realtime: None,
     };
     let mut speeds = Vec::new();
@@ -50,11 +51,12 @@ fn main() {
     for _ in 0..7 {
         let started = Instant::now();
         let mut log = LogWriter::create(&log_path, &info, &config).expect("log file");
-        let summary = heli_sim::run(
+        let summary = heli_flight::sim::run(
             &config,
-            RunOptions {
-                scenario: &scenario,
+            &scenario,
+            SimOptions {
                 duration_s,
+                land_at_end: false,
                 log: Some(&mut log),
                 progress: None,
             },

@@ -2,7 +2,7 @@
 //!
 //! A log is a sequence of CBOR items (RFC 8949, one after the other, no framing):
 //! 1. a header map: `format = "heli-log"`, `version`, `program`, `source` (`"sim"` or `"run"`),
-//!    `loop_rate_hz`, `columns` (the names of a tick record's fields, in order) and `config`
+//!    `loop_rate_hz`, `estimator`, `columns` (the names of a tick record's fields, in order) and `config`
 //!    (the whole configuration used, every default filled in);
 //! 2. then, per control period, a tick record: a CBOR array of numbers in `columns` order;
 //! 3. interleaved, events: CBOR maps with `event`, `tick`, `time_s`, `detail`, `value`
@@ -212,6 +212,9 @@ pub struct RunInfo {
     pub program: String,
     /// Control loop rate, Hz.
     pub loop_rate_hz: f64,
+    /// The estimator that flies, by its one name (`derivative`, `luenberger`, `kalman`,
+    /// `kalman-imu`).
+    pub estimator: Option<String>,
     /// The daemon's real-time setup (`realtime: ok` or `realtime: degraded (...)`); `None`
     /// for lockstep simulation.
     pub realtime: Option<String>,
@@ -231,6 +234,8 @@ struct HeaderOut<'a, C: Serialize> {
     program: &'a str,
     source: &'a str,
     loop_rate_hz: f64,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    estimator: Option<&'a str>,
     #[serde(skip_serializing_if = "Option::is_none")]
     realtime: Option<&'a str>,
     columns: &'a [&'a str],
@@ -260,6 +265,7 @@ impl<W: Write> LogWriter<W> {
             program: &info.program,
             source: info.source,
             loop_rate_hz: info.loop_rate_hz,
+            estimator: info.estimator.as_deref(),
             realtime: info.realtime.as_deref(),
             columns: &COLUMNS,
             config,

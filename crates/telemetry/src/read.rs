@@ -47,6 +47,9 @@ pub struct LogHeader {
     pub loop_rate_hz: f64,
     /// The daemon's real-time setup, if the writer was the daemon.
     pub realtime: Option<String>,
+    /// The estimator that flew (`derivative`, `luenberger`, `kalman`, `kalman-imu`), if the
+    /// writer said.
+    pub estimator: Option<String>,
     /// Tick record field names.
     pub columns: Vec<String>,
     /// The configuration used, as written.
@@ -181,6 +184,7 @@ impl<R: BufRead> LogReader<R> {
                 .and_then(Value::as_float)
                 .unwrap_or(f64::NAN),
             realtime: text("realtime"),
+            estimator: text("estimator"),
             columns,
             config: get("config").cloned().unwrap_or(Value::Null),
         };

@@ -17,6 +17,7 @@ fn info() -> RunInfo {
         source: "sim",
         program: "heli test".into(),
         loop_rate_hz: 1000.0,
+        estimator: Some("luenberger".into()),
         realtime: None,
     }
 }

@@ -39,6 +39,15 @@ pub enum ErrorKind {
     Timeout,
     /// The device answered with something that does not parse (framing, checksum, length).
     Protocol,
+    /// The hardware's own watchdog stopped the motors: it was not fed in time (the host
+    /// stalled, or the link dropped commands).
+    WatchdogTripped,
+    /// The device reports a fault of its own and has stopped the motors (an I/O board's fault
+    /// flag, a card's error state).
+    DeviceFault,
+    /// The encoder interface reports an error (a quadrature error, a counter that cannot be
+    /// read): the angles cannot be trusted.
+    EncoderFault,
     /// Anything else; see [`HalError::detail`].
     Other,
 }
@@ -53,6 +62,9 @@ impl ErrorKind {
             ErrorKind::Io => "i/o",
             ErrorKind::Timeout => "timeout",
             ErrorKind::Protocol => "protocol",
+            ErrorKind::WatchdogTripped => "watchdog tripped",
+            ErrorKind::DeviceFault => "device fault",
+            ErrorKind::EncoderFault => "encoder fault",
             ErrorKind::Other => "other",
         }
     }
@@ -140,36 +152,52 @@ pub struct RigSample {
     pub board_elapsed_us: Option<u32>,
 }
 
-/// Voltages for both motors at the DAC, in volts (before the amplifier gain).
+/// Voltages for both motors, in volts: what the controller mixes, what the plant is driven
+/// with, what a rig is commanded (at the DAC, before the amplifier gain).
 ///
 /// The HAL passes them on as given; saturation to the DAC range (the lab template: +-5 V) is
 /// the engine's job, a backend may additionally clamp to what its hardware can output.
 #[derive(Debug, Clone, Copy, PartialEq, Default)]
-pub struct MotorCommand {
+pub struct MotorVolts {
     /// Front motor, V.
-    pub front_volts: f64,
+    pub front: f64,
     /// Back motor, V.
-    pub back_volts: f64,
+    pub back: f64,
 }
 
-impl MotorCommand {
+impl MotorVolts {
     /// Both motors at 0 V.
-    pub const ZERO: MotorCommand = MotorCommand {
-        front_volts: 0.0,
-        back_volts: 0.0,
+    pub const ZERO: MotorVolts = MotorVolts {
+        front: 0.0,
+        back: 0.0,
     };
 
-    /// A command with front and back volts.
-    pub const fn new(front_volts: f64, back_volts: f64) -> Self {
+    /// Front and back, V.
+    pub const fn new(front: f64, back: f64) -> Self {
+        Self { front, back }
+    }
+
+    /// From the sum `V_s` and difference `V_d` (V): `V_f = (V_s + V_d)/2`, `V_b = (V_s - V_d)/2`.
+    pub fn from_sum_diff(v_s: f64, v_d: f64) -> Self {
         Self {
-            front_volts,
-            back_volts,
+            front: 0.5 * (v_s + v_d),
+            back: 0.5 * (v_s - v_d),
         }
+    }
+
+    /// `V_s = V_f + V_b`, V.
+    pub fn sum(self) -> f64 {
+        self.front + self.back
+    }
+
+    /// `V_d = V_f - V_b`, V.
+    pub fn diff(self) -> f64 {
+        self.front - self.back
     }
 
     /// `true` if both voltages are finite (not NaN or infinite).
     pub fn is_finite(&self) -> bool {
-        self.front_volts.is_finite() && self.back_volts.is_finite()
+        self.front.is_finite() && self.back.is_finite()
     }
 }
 
@@ -194,9 +222,9 @@ pub trait Rig {
     /// [`ErrorKind::OutOfRange`] for a command the backend refuses (e.g. non-finite; a backend
     /// that refuses a command should put the motors to 0 V), or a transport error as for
     /// [`Rig::read`].
-    fn write_motors(&mut self, cmd: MotorCommand) -> Result<(), HalError>;
+    fn write_motors(&mut self, cmd: MotorVolts) -> Result<(), HalError>;
 
-    /// Best effort: both motors to 0 V. The default writes [`MotorCommand::ZERO`].
+    /// Best effort: both motors to 0 V. The default writes [`MotorVolts::ZERO`].
     ///
     /// Called on every shutdown path, including after other errors; backends with a separate
     /// safe-stop mechanism (amplifier enable line, watchdog) should override it.
@@ -204,7 +232,7 @@ pub trait Rig {
     /// # Errors
     /// As for [`Rig::write_motors`]; the caller can do little more than log it.
     fn stop_motors(&mut self) -> Result<(), HalError> {
-        self.write_motors(MotorCommand::ZERO)
+        self.write_motors(MotorVolts::ZERO)
     }
 
     /// Tells the hardware whether motor commands may move the motors. A backend with its own
@@ -248,7 +276,7 @@ impl<R: Rig + ?Sized> Rig for &mut R {
     fn read(&mut self) -> Result<RigSample, HalError> {
         (**self).read()
     }
-    fn write_motors(&mut self, cmd: MotorCommand) -> Result<(), HalError> {
+    fn write_motors(&mut self, cmd: MotorVolts) -> Result<(), HalError> {
         (**self).write_motors(cmd)
     }
     fn stop_motors(&mut self) -> Result<(), HalError> {
@@ -267,7 +295,7 @@ impl<R: Rig + ?Sized> Rig for alloc::boxed::Box<R> {
     fn read(&mut self) -> Result<RigSample, HalError> {
         (**self).read()
     }
-    fn write_motors(&mut self, cmd: MotorCommand) -> Result<(), HalError> {
+    fn write_motors(&mut self, cmd: MotorVolts) -> Result<(), HalError> {
         (**self).write_motors(cmd)
     }
     fn stop_motors(&mut self) -> Result<(), HalError> {
@@ -337,7 +365,7 @@ mod tests {
 
     #[derive(Debug, Default)]
     struct Recorder {
-        last: Option<MotorCommand>,
+        last: Option<MotorVolts>,
         reads: u32,
     }
 
@@ -353,14 +381,14 @@ mod tests {
                 board_elapsed_us: None,
             })
         }
-        fn write_motors(&mut self, cmd: MotorCommand) -> Result<(), HalError> {
+        fn write_motors(&mut self, cmd: MotorVolts) -> Result<(), HalError> {
             self.last = Some(cmd);
             Ok(())
         }
     }
 
     fn drive<R: Rig>(mut rig: R) -> RigSample {
-        rig.write_motors(MotorCommand::new(1.0, 2.0)).unwrap();
+        rig.write_motors(MotorVolts::new(1.0, 2.0)).unwrap();
         rig.stop_motors().unwrap();
         rig.read().unwrap()
     }
@@ -369,7 +397,7 @@ mod tests {
     fn default_stop_writes_zero_through_forwarding_impls() {
         let mut r = Recorder::default();
         assert_eq!(drive(&mut r).counts.travel, 1);
-        assert_eq!(r.last, Some(MotorCommand::ZERO));
+        assert_eq!(r.last, Some(MotorVolts::ZERO));
 
         let mut boxed: Box<dyn Rig> = Box::new(Recorder::default());
         assert_eq!(drive(&mut boxed).counts.travel, 1);
@@ -392,10 +420,10 @@ mod tests {
 
     #[test]
     fn motor_command_helpers() {
-        assert_eq!(MotorCommand::ZERO, MotorCommand::default());
-        assert!(MotorCommand::new(1.0, -1.0).is_finite());
-        assert!(!MotorCommand::new(f64::NAN, 0.0).is_finite());
-        assert!(!MotorCommand::new(0.0, f64::INFINITY).is_finite());
+        assert_eq!(MotorVolts::ZERO, MotorVolts::default());
+        assert!(MotorVolts::new(1.0, -1.0).is_finite());
+        assert!(!MotorVolts::new(f64::NAN, 0.0).is_finite());
+        assert!(!MotorVolts::new(0.0, f64::INFINITY).is_finite());
     }
 
     struct OneShot(Option<JoystickSample>);

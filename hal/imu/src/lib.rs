@@ -1,5 +1,4 @@
-//! The lab's IMU (an Arduino with an MPU-9250, on its own serial port): the host-side poller
-//! and an emulated Arduino.
+//! The lab's IMU (an Arduino with an MPU-9250, on its own serial port): the host-side poller.
 //!
 //! The protocol (see `heli_protocol::imu`): 115200 baud 8N1; the host writes `'A'`, the board
 //! answers 40 bytes, ten little-endian `f32` (accel x, y, z in m/s², gyro x, y, z in rad/s,
@@ -11,31 +10,22 @@
 //!   bytes are available, a reply timeout that resynchronises, and the newest reading as a HAL
 //!   [`heli_hal::ImuSample`] with its `fresh` flag. A real-time loop calls
 //!   [`ImuPort::poll`] once per tick (the serial rig's `read()`).
-//! - [`ImuEmulator`] plays the Arduino on the other end of a link: it answers each `'A'` with
-//!   one reading of a plant state given on every [`ImuEmulator::serve`] call (so one
-//!   [`heli_hal_sim::SimRig`] can drive both the I/O-board emulator and this one), no faster
-//!   than its rate, with seeded noise and optional faults ([`ImuFaults`]).
-//! - [`imu_from_state`] (from `heli-hal-sim`, re-exported) is the sensor model both the
-//!   emulator and the simulated rig's optional IMU use.
 //!
-//! Neither side allocates per call after construction (fixed buffers); with a real port,
+//! Its peer in tests and rehearsals is the emulated Arduino of `heli-emulators`; this crate
+//! knows nothing of the simulator.
+//!
+//! Nothing allocates per call after construction (fixed buffers); with a real port,
 //! `serialport` itself builds an `io::Error` for every read that finds no data, which is outside
 //! this crate.
 
 #![deny(unsafe_code)]
 
-mod emulator;
 mod port;
 
-pub use emulator::{EmulatorSettings, EmulatorStats, ImuEmulator, ImuFaults};
 pub use port::{
     ImuPort, ImuSettings, ImuStats, MAX_ABS_ACCEL_M_PER_S2, MAX_ABS_GYRO_RAD_PER_S, MAX_ABS_MAG_UT,
     TEMPERATURE_RANGE_C, is_plausible,
 };
 
 pub use heli_hal_serial::Link;
-pub use heli_hal_sim::{
-    IMU_GRAVITY_M_PER_S2, Rng, SIM_MAG_UT, SIM_TEMPERATURE_C, imu_from_state, imu_reading,
-    imu_sample,
-};
-pub use heli_protocol::imu::{IMU_REPLY_LEN, IMU_REQUEST, ImuReading};
+pub use heli_protocol::imu::{IMU_REPLY_LEN, IMU_REQUEST, ImuReading, imu_reading, imu_sample};

@@ -4,8 +4,7 @@ use std::fmt;
 
 use heli_hal::{ErrorKind, HalError, ImuSample};
 use heli_hal_serial::Link;
-use heli_hal_sim::imu_sample;
-use heli_protocol::imu::{IMU_REQUEST, ImuAssembler, ImuReading};
+use heli_protocol::imu::{IMU_REQUEST, ImuAssembler, ImuReading, imu_sample};
 
 use heli_hal_serial::is_no_data;
 

@@ -4,7 +4,8 @@
 mod common;
 
 use common::Bench;
-use heli_hal_imu::{EmulatorSettings, ImuFaults, ImuSettings};
+use heli_emulators::ImuFaults;
+use heli_hal_imu::ImuSettings;
 
 #[global_allocator]
 static GLOBAL: heli_alloc_counter::CountingAllocator = heli_alloc_counter::CountingAllocator;
@@ -15,7 +16,7 @@ fn polls_do_not_allocate_even_with_faults() {
     assert!(n > 0, "the counter missed {v:?}");
     let mut b = Bench::new(
         ImuSettings::default(),
-        EmulatorSettings::default(),
+        common::emulator_settings(),
         ImuFaults {
             ignore_every_n: Some(5),
             truncate_every_n: Some(7),

@@ -6,10 +6,9 @@ mod common;
 use std::io::{Read, Write};
 
 use common::{Bench, socket_pair};
+use heli_emulators::{ImuFaults, SimImuSettings};
 use heli_hal::ErrorKind;
-use heli_hal_imu::{
-    EmulatorSettings, IMU_REPLY_LEN, ImuFaults, ImuPort, ImuReading, ImuSettings, imu_reading,
-};
+use heli_hal_imu::{IMU_REPLY_LEN, ImuPort, ImuReading, ImuSettings, imu_reading};
 use heli_model::{State, idx};
 use heli_protocol::imu::{accel_attitude, encode_imu, euler_rates, remap_to_heli};
 
@@ -75,7 +74,7 @@ fn the_emulator_answers_no_faster_than_its_rate() {
             request_hz: 1000.0,
             ..ImuSettings::default()
         },
-        EmulatorSettings::default(),
+        common::emulator_settings(),
         ImuFaults::default(),
     );
     b.run(1000);
@@ -89,7 +88,7 @@ fn the_emulator_answers_no_faster_than_its_rate() {
 fn truncated_replies_time_out_and_the_next_request_resynchronises() {
     let mut b = Bench::new(
         ImuSettings::default(),
-        EmulatorSettings::default(),
+        common::emulator_settings(),
         ImuFaults {
             truncate_every_n: Some(3),
             ..ImuFaults::default()
@@ -121,7 +120,7 @@ fn truncated_replies_time_out_and_the_next_request_resynchronises() {
 fn unanswered_requests_time_out_after_three_periods() {
     let mut b = Bench::new(
         ImuSettings::default(),
-        EmulatorSettings::default(),
+        common::emulator_settings(),
         ImuFaults {
             ignore_every_n: Some(1),
             ..ImuFaults::default()
@@ -158,7 +157,7 @@ fn a_request_timeout_is_at_least_the_minimum() {
 fn non_finite_replies_are_counted_and_dropped() {
     let mut b = Bench::new(
         ImuSettings::default(),
-        EmulatorSettings::default(),
+        common::emulator_settings(),
         ImuFaults {
             non_finite_every_n: Some(4),
             ..ImuFaults::default()
@@ -240,9 +239,9 @@ fn a_failed_request_write_is_link_loss() {
 
 #[test]
 fn the_attitude_from_the_emulator_is_the_state_within_noise() {
-    let settings = EmulatorSettings {
+    let settings = SimImuSettings {
         seed: 7,
-        ..EmulatorSettings::default()
+        ..common::emulator_settings()
     };
     let mut b = Bench::new(ImuSettings::default(), settings, Default::default());
     let x: State = b.state;

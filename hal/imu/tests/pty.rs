@@ -6,8 +6,9 @@ use std::sync::atomic::{AtomicBool, Ordering};
 use std::thread;
 use std::time::{Duration, Instant};
 
+use heli_emulators::{ImuEmulator, SimImuSettings};
 use heli_hal::ErrorKind;
-use heli_hal_imu::{EmulatorSettings, ImuEmulator, ImuPort, ImuSettings, imu_reading};
+use heli_hal_imu::{ImuPort, ImuSettings, imu_reading};
 use heli_model::{State, idx};
 use heli_protocol::imu::accel_attitude;
 use serialport::{SerialPort, TTYPort};
@@ -23,9 +24,10 @@ fn emulator_thread_over_a_pty_opened_by_path() {
     let h = {
         let stop = stop.clone();
         thread::spawn(move || {
-            let mut emu = ImuEmulator::new(EmulatorSettings {
+            let mut emu = ImuEmulator::new(SimImuSettings {
+                rate_hz: 200.0,
                 seed: 3,
-                ..EmulatorSettings::default()
+                ..SimImuSettings::default()
             });
             let t0 = Instant::now();
             let mut r = Ok(());

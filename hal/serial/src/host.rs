@@ -3,7 +3,7 @@
 use std::fmt;
 use std::time::{Duration, Instant};
 
-use heli_hal::{EncoderCounts, ErrorKind, HalError, LinkStats, MotorCommand, Rig, RigSample};
+use heli_hal::{EncoderCounts, ErrorKind, HalError, LinkStats, MotorVolts, Rig, RigSample};
 use heli_protocol::{
     DecodeError, DefaultFrameDecoder, FIRMWARE_ID_LEN, FaultCode, MAX_FRAME_LEN, Message,
     PROTOCOL_VERSION, Sample, SetMotors, StatusFlags, encode,
@@ -489,20 +489,20 @@ impl<L: Link> Rig for SerialRig<L> {
         if self.armed && (1..=u16::MAX / 2).contains(&since_arming) {
             if s.status.contains(StatusFlags::WATCHDOG_TRIPPED) {
                 return Err(HalError::new(
-                    ErrorKind::Other,
+                    ErrorKind::WatchdogTripped,
                     "the board's watchdog cut the motors",
                 ));
             }
             if s.status.contains(StatusFlags::FAULT) {
                 return Err(HalError::new(
-                    ErrorKind::Other,
+                    ErrorKind::DeviceFault,
                     "the board reports a fault and cut the motors",
                 ));
             }
         }
         if s.status.contains(StatusFlags::ENCODER_ERROR) {
             return Err(HalError::new(
-                ErrorKind::Other,
+                ErrorKind::EncoderFault,
                 "the board reports an encoder error",
             ));
         }
@@ -527,17 +527,15 @@ impl<L: Link> Rig for SerialRig<L> {
     /// # Errors
     /// [`ErrorKind::OutOfRange`] for a non-finite command (a 0 V command is sent instead),
     /// [`ErrorKind::Timeout`] if the write would block, [`ErrorKind::LinkLost`] if it failed.
-    fn write_motors(&mut self, cmd: MotorCommand) -> Result<(), HalError> {
+    fn write_motors(&mut self, cmd: MotorVolts) -> Result<(), HalError> {
         let finite = cmd.is_finite();
-        let cmd = if finite { cmd } else { MotorCommand::ZERO };
+        let cmd = if finite { cmd } else { MotorVolts::ZERO };
         let seq = match self.tx_seq.wrapping_add(1) {
             0 => 1,
             s => s,
         };
         self.send(&Message::SetMotors(SetMotors::from_volts(
-            seq,
-            cmd.front_volts,
-            cmd.back_volts,
+            seq, cmd.front, cmd.back,
         )))?;
         self.tx_seq = seq;
         if finite {
@@ -555,7 +553,7 @@ impl<L: Link> Rig for SerialRig<L> {
     /// # Errors
     /// The first failure of the two writes.
     fn stop_motors(&mut self) -> Result<(), HalError> {
-        let zero = self.write_motors(MotorCommand::ZERO);
+        let zero = self.write_motors(MotorVolts::ZERO);
         let disarm = self.disarm();
         zero.and(disarm)
     }

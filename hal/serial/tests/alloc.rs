@@ -3,8 +3,9 @@
 mod common;
 
 use common::Bench;
-use heli_hal::{MotorCommand, Rig};
-use heli_hal_serial::{BoardFaults, SerialSettings};
+use heli_emulators::BoardFaults;
+use heli_hal::{MotorVolts, Rig};
+use heli_hal_serial::SerialSettings;
 
 #[global_allocator]
 static GLOBAL: heli_alloc_counter::CountingAllocator = heli_alloc_counter::CountingAllocator;
@@ -22,7 +23,7 @@ fn ticks_do_not_allocate_even_with_faults() {
     let (_, n) = heli_alloc_counter::allocations_in(|| {
         for i in 0..300 {
             b.rig
-                .write_motors(MotorCommand::new(2.0, f64::from(i) * 0.01))
+                .write_motors(MotorVolts::new(2.0, f64::from(i) * 0.01))
                 .unwrap();
             b.tick().unwrap();
         }

@@ -5,8 +5,9 @@ mod common;
 use std::io::Write;
 
 use common::{Bench, TICK_US, socket_pair};
-use heli_hal::{ErrorKind, MotorCommand, Rig};
-use heli_hal_serial::{BoardFaults, EmulatedBoard, SerialRig, SerialSettings};
+use heli_emulators::{BoardFaults, EmulatedBoard};
+use heli_hal::{ErrorKind, MotorVolts, Rig};
+use heli_hal_serial::{SerialRig, SerialSettings};
 use heli_protocol::{FaultCode, Message, encode};
 
 fn bench(faults: BoardFaults) -> Bench {
@@ -32,7 +33,7 @@ fn samples_arrive_and_counts_match_the_emulated_rig() {
     b.rig.arm().unwrap();
     let first = b.tick().unwrap();
     for _ in 0..300 {
-        b.rig.write_motors(MotorCommand::new(4.5, 2.5)).unwrap();
+        b.rig.write_motors(MotorVolts::new(4.5, 2.5)).unwrap();
         let s = b.tick().unwrap();
         let sent = b.board.last_sample_sent().unwrap();
         assert_eq!(
@@ -59,13 +60,13 @@ fn samples_arrive_and_counts_match_the_emulated_rig() {
 fn motor_commands_reach_the_emulator_with_seq_echo() {
     let mut b = bench(BoardFaults::default());
     // Not armed: ignored.
-    b.rig.write_motors(MotorCommand::new(1.0, 1.0)).unwrap();
+    b.rig.write_motors(MotorVolts::new(1.0, 1.0)).unwrap();
     b.tick().unwrap();
     assert_eq!(b.board.sim().commanded_motor_volts().front, 0.0);
     assert_eq!(b.board.stats().set_motors_ignored, 1);
 
     b.rig.arm().unwrap();
-    b.rig.write_motors(MotorCommand::new(2.5, -0.1)).unwrap();
+    b.rig.write_motors(MotorVolts::new(2.5, -0.1)).unwrap();
     b.tick().unwrap();
     let v = b.board.sim().commanded_motor_volts();
     assert_eq!((v.front, v.back), (2.5, -0.1));
@@ -74,9 +75,7 @@ fn motor_commands_reach_the_emulator_with_seq_echo() {
     assert!(b.rig.last_status().unwrap().armed());
 
     // Saturating conversion to mV.
-    b.rig
-        .write_motors(MotorCommand::new(1.0e6, -1.0e6))
-        .unwrap();
+    b.rig.write_motors(MotorVolts::new(1.0e6, -1.0e6)).unwrap();
     b.tick().unwrap();
     let v = b.board.sim().commanded_motor_volts();
     assert_eq!((v.front, v.back), (32.767, -32.768));
@@ -84,7 +83,7 @@ fn motor_commands_reach_the_emulator_with_seq_echo() {
     // A non-finite command is refused and 0 V is sent instead.
     let e = b
         .rig
-        .write_motors(MotorCommand::new(f64::NAN, 1.0))
+        .write_motors(MotorVolts::new(f64::NAN, 1.0))
         .unwrap_err();
     assert_eq!(e.kind, ErrorKind::OutOfRange);
     b.tick().unwrap();
@@ -92,7 +91,7 @@ fn motor_commands_reach_the_emulator_with_seq_echo() {
     assert_eq!((v.front, v.back), (0.0, 0.0));
 
     // stop_motors: 0 V and disarm.
-    b.rig.write_motors(MotorCommand::new(3.0, 3.0)).unwrap();
+    b.rig.write_motors(MotorVolts::new(3.0, 3.0)).unwrap();
     b.tick().unwrap();
     b.rig.stop_motors().unwrap();
     b.tick().unwrap();
@@ -167,7 +166,7 @@ fn dropping_the_board_end_is_link_lost_within_one_read() {
     assert!(b.rig.is_lost());
     // Sticky, for writes too.
     assert_eq!(
-        b.rig.write_motors(MotorCommand::ZERO).unwrap_err().kind,
+        b.rig.write_motors(MotorVolts::ZERO).unwrap_err().kind,
         ErrorKind::LinkLost
     );
     assert_eq!(b.rig.read().unwrap_err().kind, ErrorKind::LinkLost);
@@ -178,7 +177,7 @@ fn write_to_a_closed_link_is_link_lost() {
     let mut b = bench(BoardFaults::default());
     b.tick().unwrap();
     drop(b.board_link.take());
-    let e = b.rig.write_motors(MotorCommand::new(1.0, 1.0)).unwrap_err();
+    let e = b.rig.write_motors(MotorVolts::new(1.0, 1.0)).unwrap_err();
     assert_eq!(e.kind, ErrorKind::LinkLost);
 }
 
@@ -288,7 +287,7 @@ fn watchdog_zeroes_motors_and_sends_one_fault() {
     let mut b = bench(BoardFaults::default()); // Configure { watchdog_ms: 50 }
     b.rig.arm().unwrap();
     for _ in 0..100 {
-        b.rig.write_motors(MotorCommand::new(3.0, 3.0)).unwrap();
+        b.rig.write_motors(MotorVolts::new(3.0, 3.0)).unwrap();
         b.tick().unwrap();
     }
     assert_eq!(b.board.sim().commanded_motor_volts().front, 3.0);
@@ -321,18 +320,18 @@ fn watchdog_zeroes_motors_and_sends_one_fault() {
     // While the host thinks it is armed, a tripped board is an error of every read.
     b.tick().unwrap_err();
     let e = b.tick().unwrap_err();
-    assert_eq!(e.kind, ErrorKind::Other, "{e}");
+    assert_eq!(e.kind, ErrorKind::WatchdogTripped, "{e}");
     assert!(b.rig.last_status().unwrap().watchdog_tripped());
     // Exactly one Fault frame, and late commands stay ignored.
     for _ in 0..100 {
-        b.rig.write_motors(MotorCommand::new(3.0, 3.0)).unwrap();
+        b.rig.write_motors(MotorVolts::new(3.0, 3.0)).unwrap();
         assert!(b.tick().is_err());
     }
     assert_eq!(b.rig.stats().faults, 1);
     assert_eq!(b.board.sim().commanded_motor_volts().front, 0.0);
     // Arm is the way back; samples from before the new arming do not count against it.
     b.rig.arm().unwrap();
-    b.rig.write_motors(MotorCommand::new(2.0, 2.0)).unwrap();
+    b.rig.write_motors(MotorVolts::new(2.0, 2.0)).unwrap();
     b.tick().unwrap();
     assert_eq!(b.board.sim().commanded_motor_volts().front, 2.0);
     b.tick().unwrap();

@@ -9,8 +9,9 @@ use std::thread;
 use std::time::{Duration, Instant};
 
 use common::{sim, socket_pair};
-use heli_hal::{ErrorKind, MotorCommand, Rig};
-use heli_hal_serial::{BoardFaults, EmulatedBoard, Link, SerialRig, SerialSettings};
+use heli_emulators::{BoardFaults, EmulatedBoard};
+use heli_hal::{ErrorKind, MotorVolts, Rig};
+use heli_hal_serial::{Link, SerialRig, SerialSettings};
 use serialport::{SerialPort, TTYPort};
 
 /// Starts the board on `link` in a thread; the handle returns the board and the link.
@@ -31,7 +32,7 @@ fn fly<L: Link>(rig: &mut SerialRig<L>, dur: Duration) -> u32 {
     let t0 = Instant::now();
     let mut ok = 0;
     while t0.elapsed() < dur {
-        rig.write_motors(MotorCommand::new(2.0, 1.0)).unwrap();
+        rig.write_motors(MotorVolts::new(2.0, 1.0)).unwrap();
         if rig.read().is_ok() {
             ok += 1;
         }

@@ -19,7 +19,7 @@
 
 use heli_hal::ImuSample;
 use heli_model::{State, idx};
-use heli_protocol::imu::{HELI_FROM_BOARD, ImuReading};
+use heli_protocol::imu::{HELI_FROM_BOARD, ImuReading, imu_sample};
 
 use crate::Rng;
 
@@ -85,29 +85,6 @@ pub fn imu_from_state(
         gyro,
         mag: SIM_MAG_UT,
         temperature: SIM_TEMPERATURE_C,
-    }
-}
-
-/// The HAL's [`ImuSample`] (sensor frame, as delivered) of a reply.
-#[must_use]
-pub fn imu_sample(r: &ImuReading, fresh: bool) -> ImuSample {
-    ImuSample {
-        accel_m_per_s2: r.accel,
-        gyro_rad_per_s: r.gyro,
-        mag_ut: r.mag,
-        temperature_c: r.temperature,
-        fresh,
-    }
-}
-
-/// The reply of a HAL [`ImuSample`] (the `fresh` flag is dropped).
-#[must_use]
-pub fn imu_reading(s: &ImuSample) -> ImuReading {
-    ImuReading {
-        accel: s.accel_m_per_s2,
-        gyro: s.gyro_rad_per_s,
-        mag: s.mag_ut,
-        temperature: s.temperature_c,
     }
 }
 
@@ -254,6 +231,6 @@ mod tests {
         let r = imu_from_state(&state(0.1, 0.2, 0.3, 0.4, 0.5), 0.1, 0.1, &mut Rng::new(5));
         let s = imu_sample(&r, true);
         assert!(s.fresh);
-        assert_eq!(imu_reading(&s), r);
+        assert_eq!(heli_protocol::imu::imu_reading(&s), r);
     }
 }

@@ -34,15 +34,15 @@
 
 use core::f64::consts::TAU;
 
-use heli_hal::{EncoderCounts, ErrorKind, HalError, MotorCommand, Rig, RigSample};
-use heli_model::{MotorVolts, Plant, State, idx, rk4_step_with};
+use heli_hal::{EncoderCounts, ErrorKind, HalError, MotorVolts, Rig, RigSample};
+use heli_model::{Plant, State, idx, rk4_step_with};
 
 mod imu;
 mod rng;
 
+pub use heli_protocol::imu::{imu_reading, imu_sample};
 pub use imu::{
     IMU_GRAVITY_M_PER_S2, SIM_MAG_UT, SIM_TEMPERATURE_C, SimImuSettings, imu_from_state,
-    imu_reading, imu_sample,
 };
 pub use rng::Rng;
 
@@ -553,7 +553,7 @@ impl Rig for SimRig {
     ///
     /// # Errors
     /// [`ErrorKind::OutOfRange`] for a non-finite command; the motors are then commanded to 0 V.
-    fn write_motors(&mut self, cmd: MotorCommand) -> Result<(), HalError> {
+    fn write_motors(&mut self, cmd: MotorVolts) -> Result<(), HalError> {
         if !cmd.is_finite() {
             self.cmd = MotorVolts::default();
             return Err(HalError::new(
@@ -562,8 +562,8 @@ impl Rig for SimRig {
             ));
         }
         self.cmd = MotorVolts {
-            front: cmd.front_volts,
-            back: cmd.back_volts,
+            front: cmd.front,
+            back: cmd.back,
         };
         Ok(())
     }

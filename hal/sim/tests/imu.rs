@@ -1,7 +1,7 @@
 //! The simulated rig's optional IMU: rate, fresh flag, attitude, and an unchanged encoder
 //! noise stream.
 
-use heli_hal::{MotorCommand, Rig};
+use heli_hal::{MotorVolts, Rig};
 use heli_hal_sim::{SimImuSettings, SimRig, SimSettings, Start, imu_reading};
 use heli_model::{Params, Plant, Preset, Thrust, idx};
 use heli_protocol::imu::{accel_attitude, remap_to_heli};
@@ -77,7 +77,7 @@ fn the_encoder_noise_stream_does_not_change_with_an_imu() {
     let mut plain = SimRig::new(plant(), hover());
     let mut with = SimRig::new(plant(), hover()).with_imu(SimImuSettings::default());
     for k in 0..2000 {
-        let cmd = MotorCommand::new(3.8 + 0.3 * f64::from(k % 7), 3.6);
+        let cmd = MotorVolts::new(3.8 + 0.3 * f64::from(k % 7), 3.6);
         plain.write_motors(cmd).unwrap();
         with.write_motors(cmd).unwrap();
         assert_eq!(plain.read().unwrap().counts, with.read().unwrap().counts);
@@ -96,7 +96,7 @@ fn the_imu_sees_the_true_attitude_within_its_noise() {
         seed: 1,
     });
     for k in 0..1500 {
-        rig.write_motors(MotorCommand::new(4.0, 3.3 + 0.1 * f64::from(k % 3)))
+        rig.write_motors(MotorVolts::new(4.0, 3.3 + 0.1 * f64::from(k % 3)))
             .unwrap();
         let imu = rig.read().unwrap().imu.unwrap();
         let x = rig.state();

@@ -7,7 +7,7 @@
 
 use core::f64::consts::TAU;
 
-use heli_hal::{ErrorKind, MotorCommand, Rig};
+use heli_hal::{ErrorKind, MotorVolts, Rig};
 use heli_hal_sim::{Axis, Fault, FaultKind, Motor, SimRig, SimSettings, Start};
 use heli_model::{Params, Plant, Preset, State, Thrust, idx};
 
@@ -32,8 +32,8 @@ fn run(rig: &mut SimRig, seconds: f64) {
     }
 }
 
-fn hover_cmd() -> MotorCommand {
-    MotorCommand::new(0.5 * v_star(), 0.5 * v_star())
+fn hover_cmd() -> MotorVolts {
+    MotorVolts::new(0.5 * v_star(), 0.5 * v_star())
 }
 
 #[test]
@@ -64,7 +64,7 @@ fn rest_start_reads_zero_and_stays_on_table_with_motors_off() {
 
     // Too little thrust to lift off (needs V_s = V_s_star cos(-0.5) = 6.4 V on the table) and a
     // large V_d: contact friction holds pitch and travel, the arm stays down.
-    quiet.write_motors(MotorCommand::new(4.0, 0.0)).unwrap();
+    quiet.write_motors(MotorVolts::new(4.0, 0.0)).unwrap();
     run(&mut quiet, 2.0);
     let x = quiet.state();
     assert_eq!(x[idx::E], rest_e);
@@ -140,7 +140,7 @@ fn table_stops_the_fall() {
     x[idx::LAMBDA_DOT] = 0.3;
     x[idx::P] = 0.2;
     r.set_state(x);
-    r.write_motors(MotorCommand::ZERO).unwrap();
+    r.write_motors(MotorVolts::ZERO).unwrap();
     let rest = r.settings().rest_elevation_rad;
     // Free fall from e = 0 at about 0.6 rad/s^2 reaches the table after ~1.3 s.
     let mut min_e = f64::INFINITY;
@@ -169,7 +169,7 @@ fn pitch_stops_hold() {
         let lim = r.settings().pitch_limit_rad;
         // V_d = +-3 V: |p_ddot| = 1.6 rad/s^2 reaches the stop in under 1 s.
         let h = 0.5 * v_star();
-        r.write_motors(MotorCommand::new(h + sign * 1.5, h - sign * 1.5))
+        r.write_motors(MotorVolts::new(h + sign * 1.5, h - sign * 1.5))
             .unwrap();
         let mut max_abs = 0.0f64;
         for _ in 0..1000 {
@@ -191,7 +191,7 @@ fn upper_elevation_stop_holds() {
         ..SimSettings::default()
     });
     let e_max = r.settings().elevation_max_rad;
-    r.write_motors(MotorCommand::new(6.0, 6.0)).unwrap();
+    r.write_motors(MotorVolts::new(6.0, 6.0)).unwrap();
     let mut max_e = f64::NEG_INFINITY;
     for _ in 0..2000 {
         r.advance(DT);
@@ -208,7 +208,7 @@ fn motor_lag_step_reaches_63_percent_at_tau() {
     let tau = r.settings().motor_time_constant_s;
     let h = DT / f64::from(r.settings().substeps);
     let cmd = 4.0;
-    r.write_motors(MotorCommand::new(cmd, -cmd)).unwrap();
+    r.write_motors(MotorVolts::new(cmd, -cmd)).unwrap();
     // tau = 15 control periods: the exact discretisation hits 1 - 1/e at t = tau. The allowed
     // error is what v changes in one sub-step there: cmd * h / tau * exp(-1).
     let tol = cmd * h / tau * (-1.0f64).exp();
@@ -225,7 +225,7 @@ fn motor_lag_step_reaches_63_percent_at_tau() {
 
     // Ideal: no lag at all.
     let mut i = rig(SimSettings::idealized());
-    i.write_motors(MotorCommand::new(cmd, cmd)).unwrap();
+    i.write_motors(MotorVolts::new(cmd, cmd)).unwrap();
     i.advance(DT);
     assert_eq!(i.applied_motor_volts().front, cmd);
 }
@@ -305,7 +305,7 @@ fn encoder_freeze_freezes_counts() {
         ..SimSettings::idealized()
     });
     let h = 0.5 * v_star();
-    r.write_motors(MotorCommand::new(h + 0.5, h - 0.5)).unwrap(); // p_ddot = 0.54 rad/s^2
+    r.write_motors(MotorVolts::new(h + 0.5, h - 0.5)).unwrap(); // p_ddot = 0.54 rad/s^2
     let mut before = Vec::new();
     let mut frozen_value = None;
     let mut travel_after = Vec::new();
@@ -413,7 +413,7 @@ fn substeps_agree_to_rk4_accuracy() {
             substeps,
             ..SimSettings::idealized()
         });
-        r.write_motors(MotorCommand::new(4.0, 3.8)).unwrap();
+        r.write_motors(MotorVolts::new(4.0, 3.8)).unwrap();
         run(&mut r, 2.0);
         r.state()
     };
@@ -441,16 +441,11 @@ fn substeps_agree_to_rk4_accuracy() {
 #[test]
 fn non_finite_command_is_refused_and_motors_go_to_zero() {
     let mut r = rig(SimSettings::default());
-    r.write_motors(MotorCommand::new(3.0, 3.0)).unwrap();
-    let e = r
-        .write_motors(MotorCommand::new(f64::NAN, 3.0))
-        .unwrap_err();
+    r.write_motors(MotorVolts::new(3.0, 3.0)).unwrap();
+    let e = r.write_motors(MotorVolts::new(f64::NAN, 3.0)).unwrap_err();
     assert_eq!(e.kind, ErrorKind::OutOfRange);
     assert_eq!(r.commanded_motor_volts().sum(), 0.0);
-    assert!(
-        r.write_motors(MotorCommand::new(1.0, f64::INFINITY))
-            .is_err()
-    );
+    assert!(r.write_motors(MotorVolts::new(1.0, f64::INFINITY)).is_err());
     r.stop_motors().unwrap();
 }
 
@@ -467,5 +462,5 @@ fn non_finite_state_reads_out_of_range() {
 fn sim_is_a_rig_behind_dyn() {
     let mut boxed: Box<dyn Rig> = Box::new(rig(SimSettings::default()));
     assert!(boxed.read().unwrap().imu.is_none());
-    boxed.write_motors(MotorCommand::ZERO).unwrap();
+    boxed.write_motors(MotorVolts::ZERO).unwrap();
 }

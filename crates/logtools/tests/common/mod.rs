@@ -3,11 +3,11 @@
 #![allow(dead_code)]
 
 use heli_config::Config;
+use heli_flight::sim::{SimOptions, Summary};
 use heli_scenario::Scenario;
-use heli_sim::{RunOptions, Summary};
 use heli_telemetry::{
-    COLUMNS, EventRecord, Log, LogHeader, LogReader, LogWriter, ReadEntry, RunInfo, TickRecord,
-    VERSION, flags,
+    COLUMNS, EventRecord, Log, LogHeader, LogReader, LogWriter, ReadEntry, TickRecord, VERSION,
+    flags,
 };
 
 /// The project's default configuration.
@@ -21,18 +21,14 @@ pub fn sim_config() -> Config {
 
 /// Flies `scenario` for `duration_s` and returns the summary and the log's bytes.
 pub fn fly_bytes(config: &Config, scenario: &Scenario, duration_s: f64) -> (Summary, Vec<u8>) {
-    let info = RunInfo {
-        source: "sim",
-        program: "heli-logtools test".into(),
-        loop_rate_hz: config.file.control_loop.rate_hz,
-        realtime: None,
-    };
+    let preflight = heli_flight::preflight_with(config, scenario.clone()).expect("flyable");
+    let info = preflight.run_info("sim");
     let mut log = LogWriter::new(Vec::new(), &info, config).expect("header");
-    let summary = heli_sim::run(
-        config,
-        RunOptions {
-            scenario,
+    let summary = heli_flight::sim::simulate(
+        &preflight,
+        SimOptions {
             duration_s,
+            land_at_end: false,
             log: Some(&mut log),
             progress: None,
         },
@@ -139,6 +135,7 @@ pub fn run_like_log() -> Log {
             source: "run".into(),
             loop_rate_hz: 1000.0,
             realtime: Some("realtime: ok".into()),
+            estimator: Some("luenberger".into()),
             columns: COLUMNS.iter().map(|c| (*c).to_owned()).collect(),
             config: ciborium::Value::Null,
         },

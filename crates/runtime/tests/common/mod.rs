@@ -6,8 +6,8 @@ use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, AtomicU32};
 
 use heli_config::Config;
-use heli_engine::ControlLoop;
 use heli_engine::supervisor::Supervisor;
+use heli_engine::{ReferenceSource, SupervisedLoop};
 use heli_hal_sim::{SimRig, SimSettings, Start};
 use heli_runtime::clock::ManualClock;
 use heli_runtime::control::{ControlThread, LoopBuffers};
@@ -22,25 +22,31 @@ pub fn config() -> Config {
 /// Parts of a daemon on the simulated rig, hovering, with a manual clock.
 pub struct Parts {
     pub rig: SimRig,
-    pub control: ControlLoop,
-    pub supervisor: Supervisor,
-    pub scenario: Scenario,
+    pub flight: SupervisedLoop,
 }
 
-pub fn parts() -> Parts {
+/// The rig (starting at the equilibrium) and the flight of the `steps` scenario for
+/// `duration_s`, the supervisor disarmed.
+pub fn parts(duration_s: f64) -> Parts {
     let config = config();
     let gains = heli_gains::design(&config).expect("designs");
-    let control = ControlLoop::new(&config, &gains).expect("builds");
-    let supervisor = Supervisor::new(heli_engine::supervisor_settings(&config, &gains));
+    let (control, _) = heli_flight::settings::control_loop(&config, &gains).expect("builds");
+    let supervisor = Supervisor::new(heli_flight::settings::supervisor_settings(&config, &gains));
     let settings = SimSettings {
         start: Start::Hover,
         ..SimSettings::default()
     };
     Parts {
         rig: SimRig::new(gains.plant, settings),
-        control,
-        supervisor,
-        scenario: Scenario::steps(),
+        flight: SupervisedLoop::new(
+            control,
+            supervisor,
+            ReferenceSource {
+                scenario: Scenario::steps(),
+                joystick_scale: [0.5, 0.3],
+            },
+            Some(duration_s),
+        ),
     }
 }
 
@@ -59,21 +65,17 @@ pub fn thread(
     capacity: usize,
     clock: Arc<ManualClock>,
 ) -> (ControlThread<SimRig, ManualClock>, rtrb::Consumer<Entry>) {
-    let p = parts();
+    let p = parts(duration_s);
     let (producer, consumer) = rtrb::RingBuffer::new(capacity);
     let t = ControlThread {
         rig: p.rig,
-        control: p.control,
-        supervisor: p.supervisor,
-        scenario: p.scenario,
+        flight: p.flight,
         clock,
         ring: producer,
         status: Arc::new(StatusBoard::default()),
         stop_requests: Arc::new(AtomicU32::new(0)),
         done: Arc::new(AtomicBool::new(false)),
         joystick: None,
-        joystick_scale: [0.5, 0.3],
-        duration_s: Some(duration_s),
         advance_rig: advance_rig(),
         status_window_ticks: 200,
         buffers: LoopBuffers::default(),

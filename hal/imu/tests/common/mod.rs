@@ -5,9 +5,19 @@
 
 use std::os::unix::net::UnixStream;
 
+use heli_emulators::{ImuEmulator, ImuFaults, SimImuSettings};
 use heli_hal::{HalError, ImuSample};
-use heli_hal_imu::{EmulatorSettings, ImuEmulator, ImuFaults, ImuPort, ImuSettings};
+use heli_hal_imu::{ImuPort, ImuSettings};
 use heli_model::State;
+
+/// The emulated Arduino's settings the tests start from: up to 200 readings per second (the
+/// `[emulator]` default), the default noise.
+pub fn emulator_settings() -> SimImuSettings {
+    SimImuSettings {
+        rate_hz: 200.0,
+        ..SimImuSettings::default()
+    }
+}
 
 /// Tick of the bench, µs (the control loop's 1 kHz).
 pub const TICK_US: u64 = 1000;
@@ -33,7 +43,7 @@ pub struct Bench {
 }
 
 impl Bench {
-    pub fn new(settings: ImuSettings, emu: EmulatorSettings, faults: ImuFaults) -> Self {
+    pub fn new(settings: ImuSettings, emu: SimImuSettings, faults: ImuFaults) -> Self {
         let (host, board) = socket_pair();
         Self {
             port: ImuPort::new(host, settings),
@@ -48,10 +58,10 @@ impl Bench {
     pub fn quiet() -> Self {
         Self::new(
             ImuSettings::default(),
-            EmulatorSettings {
+            SimImuSettings {
                 accel_noise_m_per_s2: 0.0,
                 gyro_noise_rad_per_s: 0.0,
-                ..EmulatorSettings::default()
+                ..emulator_settings()
             },
             ImuFaults::default(),
         )

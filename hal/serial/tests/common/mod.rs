@@ -6,8 +6,9 @@
 use std::os::unix::net::UnixStream;
 use std::time::Duration;
 
+use heli_emulators::{BoardFaults, EmulatedBoard};
 use heli_hal::{HalError, Rig, RigSample};
-use heli_hal_serial::{BoardFaults, EmulatedBoard, SerialRig, SerialSettings};
+use heli_hal_serial::{SerialRig, SerialSettings};
 use heli_hal_sim::{SimRig, SimSettings, Start};
 use heli_model::{Params, Plant, Preset, Thrust};
 

@@ -1,18 +1,20 @@
-//! Opening the rig a config names: the simulated one, or the serial I/O board (a real one, or
-//! `heli emulate-rig` on a pseudo-terminal).
+//! Choosing and opening the rig a config names, in one place: the simulated one, or the
+//! serial I/O board (a real one, or `heli emulate-rig` on a pseudo-terminal) with the lab's
+//! IMU. A new backend is a new [`BackendRig`] variant and a new arm of [`open`].
 
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::mpsc::{Receiver, SyncSender, TryRecvError, sync_channel};
 use std::time::{Duration, Instant};
 
-use heli_config::Config;
-use heli_hal::{ErrorKind, HalError, LinkStats, MotorCommand, Rig, RigSample};
-use heli_hal_imu::{ImuPort, ImuSettings, ImuStats};
+use heli_config::{Config, RigBackend};
+use heli_hal::{ErrorKind, HalError, LinkStats, MotorVolts, Rig, RigSample};
+use heli_hal_imu::{ImuPort, ImuStats};
 use heli_hal_serial::{SerialRig, SerialSettings};
+use heli_hal_sim::{SimRig, Start};
 use serialport::TTYPort;
 
-use crate::{EXIT_RIG_FAULT, Failure};
+use crate::{EXIT_CONFIG, EXIT_RIG_FAULT, Failure, Preflight, settings};
 
 /// The board on its serial port.
 type Board = SerialRig<TTYPort>;
@@ -171,7 +173,7 @@ impl Rig for BoardRig {
         Ok(sample)
     }
 
-    fn write_motors(&mut self, cmd: MotorCommand) -> Result<(), HalError> {
+    fn write_motors(&mut self, cmd: MotorVolts) -> Result<(), HalError> {
         self.board()?.write_motors(cmd)
     }
 
@@ -192,21 +194,8 @@ impl Rig for BoardRig {
     }
 }
 
-/// The host-side link settings from `[rig]`.
-pub fn serial_settings(config: &Config) -> SerialSettings {
-    let r = &config.file.rig;
-    SerialSettings {
-        stale_after_ticks: r.stale_after_ticks,
-        watchdog_ms: r.watchdog_ms,
-        handshake_timeout: Duration::from_millis(u64::from(r.handshake_timeout_ms)),
-        sample_period_us: r.sample_period_us,
-        error_window_frames: r.error_window_frames,
-        ..SerialSettings::default()
-    }
-}
-
 /// The device to open: `--port` over `[rig] device`.
-pub fn device<'a>(config: &'a Config, port: Option<&'a str>) -> &'a str {
+fn device<'a>(config: &'a Config, port: Option<&'a str>) -> &'a str {
     port.unwrap_or(&config.file.rig.device)
 }
 
@@ -217,11 +206,11 @@ pub fn device<'a>(config: &'a Config, port: Option<&'a str>) -> &'a str {
 /// # Errors
 /// Exit 3 (a rig fault) when the board did not answer in time or the IMU cannot be opened,
 /// naming the device and why.
-pub fn connect_serial(config: &Config, port: Option<&str>) -> Result<BoardRig, Failure> {
+fn connect_serial(config: &Config, port: Option<&str>) -> Result<BoardRig, Failure> {
     let target = Target {
         path: device(config, port).to_owned(),
         baud: config.file.rig.baud,
-        settings: serial_settings(config),
+        settings: settings::serial_settings(config),
     };
     let path = target.path.as_str();
     let deadline = Instant::now() + Duration::from_secs_f64(config.file.rig.connect_timeout_s);
@@ -268,10 +257,7 @@ pub fn connect_serial(config: &Config, port: Option<&str>) -> Result<BoardRig, F
             ImuPort::open(
                 device,
                 config.file.imu.baud,
-                ImuSettings {
-                    request_hz: config.file.imu.request_hz,
-                    ..ImuSettings::default()
-                },
+                settings::imu_port_settings(config),
             )
             .map_err(|e| Failure {
                 message: format!(
@@ -293,4 +279,147 @@ pub fn connect_serial(config: &Config, port: Option<&str>) -> Result<BoardRig, F
         origin: Instant::now(),
         imu_lost: None,
     })
+}
+
+/// What the rig is opened for.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Purpose {
+    /// A flight (`heli run`): the simulated rig starts where the scenario says, with an IMU
+    /// when the estimator uses one.
+    Flight,
+    /// Bring-up: the simulated rig rests on the table, with its IMU (so that `offsets` works
+    /// against it too).
+    Bringup,
+}
+
+/// The rig a config names, opened.
+#[derive(Debug)]
+pub enum BackendRig {
+    /// The simulated rig, stepped in the caller's time.
+    Sim(Box<SimRig>),
+    /// The I/O board on its serial port, with the lab's IMU if `[imu] device` names one.
+    Serial(Box<BoardRig>),
+}
+
+impl BackendRig {
+    /// Moves a simulated rig's time on by `dt_s` and returns its true state; a real rig's
+    /// time moves by itself (`None`).
+    pub fn advance(&mut self, dt_s: f64) -> Option<[f64; 6]> {
+        match self {
+            Self::Sim(rig) => {
+                rig.advance(dt_s);
+                let mut truth = [0.0; 6];
+                truth.copy_from_slice(rig.state().as_slice());
+                Some(truth)
+            }
+            Self::Serial(_) => None,
+        }
+    }
+
+    /// Whether the rig starts in the air (a simulated rig at the equilibrium): the
+    /// supervisor then starts flying.
+    pub fn starts_in_flight(&self) -> bool {
+        matches!(self, Self::Sim(rig) if starts_in_flight(rig))
+    }
+
+    /// Whether the rig has an IMU.
+    pub fn has_imu(&self) -> bool {
+        match self {
+            Self::Sim(rig) => rig.imu_settings().is_some(),
+            Self::Serial(board) => board.imu_stats().is_some(),
+        }
+    }
+
+    /// The serial IMU's counters and, if it was dropped, why (`None` for the simulated rig).
+    pub fn imu_report(&self) -> Option<(Option<ImuStats>, Option<HalError>)> {
+        match self {
+            Self::Sim(_) => None,
+            Self::Serial(board) => Some((board.imu_stats(), board.imu_lost())),
+        }
+    }
+
+    fn rig(&mut self) -> &mut dyn Rig {
+        match self {
+            Self::Sim(rig) => rig.as_mut(),
+            Self::Serial(board) => board.as_mut(),
+        }
+    }
+}
+
+impl Rig for BackendRig {
+    fn read(&mut self) -> Result<RigSample, HalError> {
+        self.rig().read()
+    }
+    fn write_motors(&mut self, cmd: MotorVolts) -> Result<(), HalError> {
+        self.rig().write_motors(cmd)
+    }
+    fn stop_motors(&mut self) -> Result<(), HalError> {
+        self.rig().stop_motors()
+    }
+    fn set_armed(&mut self, armed: bool) -> Result<(), HalError> {
+        self.rig().set_armed(armed)
+    }
+    fn link_stats(&self) -> Option<LinkStats> {
+        match self {
+            Self::Sim(rig) => rig.link_stats(),
+            Self::Serial(board) => board.link_stats(),
+        }
+    }
+}
+
+impl Drop for BackendRig {
+    /// Every way out, a panic's unwinding too: motors at 0 V, the board disarmed.
+    fn drop(&mut self) {
+        let _ = self.stop_motors();
+    }
+}
+
+/// Opens the rig `[rig] backend` names (`port`: `--port`, the serial device over `[rig]
+/// device`). Disarmed: opening moves nothing.
+///
+/// # Errors
+/// Exit 2 for `--port` with a backend that has no port; exit 3 when the board does not
+/// answer or the IMU cannot be opened, naming the device.
+pub fn open(
+    preflight: &Preflight,
+    port: Option<&str>,
+    purpose: Purpose,
+) -> Result<BackendRig, Failure> {
+    let config = &preflight.config;
+    let backend = config.file.rig.backend;
+    if port.is_some() && backend != RigBackend::Serial {
+        return Err(Failure {
+            message: format!(
+                "{}: key `rig.backend`: --port needs backend = \"serial\", got \"{}\"",
+                config.source,
+                backend.name()
+            ),
+            exit_code: EXIT_CONFIG,
+        });
+    }
+    Ok(match backend {
+        RigBackend::Sim => BackendRig::Sim(Box::new(sim_rig(preflight, purpose))),
+        RigBackend::Serial => BackendRig::Serial(Box::new(connect_serial(config, port)?)),
+    })
+}
+
+/// The simulated rig of `[plant]` and `[sim]`, for `purpose` (whatever `[rig] backend` says:
+/// `heli sim` always flies this one).
+pub fn sim_rig(preflight: &Preflight, purpose: Purpose) -> SimRig {
+    let config = &preflight.config;
+    let start = match purpose {
+        Purpose::Flight => preflight.scenario.start,
+        Purpose::Bringup => Some(heli_scenario::StartPose::Rest),
+    };
+    let rig = SimRig::new(preflight.gains.plant, settings::sim_settings(config, start));
+    if purpose == Purpose::Bringup || config.file.imu.use_in_estimator {
+        rig.with_imu(settings::sim_imu_settings(config))
+    } else {
+        rig
+    }
+}
+
+/// Whether a simulated rig starts in the air (at the equilibrium).
+pub fn starts_in_flight(rig: &SimRig) -> bool {
+    rig.settings().start == Start::Hover
 }

@@ -1,5 +1,4 @@
-//! Bring-up procedures as pure state machines (the binary runs them against a rig and a
-//! clock): the report's identification of the hover voltage `V_s_star`.
+//! The report's identification of the hover voltage `V_s_star`, as a pure state machine.
 //!
 //! [`HoverId`] raises `V_s` slowly with the pitch held level by a PD loop until the arm comes
 //! up to level (`e = 0`), then holds it there with the elevation PID (whose integrator finds
@@ -7,9 +6,11 @@
 //! walking the elevation reference down to the table. At `p = 0`, `e = 0`, at rest, the lift
 //! balances the gravity torque: `K_f l_h V_s_star = g (2 m_p l_h - m_c l_c)`, which gives `K_f`.
 
-use crate::error::ConfigError;
-use crate::estimator::{DerivativeFilter, Measurement};
-use heli_model::MotorVolts;
+use heli_control::{DerivativeFilter, Measurement, SettingsError};
+use heli_hal::{MotorVolts, RigSample};
+use heli_model::{Geometry, Params, Thrust};
+
+use crate::Procedure;
 
 /// How the identification flies.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -144,6 +145,7 @@ pub struct HoverId {
     spindown_from: (f64, f64),
     result: Option<Result<HoverResult, HoverIdError>>,
     last_v_s: f64,
+    last_e: f64,
     started: bool,
 }
 
@@ -152,7 +154,7 @@ impl HoverId {
     ///
     /// # Errors
     /// A non-positive period.
-    pub fn new(settings: HoverIdSettings) -> Result<Self, ConfigError> {
+    pub fn new(settings: HoverIdSettings) -> Result<Self, SettingsError> {
         Ok(Self {
             s: settings,
             rates: DerivativeFilter::new(
@@ -175,6 +177,7 @@ impl HoverId {
             spindown_from: (0.0, 0.0),
             result: None,
             last_v_s: 0.0,
+            last_e: f64::NAN,
             started: false,
         })
     }
@@ -192,6 +195,11 @@ impl HoverId {
     /// The last `V_s` commanded, V.
     pub fn v_s(&self) -> f64 {
         self.last_v_s
+    }
+
+    /// The last measured elevation, rad.
+    pub fn elevation_rad(&self) -> f64 {
+        self.last_e
     }
 
     /// The outcome, once known (it is known before the landing ends).
@@ -228,6 +236,7 @@ impl HoverId {
     /// One tick with the measured angles (rad, offsets applied); returns the motor voltages.
     pub fn step(&mut self, measured: &Measurement) -> MotorVolts {
         let s = self.s;
+        self.last_e = measured.e_rad;
         if !self.started {
             self.rates.reset(measured);
             self.slow.reset(measured);
@@ -338,5 +347,39 @@ impl HoverId {
             front: clamp((v_s + v_d) / 2.0),
             back: clamp((v_s - v_d) / 2.0),
         }
+    }
+}
+
+impl HoverResult {
+    /// The motor constant `K_f` this hover voltage gives on `geometry`, N/V: the model's own
+    /// `K_f = g (2 m_p l_h - m_c l_c) / (l_h V_s_star)` (`None` for an unphysical one).
+    pub fn motor_constant_n_per_v(&self, geometry: Geometry) -> Option<f64> {
+        Params::new(geometry, Thrust::HoverVoltage(self.v_s_star))
+            .ok()
+            .map(|p| p.k_f)
+    }
+}
+
+impl Procedure for HoverId {
+    fn moves_motors(&self) -> bool {
+        true
+    }
+
+    fn step(
+        &mut self,
+        _t_s: f64,
+        _sample: &RigSample,
+        measured: &Measurement,
+    ) -> Option<MotorVolts> {
+        if self.phase == HoverPhase::Done {
+            return None;
+        }
+        Some(HoverId::step(self, measured))
+    }
+
+    fn stop(&mut self) -> bool {
+        // Land: the identification walks the arm down to the table.
+        self.abort();
+        true
     }
 }

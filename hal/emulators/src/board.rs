@@ -2,16 +2,17 @@
 
 use std::io;
 use std::sync::atomic::{AtomicBool, Ordering};
-use std::time::{Duration, Instant};
 
-use heli_hal::{EncoderCounts, MotorCommand, Rig};
+use heli_hal::{EncoderCounts, MotorVolts, Rig};
 use heli_hal_sim::SimRig;
 use heli_protocol::{
     BoardWatchdog, DefaultFrameDecoder, FIRMWARE_ID_LEN, FaultCode, MAX_FRAME_LEN, MAX_RAW_LEN,
     Message, PROTOCOL_VERSION, Sample, StatusFlags, cobs, encode, encode_raw,
 };
 
-use crate::{Link, is_no_data};
+use heli_hal_serial::{Link, is_no_data};
+use heli_runtime::clock::MonotonicClock;
+use heli_runtime::ticker::Ticker;
 
 /// Default period of the emulated board's `Sample` stream (and of [`EmulatedBoard::run`]), µs.
 pub const DEFAULT_SAMPLE_PERIOD_US: u32 = 1000;
@@ -130,6 +131,11 @@ impl EmulatedBoard {
         self
     }
 
+    /// The period of the `Sample` stream, µs.
+    pub fn sample_period_us(&self) -> u32 {
+        u32::try_from(self.period_us).unwrap_or(u32::MAX)
+    }
+
     /// The simulated rig.
     pub fn sim(&self) -> &SimRig {
         &self.sim
@@ -213,7 +219,7 @@ impl EmulatedBoard {
         }
         let (front_mv, back_mv) = self.watchdog.motors_mv();
         // Always finite, so never refused.
-        let _ = self.sim.write_motors(MotorCommand::new(
+        let _ = self.sim.write_motors(MotorVolts::new(
             f64::from(front_mv) / 1000.0,
             f64::from(back_mv) / 1000.0,
         ));
@@ -230,25 +236,16 @@ impl EmulatedBoard {
         Ok(())
     }
 
-    /// Calls [`EmulatedBoard::serve`] every sample period (real time, from a clock started at
-    /// the call) until `stop` is set or the link fails.
+    /// Calls [`EmulatedBoard::serve`] every sample period (real time, on the program's
+    /// ticker from the call) until `stop` is set or the link fails.
     ///
     /// # Errors
     /// As for [`EmulatedBoard::serve`].
     pub fn run<L: Link + ?Sized>(&mut self, link: &mut L, stop: &AtomicBool) -> io::Result<()> {
-        let t0 = Instant::now();
-        let period = Duration::from_micros(self.period_us);
-        let mut next = t0;
+        let mut ticker = Ticker::new(MonotonicClock, self.period_us.saturating_mul(1000));
         while !stop.load(Ordering::Relaxed) {
-            let now_us = u64::try_from(t0.elapsed().as_micros()).unwrap_or(u64::MAX);
-            self.serve(link, now_us)?;
-            next += period;
-            let now = Instant::now();
-            if next > now {
-                std::thread::sleep(next - now);
-            } else {
-                next = now;
-            }
+            let wake = ticker.wait();
+            self.serve(link, (wake.wake_ns - ticker.start_ns()) / 1000)?;
         }
         Ok(())
     }

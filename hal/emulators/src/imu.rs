@@ -1,9 +1,11 @@
-//! The board side: [`ImuEmulator`], the Arduino played from a plant state.
+//! [`ImuEmulator`]: the lab's Arduino IMU played from a plant state, with the simulated
+//! rig's sensor model ([`imu_from_state`]) and its settings ([`SimImuSettings`]: here
+//! `rate_hz` is the most readings per second the board gives).
 
 use std::io;
 
 use heli_hal_serial::Link;
-use heli_hal_sim::{Rng, imu_from_state};
+use heli_hal_sim::{Rng, SimImuSettings, imu_from_state};
 use heli_model::State;
 use heli_protocol::imu::{IMU_REPLY_LEN, IMU_REQUEST, ImuReading, encode_imu};
 
@@ -12,33 +14,6 @@ use heli_hal_serial::is_no_data;
 /// Requests the emulator queues at most (the Arduino's serial receive buffer is 64 bytes);
 /// further ones are dropped and counted.
 const MAX_PENDING: u32 = 64;
-
-/// What the emulated Arduino reads and how noisy it is (the `[emulator]` section's `imu_*`
-/// keys).
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub struct EmulatorSettings {
-    /// Readings per second the board can give at most, Hz (default 200). A request that comes
-    /// sooner than `1 / rate_hz` after the previous answer waits until then. Non-positive or
-    /// non-finite means no limit.
-    pub rate_hz: f64,
-    /// Accelerometer noise per axis, m/s² rms (default 0.05).
-    pub accel_noise_m_per_s2: f64,
-    /// Gyro noise per axis, rad/s rms (default 0.005).
-    pub gyro_noise_rad_per_s: f64,
-    /// Seed of the noise generator (default 0).
-    pub seed: u64,
-}
-
-impl Default for EmulatorSettings {
-    fn default() -> Self {
-        Self {
-            rate_hz: 200.0,
-            accel_noise_m_per_s2: 0.05,
-            gyro_noise_rad_per_s: 0.005,
-            seed: 0,
-        }
-    }
-}
 
 /// Faults the emulated Arduino injects, per answer (the n-th answer, counting from 1, is hit
 /// when n is a multiple). `None` and `Some(0)` are off.
@@ -86,7 +61,7 @@ pub struct EmulatorStats {
 /// loop, with that board's `sim().state()`). No allocation per call.
 #[derive(Debug, Clone)]
 pub struct ImuEmulator {
-    settings: EmulatorSettings,
+    settings: SimImuSettings,
     faults: ImuFaults,
     rng: Rng,
     rx_buf: [u8; 64],
@@ -100,7 +75,7 @@ pub struct ImuEmulator {
 impl ImuEmulator {
     /// An emulator without faults.
     #[must_use]
-    pub fn new(settings: EmulatorSettings) -> Self {
+    pub fn new(settings: SimImuSettings) -> Self {
         Self {
             settings,
             faults: ImuFaults::default(),
@@ -122,7 +97,7 @@ impl ImuEmulator {
     }
 
     /// The settings.
-    pub fn settings(&self) -> &EmulatorSettings {
+    pub fn settings(&self) -> &SimImuSettings {
         &self.settings
     }
 

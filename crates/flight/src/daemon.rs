@@ -1,0 +1,98 @@
+//! `heli run`: the daemon, built from a preflighted configuration: the rig `[rig] backend`
+//! names, the joystick `[joystick] device` names, the flight, the log, the real-time setup.
+
+use std::path::PathBuf;
+use std::sync::Arc;
+use std::time::Duration;
+
+use heli_runtime::clock::MonotonicClock;
+use heli_runtime::daemon::{
+    self, DaemonError, DaemonReport, DaemonSettings, DaemonSpec, LogOpener,
+};
+use heli_runtime::realtime::RealtimeReport;
+use heli_telemetry::LogWriter;
+
+use crate::report::RunSummary;
+use crate::rig::{self, BackendRig, Purpose};
+use crate::{Failure, Preflight, joystick, settings};
+
+/// How the daemon runs besides the configuration.
+#[derive(Debug, Clone, PartialEq, Default)]
+pub struct RunOptions<'a> {
+    /// The run's length, landing included, s (`None`: until a signal).
+    pub duration_s: Option<f64>,
+    /// Where the log goes, if anywhere.
+    pub log: Option<PathBuf>,
+    /// `--port`: the serial device over `[rig] device`.
+    pub port: Option<&'a str>,
+    /// Test hook: the logger thread stalls this long at the start.
+    pub stall_logger: Option<Duration>,
+}
+
+/// A daemon's run: its report and the summary `--json` prints.
+#[derive(Debug)]
+pub struct Flown {
+    /// What the threads reported.
+    pub report: DaemonReport,
+    /// The summary.
+    pub summary: RunSummary,
+}
+
+/// Opens the rig and the joystick (disarmed: nothing moves), then flies until the flight
+/// ends: a landing after a signal or at the end of `duration_s`, or a fault.
+///
+/// # Errors
+/// Exit 2 for `--port` without the serial backend; exit 3 when the board, the IMU or the
+/// joystick cannot be opened; exit 4 when the log cannot be created or a thread fails.
+pub fn fly(preflight: &Preflight, options: &RunOptions<'_>) -> Result<Flown, Failure> {
+    let config = &preflight.config;
+    let rig = rig::open(preflight, options.port, Purpose::Flight)?;
+    // The joystick flies when [joystick] names a device; else the scenario gives the
+    // references. Its reader stops when this goes out of scope, after the flight.
+    let joystick = joystick::start(config)?;
+    let flight = preflight.flight(options.duration_s, rig.starts_in_flight());
+    let info = preflight.run_info("run");
+    let opener: Option<LogOpener<std::fs::File>> = options.log.clone().map(|path| {
+        let config = config.clone();
+        Box::new(move |rt: &RealtimeReport| {
+            if let Some(dir) = path.parent()
+                && !dir.as_os_str().is_empty()
+            {
+                std::fs::create_dir_all(dir)?;
+            }
+            let mut info = info;
+            info.realtime = Some(rt.status());
+            LogWriter::create(&path, &info, &config)
+        }) as LogOpener<std::fs::File>
+    });
+    let r = &config.file.realtime;
+    let report = daemon::run(DaemonSpec {
+        rig,
+        flight,
+        clock: Arc::new(MonotonicClock),
+        joystick: joystick.as_ref().map(|j| Arc::clone(&j.slot)),
+        advance_rig: Box::new(|rig: &mut BackendRig, dt_s: f64| rig.advance(dt_s)),
+        log: opener,
+        settings: DaemonSettings {
+            realtime: settings::realtime_settings(config),
+            ring_capacity: r.ring_capacity,
+            status_hz: r.status_hz,
+            handle_signals: true,
+            stall_logger: options.stall_logger,
+            notify_systemd: true,
+        },
+    })
+    .map_err(|e| match e {
+        DaemonError::Log(e) => Failure::internal(format!(
+            "{}: cannot create the log: {e}",
+            options
+                .log
+                .as_deref()
+                .map_or_else(|| "?".into(), |p| p.display().to_string())
+        )),
+        other => Failure::internal(other.to_string()),
+    })?;
+    drop(joystick);
+    let summary = RunSummary::of(&report, preflight, options.log.clone());
+    Ok(Flown { report, summary })
+}

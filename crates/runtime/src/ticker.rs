@@ -1,0 +1,169 @@
+//! The one periodic loop of the program: a drift-free ticker on absolute deadlines.
+//!
+//! Every periodic loop (the control thread, the latency measurement, the emulated rig,
+//! bring-up) waits on a [`Ticker`]: it sleeps to `start + k period` (never a relative
+//! sleep), and when a wake-up comes a whole period or more late it skips to the deadline
+//! still ahead and counts the periods it skipped, rather than running a burst of late ticks
+//! to catch up. What the caller does with skipped periods is its own business (the control
+//! loop steps the estimator and the simulated rig through them). With a
+//! [`crate::clock::ManualClock`] the same loop runs without waiting, in tests.
+
+use crate::clock::Clock;
+
+/// One wake-up of a [`Ticker`].
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Wake {
+    /// Periods from the ticker's start to the deadline this wake-up serves (0 for the
+    /// first).
+    pub index: u64,
+    /// That deadline, on the clock, ns.
+    pub deadline_ns: u64,
+    /// When the wait returned, on the clock, ns.
+    pub wake_ns: u64,
+    /// How late the wake-up came against the deadline slept to, ns.
+    pub late_ns: u64,
+    /// Periods skipped because the wake-up came that many whole periods late.
+    pub skipped: u64,
+    /// Periods since the previous wake-up's deadline: `1 + skipped` (1 for the first).
+    pub periods: u64,
+}
+
+impl Wake {
+    /// Loop time of the served deadline since the ticker's start, s.
+    pub fn time_s(&self, period_ns: u64) -> f64 {
+        (self.index * period_ns) as f64 * 1e-9
+    }
+}
+
+/// A periodic ticker on absolute deadlines (see the module docs).
+#[derive(Debug)]
+pub struct Ticker<C: Clock> {
+    clock: C,
+    period_ns: u64,
+    start_ns: u64,
+    /// Periods from the start to the next deadline.
+    next_index: u64,
+}
+
+impl<C: Clock> Ticker<C> {
+    /// A ticker with `period_ns` (at least 1) whose first deadline is now: the first
+    /// [`Ticker::wait`] returns at once.
+    pub fn new(clock: C, period_ns: u64) -> Self {
+        let start_ns = clock.now_ns();
+        Self {
+            clock,
+            period_ns: period_ns.max(1),
+            start_ns,
+            next_index: 0,
+        }
+    }
+
+    /// A ticker at `rate_hz` (the period rounded to whole nanoseconds, at least 1).
+    pub fn at_rate_hz(clock: C, rate_hz: f64) -> Self {
+        Self::new(clock, period_ns_of(rate_hz))
+    }
+
+    /// The period, ns.
+    pub fn period_ns(&self) -> u64 {
+        self.period_ns
+    }
+
+    /// The period, s.
+    pub fn period_s(&self) -> f64 {
+        self.period_ns as f64 * 1e-9
+    }
+
+    /// The clock.
+    pub fn clock(&self) -> &C {
+        &self.clock
+    }
+
+    /// When the ticker started, on the clock, ns.
+    pub fn start_ns(&self) -> u64 {
+        self.start_ns
+    }
+
+    /// Seconds on the clock since the ticker started.
+    pub fn elapsed_s(&self) -> f64 {
+        self.clock.now_ns().saturating_sub(self.start_ns) as f64 * 1e-9
+    }
+
+    /// Sleeps to the next deadline and says how it went. A wake-up `n` whole periods late
+    /// serves the deadline `n` periods on (the `n` before it are skipped, never run late).
+    pub fn wait(&mut self) -> Wake {
+        let first = self.next_index == 0;
+        let deadline = self.deadline_of(self.next_index);
+        self.clock.sleep_until_ns(deadline);
+        let wake_ns = self.clock.now_ns();
+        let late_ns = wake_ns.saturating_sub(deadline);
+        let skipped = late_ns / self.period_ns;
+        let index = self.next_index + skipped;
+        self.next_index = index + 1;
+        Wake {
+            index,
+            deadline_ns: self.deadline_of(index),
+            wake_ns,
+            late_ns,
+            skipped,
+            periods: if first { 1 } else { 1 + skipped },
+        }
+    }
+
+    fn deadline_of(&self, index: u64) -> u64 {
+        self.start_ns
+            .saturating_add(index.saturating_mul(self.period_ns))
+    }
+}
+
+/// The period of `rate_hz`, rounded to whole nanoseconds, at least 1 ns.
+pub fn period_ns_of(rate_hz: f64) -> u64 {
+    (1e9 / rate_hz).round().max(1.0) as u64
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::clock::ManualClock;
+    use std::sync::Arc;
+
+    #[test]
+    fn on_time_wake_ups_serve_every_deadline() {
+        let clock = Arc::new(ManualClock::new(5_000));
+        let mut t = Ticker::new(Arc::clone(&clock), 1_000);
+        for k in 0..5 {
+            let w = t.wait();
+            assert_eq!((w.index, w.skipped, w.periods, w.late_ns), (k, 0, 1, 0));
+            assert_eq!(w.deadline_ns, 5_000 + k * 1_000);
+            assert_eq!(clock.now_ns(), w.deadline_ns);
+        }
+    }
+
+    #[test]
+    fn a_late_wake_up_skips_to_the_deadline_ahead_and_counts_what_it_skipped() {
+        let clock = Arc::new(ManualClock::new(0));
+        let mut t = Ticker::new(Arc::clone(&clock), 1_000);
+        assert_eq!(t.wait().index, 0);
+        // Stalled 3.5 periods past the deadline of index 1.
+        clock.advance_ns(4_500);
+        let w = t.wait();
+        assert_eq!((w.index, w.skipped, w.periods, w.late_ns), (4, 3, 4, 3_500));
+        assert_eq!(w.deadline_ns, 4_000);
+        // Back on schedule: the next deadline is the one after it, not a burst.
+        let w = t.wait();
+        assert_eq!((w.index, w.skipped, w.periods), (5, 0, 1));
+        assert_eq!(clock.now_ns(), 5_000);
+    }
+
+    #[test]
+    fn lateness_under_a_period_is_measured_and_skips_nothing() {
+        let clock = Arc::new(ManualClock::new(0));
+        clock.set_lateness_ns(300);
+        let mut t = Ticker::new(Arc::clone(&clock), 1_000);
+        t.wait();
+        let w = t.wait();
+        assert_eq!((w.index, w.late_ns, w.skipped), (1, 300, 0));
+        assert!((w.time_s(t.period_ns()) - 1e-6).abs() < 1e-18);
+        assert_eq!(period_ns_of(1000.0), 1_000_000);
+        assert_eq!(period_ns_of(3.0), 333_333_333);
+    }
+}
