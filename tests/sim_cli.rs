@@ -212,3 +212,46 @@ fn scenario_files_fly() {
     assert_eq!(s["ticks"], 6000);
     assert_eq!(s["tracking"]["pitch"]["steps"][0]["target"], 0.2);
 }
+
+#[test]
+fn a_fault_ends_the_simulation_as_it_ends_the_daemon_with_exit_3() {
+    let dir = scratch("sim-fault");
+    let base = std::fs::read_to_string(common::root().join("configs/sim.toml")).unwrap();
+    let cfg = write_config(
+        &dir,
+        "jump.toml",
+        &format!(
+            "{base}\n[[sim.faults]]\nkind = \"encoder-jump\"\nat_s = 4.0\naxis = \"travel\"\ncounts = 500\n"
+        ),
+    );
+    let log = dir.join("jump.cbor");
+    let out = heli(&[
+        "sim",
+        "--config",
+        cfg.to_str().unwrap(),
+        "--scenario",
+        "hover",
+        "--duration",
+        "15",
+        "--json",
+        "--log",
+        log.to_str().unwrap(),
+    ]);
+    assert_eq!(out.status.code(), Some(3), "{}", stderr(&out));
+    let s: serde_json::Value = serde_json::from_str(&stdout(&out)).unwrap();
+    assert_eq!(s["exit_reason"], "encoder jump");
+    assert_eq!(s["supervisor_state"], "fault");
+    assert_eq!(s["exit_code"], 3);
+    // Cut within a tick of the jump, and the run ends there.
+    let read = heli_telemetry::read_log(&log).unwrap();
+    let fault = read.events.iter().find(|e| e.kind == "fault").unwrap();
+    assert!((fault.time_s - 4.0).abs() < 0.01, "{}", fault.time_s);
+    assert!(s["ticks"].as_u64().unwrap() < 4100, "{}", s["ticks"]);
+    let last = read.ticks.last().unwrap();
+    assert_eq!((last.v_f, last.v_b), (0.0, 0.0));
+    assert!(
+        stderr(&out).contains("heli sim: encoder jump"),
+        "{}",
+        stderr(&out)
+    );
+}

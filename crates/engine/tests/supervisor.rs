@@ -208,6 +208,47 @@ fn a_lost_link_cuts_at_once_and_the_fault_latches() {
 }
 
 #[test]
+fn the_rigs_own_faults_cut_each_with_its_own_cause() {
+    for (kind, trigger) in [
+        (ErrorKind::WatchdogTripped, Trigger::WatchdogTripped),
+        (ErrorKind::DeviceFault, Trigger::DeviceFault),
+        (ErrorKind::EncoderFault, Trigger::EncoderFault),
+        (ErrorKind::Stale, Trigger::StaleSample),
+        (ErrorKind::Io, Trigger::HalError),
+    ] {
+        let (mut s, t) = flying();
+        let mut i = still(t, 0.0);
+        i.hal_error = Some(kind);
+        let d = s.step(&i);
+        assert_eq!(d.state, SupervisorState::Fault, "{kind}");
+        assert_eq!(d.transition.unwrap().trigger, trigger, "{kind}");
+        assert_eq!(s.cause(), Some(trigger));
+        assert!(trigger.is_fault() && trigger.is_rig_error(), "{kind}");
+    }
+    let names: std::collections::HashSet<&str> = [
+        Trigger::WatchdogTripped,
+        Trigger::DeviceFault,
+        Trigger::EncoderFault,
+        Trigger::HalError,
+    ]
+    .into_iter()
+    .map(Trigger::name)
+    .collect();
+    assert_eq!(names.len(), 4, "the log tells them apart");
+}
+
+#[test]
+fn starting_in_flight_flies_from_the_first_tick() {
+    let mut s = Supervisor::in_flight(settings());
+    assert_eq!(s.state(), SupervisorState::Flying);
+    let d = s.step(&still(0.0, 0.0));
+    assert_eq!(
+        (d.state, d.drive, d.transition),
+        (SupervisorState::Flying, Drive::Fly, None)
+    );
+}
+
+#[test]
 fn an_encoder_jump_cuts() {
     let (mut s, t) = flying();
     s.step(&still(t, 0.0));

@@ -72,21 +72,11 @@ impl<C: Clock> StageClock for StageTimer<'_, C> {
 pub type AdvanceRig<R> = Box<dyn FnMut(&mut R, f64) -> Option<[f64; 6]> + Send>;
 
 /// The loop's statistics, allocated before the first tick so that the loop allocates nothing.
-#[derive(Debug, Clone)]
+#[derive(Debug, Clone, Default)]
 pub struct LoopBuffers {
     wake_latency: Histogram,
     window_latency: Histogram,
     stages: StageHistograms,
-}
-
-impl Default for LoopBuffers {
-    fn default() -> Self {
-        Self {
-            wake_latency: Histogram::new(),
-            window_latency: Histogram::new(),
-            stages: StageHistograms::default(),
-        }
-    }
 }
 
 /// Everything the loop runs with, built before the first tick.
