@@ -13,7 +13,7 @@
 //! to the config file `--out` names, which is never replaced without `--force`.
 
 use std::io::{BufRead, IsTerminal, Write as _};
-use std::path::Path;
+use std::path::{Path, PathBuf};
 use std::sync::Arc;
 use std::sync::atomic::{AtomicUsize, Ordering};
 
@@ -24,44 +24,52 @@ use heli_bringup::{
 use heli_config::Config;
 use heli_engine::EncoderConversion;
 use heli_flight::rig::{BackendRig, Purpose};
-use heli_flight::{EXIT_CONFIG, Failure, Preflight, settings};
+use heli_flight::{Failure, Preflight, settings};
 use heli_runtime::clock::MonotonicClock;
 use heli_runtime::ticker::Ticker;
 
-/// The step.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+/// A bring-up step.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
 pub enum Step {
     /// The joysticks found, and the configured one's axes and buttons live.
     Joystick,
-    /// Live counts and angles.
+    /// Live counts and angles, to check each axis's sign by hand.
     Encoders,
-    /// Motor pulses.
+    /// Short low-voltage pulses per motor, to check wiring and direction.
     Motors,
-    /// Resting offsets.
+    /// The resting pitch and elevation, written as [encoders] offsets.
     Offsets,
-    /// Hover voltage and motor constant.
+    /// The hover voltage V_s_star and from it K_f, written as [plant] k_f.
     Hover,
 }
 
-/// The command's arguments.
-#[derive(Debug)]
-pub struct BringupArgs<'a> {
-    /// Which step.
-    pub step: Step,
-    /// `--config`.
-    pub config: Option<&'a Path>,
-    /// `--port`.
-    pub port: Option<&'a str>,
-    /// `--yes`: no confirmation for steps that move a motor.
-    pub yes: bool,
-    /// `--out`: where results go.
-    pub out: Option<&'a Path>,
-    /// `--force`: replace `--out` if it exists.
-    pub force: bool,
-    /// `--duration`, s: how long `encoders` shows, or `offsets` averages.
-    pub duration_s: Option<f64>,
-    /// `--volts`: the motor pulses' voltage, V.
-    pub volts: f64,
+/// `heli bringup`'s arguments.
+#[derive(Debug, clap::Args)]
+pub struct BringupArgs {
+    /// joystick | encoders | motors | offsets | hover.
+    #[arg(value_enum)]
+    step: Step,
+    /// The configuration: the rig to talk to and what is known of it.
+    #[arg(long)]
+    config: Option<PathBuf>,
+    /// The I/O board's serial device, over `[rig] device`.
+    #[arg(long)]
+    port: Option<String>,
+    /// Move the motors without asking (motors, hover).
+    #[arg(long)]
+    yes: bool,
+    /// Write the results into a copy of the config here (offsets, hover).
+    #[arg(long)]
+    out: Option<PathBuf>,
+    /// Replace --out if it exists.
+    #[arg(long)]
+    force: bool,
+    /// How long encoders shows, or offsets averages, s (offsets: 3).
+    #[arg(long = "duration")]
+    duration_s: Option<f64>,
+    /// The motor pulses' voltage, V.
+    #[arg(long, default_value_t = 1.5)]
+    volts: f64,
 }
 
 /// SIGINT/SIGTERM count: the first asks a step to finish safely, the second cuts.
@@ -87,10 +95,7 @@ fn stop_requests() -> Result<Arc<AtomicUsize>, Failure> {
 fn ask(prompt: &str, refusal: String) -> Result<String, Failure> {
     let stdin = std::io::stdin();
     if !stdin.is_terminal() {
-        return Err(Failure {
-            message: refusal,
-            exit_code: EXIT_CONFIG,
-        });
+        return Err(Failure::usage(refusal));
     }
     eprint!("{prompt}");
     let _ = std::io::stderr().flush();
@@ -115,10 +120,7 @@ fn confirm(what: &str, yes: bool) -> Result<(), Failure> {
     if line.trim() == "yes" {
         Ok(())
     } else {
-        Err(Failure {
-            message: "heli bringup: not confirmed; nothing moved".to_owned(),
-            exit_code: EXIT_CONFIG,
-        })
+        Err(Failure::usage("heli bringup: not confirmed; nothing moved"))
     }
 }
 
@@ -140,15 +142,7 @@ fn write_results(
     edits: &[(&str, &str, Option<toml_edit::Item>)],
     note: &str,
 ) -> Result<(), Failure> {
-    if out.exists() && !force {
-        return Err(Failure {
-            message: format!(
-                "{}: exists; refusing to replace it (give --force, or another --out)",
-                out.display()
-            ),
-            exit_code: EXIT_CONFIG,
-        });
-    }
+    refuse_existing(out, force)?;
     let text = config_text(source)?;
     let mut doc: toml_edit::DocumentMut = text
         .parse()
@@ -183,29 +177,31 @@ fn write_results(
     Ok(())
 }
 
+/// A file that is there is not replaced without `--force`.
+fn refuse_existing(out: &Path, force: bool) -> Result<(), Failure> {
+    if out.exists() && !force {
+        return Err(Failure::usage(format!(
+            "{}: exists; refusing to replace it (give --force, or another --out)",
+            out.display()
+        )));
+    }
+    Ok(())
+}
+
 /// `--out` is given, and does not exist unless `--force`: checked before anything is opened,
 /// so a refused file costs no measurement.
-fn out_required(args: &BringupArgs<'_>) -> Result<(), Failure> {
-    match args.out {
-        None => Err(Failure {
-            message: "heli bringup: give --out FILE: the results are written to a config file of your naming"
-                .to_owned(),
-            exit_code: EXIT_CONFIG,
-        }),
-        Some(out) if out.exists() && !args.force => Err(Failure {
-            message: format!(
-                "{}: exists; refusing to replace it (give --force, or another --out)",
-                out.display()
-            ),
-            exit_code: EXIT_CONFIG,
-        }),
-        Some(_) => Ok(()),
+fn out_required(args: &BringupArgs) -> Result<(), Failure> {
+    match args.out.as_deref() {
+        None => Err(Failure::usage(
+            "heli bringup: give --out FILE: the results are written to a config file of your naming",
+        )),
+        Some(out) => refuse_existing(out, args.force),
     }
 }
 
 /// Runs `heli bringup`.
-pub fn run(args: &BringupArgs<'_>) -> Result<(), Failure> {
-    let config = heli_flight::load_config(args.config)?;
+pub fn run(args: &BringupArgs) -> Result<(), Failure> {
+    let config = heli_flight::load_config(args.config.as_deref())?;
     let preflight = heli_flight::preflight(&config, None)?;
     if matches!(args.step, Step::Offsets | Step::Hover) {
         out_required(args)?;
@@ -234,7 +230,7 @@ pub fn run(args: &BringupArgs<'_>) -> Result<(), Failure> {
     }
     // Every exit path, a panic's unwinding too (a closed stdout), stops the motors and
     // disarms the board: the rig's `Drop`.
-    let mut rig = heli_flight::rig::open(&preflight, args.port, Purpose::Bringup)?;
+    let mut rig = heli_flight::rig::open(&preflight, args.port.as_deref(), Purpose::Bringup)?;
     match args.step {
         Step::Joystick => Ok(()),
         Step::Encoders => encoders(&preflight, &mut rig, args, &stop),
@@ -283,7 +279,7 @@ fn cut(step: &str, e: &BringupError, hint: &str) -> Failure {
 
 /// Lists the evdev devices with two axes; with `[joystick] device`, shows its axes (as the
 /// daemon shapes them: dead zone, sign) and the logical buttons live.
-fn joystick(config: &Config, args: &BringupArgs<'_>, stop: &AtomicUsize) -> Result<(), Failure> {
+fn joystick(config: &Config, args: &BringupArgs, stop: &AtomicUsize) -> Result<(), Failure> {
     let found = heli_hal_evdev::find_joysticks();
     if found.is_empty() {
         println!(
@@ -340,7 +336,7 @@ fn joystick(config: &Config, args: &BringupArgs<'_>, stop: &AtomicUsize) -> Resu
 fn encoders(
     preflight: &Preflight,
     rig: &mut BackendRig,
-    args: &BringupArgs<'_>,
+    args: &BringupArgs,
     stop: &AtomicUsize,
 ) -> Result<(), Failure> {
     let terminal = std::io::stderr().is_terminal();
@@ -390,7 +386,7 @@ fn encoders(
 fn motors(
     preflight: &Preflight,
     rig: &mut BackendRig,
-    args: &BringupArgs<'_>,
+    args: &BringupArgs,
     stop: &AtomicUsize,
 ) -> Result<(), Failure> {
     let mut check = MotorCheck::new(args.volts, 1.0, 1.0);
@@ -448,7 +444,7 @@ fn motors(
 fn offsets(
     preflight: &Preflight,
     rig: &mut BackendRig,
-    args: &BringupArgs<'_>,
+    args: &BringupArgs,
     stop: &AtomicUsize,
 ) -> Result<(), Failure> {
     let average_s = args.duration_s.unwrap_or(3.0);
@@ -509,9 +505,9 @@ fn offsets(
         r.pitch_offset_rad(),
         r.elevation_offset_rad()
     );
-    let out = args.out.unwrap_or(Path::new("-"));
+    let out = args.out.as_deref().unwrap_or(Path::new("-"));
     write_results(
-        args.config,
+        args.config.as_deref(),
         out,
         args.force,
         &[
@@ -540,7 +536,7 @@ fn round4(x: f64) -> f64 {
 fn hover(
     preflight: &Preflight,
     rig: &mut BackendRig,
-    args: &BringupArgs<'_>,
+    args: &BringupArgs,
     stop: &AtomicUsize,
 ) -> Result<(), Failure> {
     let settings = settings::hover_id_settings(&preflight.config, &preflight.gains);
@@ -595,9 +591,9 @@ fn hover(
         "V_s_star = {:.4} V (sd {:.3} V over {} ticks, mean elevation {:+.4} rad)\nK_f = {:.5} N/V",
         r.v_s_star, r.v_s_sd, r.samples, r.mean_elevation_rad, k_f
     );
-    let out = args.out.unwrap_or(Path::new("-"));
+    let out = args.out.as_deref().unwrap_or(Path::new("-"));
     write_results(
-        args.config,
+        args.config.as_deref(),
         out,
         args.force,
         &[

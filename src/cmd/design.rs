@@ -1,7 +1,7 @@
 //! `heli design`: the lab's MATLAB part, printed.
 
 use std::fmt::Write as _;
-use std::path::Path;
+use std::path::PathBuf;
 
 use heli_design::Complex;
 use heli_gains::Gains;
@@ -10,11 +10,22 @@ use serde_json::{Value, json};
 
 use heli_flight::Failure;
 
+/// `heli design`'s arguments.
+#[derive(Debug, clap::Args)]
+pub struct DesignArgs {
+    /// The configuration file (default: configs/sim.toml, built in).
+    #[arg(long)]
+    config: Option<PathBuf>,
+    /// One JSON object instead of tables.
+    #[arg(long)]
+    json: bool,
+}
+
 /// Runs `heli design`.
-pub fn run(config: Option<&Path>, as_json: bool) -> Result<(), Failure> {
-    let config = heli_flight::load_config(config)?;
+pub fn run(args: &DesignArgs) -> Result<(), Failure> {
+    let config = heli_flight::load_config(args.config.as_deref())?;
     let gains = heli_gains::design(&config).map_err(|e| Failure::config(&e))?;
-    if as_json {
+    if args.json {
         let text = serde_json::to_string_pretty(&to_json(&gains))
             .map_err(|e| Failure::internal(format!("cannot encode the design as JSON: {e}")))?;
         println!("{text}");

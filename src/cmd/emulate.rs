@@ -7,7 +7,7 @@
 //! flushed at once, so that a script or a test can follow it.
 
 use std::io::Write as _;
-use std::path::Path;
+use std::path::{Path, PathBuf};
 use std::sync::Arc;
 use std::sync::atomic::AtomicBool;
 
@@ -15,21 +15,27 @@ use heli_emulators::EmulatorEvent;
 use heli_flight::Failure;
 use heli_flight::emulate::EmulateOptions;
 
-/// The command's arguments.
-#[derive(Debug)]
-pub struct EmulateArgs<'a> {
-    /// `--config`.
-    pub config: Option<&'a Path>,
-    /// `--pty`: a new pseudo-terminal pair (the default when no `--port` is given).
-    pub pty: bool,
-    /// `--link PATH`: a symbolic link to the pseudo-terminal.
-    pub link: Option<&'a Path>,
-    /// `--port PATH`: an existing serial port instead of a pseudo-terminal.
-    pub port: Option<&'a str>,
-    /// `--imu-link PATH`: also play the IMU on a second pseudo-terminal, linked here.
-    pub imu_link: Option<&'a Path>,
-    /// `--duration`, s (default: until a signal).
-    pub duration_s: Option<f64>,
+/// `heli emulate-rig`'s arguments.
+#[derive(Debug, clap::Args)]
+pub struct EmulateArgs {
+    /// The configuration: `[plant]` and `[sim]` are the emulated rig, `[emulator]` its faults.
+    #[arg(long)]
+    config: Option<PathBuf>,
+    /// Create a pseudo-terminal pair and print its device (the default without --port).
+    #[arg(long)]
+    pty: bool,
+    /// Make a symbolic link to the pseudo-terminal here (e.g. /tmp/heli-io).
+    #[arg(long)]
+    link: Option<PathBuf>,
+    /// Serve an existing serial port instead (e.g. a USB-serial adapter looped to the lab PC).
+    #[arg(long)]
+    port: Option<String>,
+    /// Also play the lab's IMU on a second pseudo-terminal, with a symbolic link here.
+    #[arg(long)]
+    imu_link: Option<PathBuf>,
+    /// Stop after this long, s (default: until SIGTERM or SIGINT).
+    #[arg(long = "duration")]
+    duration_s: Option<f64>,
 }
 
 /// One line on stdout, flushed (a reader follows the events as they happen).
@@ -74,17 +80,17 @@ fn event_line(event: EmulatorEvent) -> String {
 }
 
 /// Runs `heli emulate-rig`.
-pub fn run(args: &EmulateArgs<'_>) -> Result<(), Failure> {
-    let config = heli_flight::load_config(args.config)?;
+pub fn run(args: &EmulateArgs) -> Result<(), Failure> {
+    let config = heli_flight::load_config(args.config.as_deref())?;
     let preflight = heli_flight::preflight(&config, None)?;
     let duration_s = heli_flight::positive_seconds("--duration", args.duration_s)?;
     let mut session = heli_flight::emulate::open(
         &preflight,
         &EmulateOptions {
             pty: args.pty,
-            link: args.link,
-            port: args.port,
-            imu_link: args.imu_link,
+            link: args.link.as_deref(),
+            port: args.port.as_deref(),
+            imu_link: args.imu_link.as_deref(),
         },
     )?;
     if let Some((device, link)) = session.imu_device() {

@@ -13,19 +13,24 @@ use heli_flight::Failure;
 /// Exit status when the maximum latency exceeds `--max-us`.
 pub const EXIT_TOO_LATE: u8 = 1;
 
-/// The command's arguments.
-#[derive(Debug)]
+/// `heli latency`'s arguments.
+#[derive(Debug, clap::Args)]
 pub struct LatencyArgs {
-    /// `--duration`, s.
-    pub duration_s: f64,
-    /// `--priority`, `SCHED_FIFO` 1..99 (0: normal).
-    pub priority: u8,
-    /// `--interval-us`.
-    pub interval_us: u64,
-    /// `--max-us`.
-    pub max_us: Option<f64>,
-    /// `--json`.
-    pub json: bool,
+    /// How long to measure, s.
+    #[arg(long = "duration", default_value_t = 10.0)]
+    duration_s: f64,
+    /// SCHED_FIFO priority (0: normal scheduling).
+    #[arg(long, default_value_t = 80)]
+    priority: u8,
+    /// Interval between wake-ups, us.
+    #[arg(long, default_value_t = 1000)]
+    interval_us: u64,
+    /// Fail (exit 1) when the maximum latency exceeds this, us.
+    #[arg(long)]
+    max_us: Option<f64>,
+    /// One JSON object instead of text.
+    #[arg(long)]
+    json: bool,
 }
 
 #[derive(Debug, Serialize)]

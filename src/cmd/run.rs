@@ -2,42 +2,50 @@
 //! runs without hardware.
 
 use std::fmt::Write as _;
-use std::path::Path;
+use std::path::PathBuf;
 use std::time::Duration;
 
 use heli_flight::Failure;
 use heli_flight::daemon::RunOptions;
 use heli_flight::report::RunSummary;
 
-/// The command's arguments.
-#[derive(Debug)]
-pub struct RunArgs<'a> {
-    /// `--config`.
-    pub config: Option<&'a Path>,
-    /// `--duration`, s.
-    pub duration_s: Option<f64>,
-    /// `--log`.
-    pub log: Option<&'a Path>,
-    /// `--scenario`.
-    pub scenario: Option<&'a str>,
-    /// `--json`.
-    pub json: bool,
-    /// `--stall-logger-ms` (test hook).
-    pub stall_logger_ms: Option<u64>,
-    /// `--plot`.
-    pub plot: Option<&'a Path>,
-    /// `--port`: the serial device, over `[rig] device`.
-    pub port: Option<&'a str>,
+/// `heli run`'s arguments.
+#[derive(Debug, clap::Args)]
+pub struct RunArgs {
+    /// The configuration file (default: configs/sim.toml, built in).
+    #[arg(long)]
+    config: Option<PathBuf>,
+    /// Run this long, landing included, s (default: until a signal).
+    #[arg(long = "duration")]
+    duration_s: Option<f64>,
+    /// Write the telemetry here (default: [realtime] log_dir with a timestamped name, or none).
+    #[arg(long)]
+    log: Option<PathBuf>,
+    /// References without a joystick: steps, report, hover or a scenario file.
+    #[arg(long)]
+    scenario: Option<String>,
+    /// One JSON summary at exit instead of text.
+    #[arg(long)]
+    json: bool,
+    /// Test hook: the logger thread stalls this long at the start.
+    #[arg(long, hide = true)]
+    stall_logger_ms: Option<u64>,
+    /// Draw the flight's figure (as `heli log plot`) to this PNG at the end.
+    #[arg(long)]
+    plot: Option<PathBuf>,
+    /// The I/O board's serial device, over `[rig] device` (needs `backend = "serial"`).
+    #[arg(long)]
+    port: Option<String>,
 }
 
 /// Runs `heli run`.
-pub fn run(args: &RunArgs<'_>) -> Result<(), Failure> {
-    let config = heli_flight::load_config(args.config)?;
+pub fn run(args: &RunArgs) -> Result<(), Failure> {
+    let config = heli_flight::load_config(args.config.as_deref())?;
     // Everything is designed and checked before a thread starts or a file is created.
-    let preflight = heli_flight::preflight(&config, args.scenario)?;
+    let preflight = heli_flight::preflight(&config, args.scenario.as_deref())?;
     let duration_s = heli_flight::positive_seconds("--duration", args.duration_s)?;
     let (log, temporary) = heli_flight::log_path(
-        args.log,
+        args.log.as_deref(),
         config.file.realtime.log_dir.as_deref(),
         args.plot.is_some(),
         "run",
@@ -47,13 +55,13 @@ pub fn run(args: &RunArgs<'_>) -> Result<(), Failure> {
         &RunOptions {
             duration_s,
             log: log.clone(),
-            port: args.port,
+            port: args.port.as_deref(),
             stall_logger: args.stall_logger_ms.map(Duration::from_millis),
         },
     )?;
     let log_error = flown.report.logger.error.as_ref();
     if log_error.is_none() {
-        super::plot_and_clean(args.plot, log.as_deref(), temporary)?;
+        super::plot_and_clean(args.plot.as_deref(), log.as_deref(), temporary)?;
     }
     let mut summary = flown.summary;
     if temporary {

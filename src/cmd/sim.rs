@@ -1,40 +1,49 @@
 //! `heli sim`: the daemon's supervised flight against the simulated rig on a virtual clock.
 
 use std::fmt::Write as _;
-use std::path::Path;
+use std::path::PathBuf;
 
 use heli_flight::Failure;
 use heli_flight::report::SimSummary;
 use heli_flight::sim::SimOptions;
 use heli_telemetry::LogWriter;
 
-/// The command's arguments.
-#[derive(Debug)]
-pub struct SimArgs<'a> {
-    /// `--config`.
-    pub config: Option<&'a Path>,
-    /// `--duration`, s.
-    pub duration_s: Option<f64>,
-    /// `--scenario`.
-    pub scenario: Option<&'a str>,
-    /// `--log`.
-    pub log: Option<&'a Path>,
-    /// `--json`.
-    pub json: bool,
-    /// `--plot`.
-    pub plot: Option<&'a Path>,
-    /// `--land`: land at the end, as `heli run --duration` does.
-    pub land: bool,
+/// `heli sim`'s arguments.
+#[derive(Debug, clap::Args)]
+pub struct SimArgs {
+    /// The configuration file (default: configs/sim.toml, built in).
+    #[arg(long)]
+    config: Option<PathBuf>,
+    /// Simulated time, s (default: the scenario's duration).
+    #[arg(long = "duration")]
+    duration_s: Option<f64>,
+    /// A built-in scenario (steps, report, hover) or a scenario file (default: the
+    /// config's `[scenario] name`).
+    #[arg(long)]
+    scenario: Option<String>,
+    /// Write the telemetry of every tick to this CBOR log.
+    #[arg(long)]
+    log: Option<PathBuf>,
+    /// One JSON object instead of text.
+    #[arg(long)]
+    json: bool,
+    /// Draw the flight's figure (as `heli log plot`) to this PNG at the end.
+    #[arg(long)]
+    plot: Option<PathBuf>,
+    /// Land so that the rig is on the table when --duration is up, as `heli run` does.
+    #[arg(long)]
+    land: bool,
 }
 
 /// Runs `heli sim`.
-pub fn run(args: &SimArgs<'_>) -> Result<(), Failure> {
-    let config = heli_flight::load_config(args.config)?;
+pub fn run(args: &SimArgs) -> Result<(), Failure> {
+    let config = heli_flight::load_config(args.config.as_deref())?;
     // Refuse a config that cannot be flown before creating any file.
-    let preflight = heli_flight::preflight(&config, args.scenario)?;
+    let preflight = heli_flight::preflight(&config, args.scenario.as_deref())?;
     let duration_s = heli_flight::positive_seconds("--duration", args.duration_s)?
         .unwrap_or(preflight.scenario.duration_s);
-    let (log_path, temporary) = heli_flight::log_path(args.log, None, args.plot.is_some(), "sim");
+    let (log_path, temporary) =
+        heli_flight::log_path(args.log.as_deref(), None, args.plot.is_some(), "sim");
     let mut log = match &log_path {
         Some(path) => Some(
             LogWriter::create(path, &preflight.run_info("sim"), &config).map_err(|e| {
@@ -59,7 +68,7 @@ pub fn run(args: &SimArgs<'_>) -> Result<(), Failure> {
         log.finish()
             .map_err(|e| Failure::internal(format!("cannot finish the log: {e}")))?;
     }
-    super::plot_and_clean(args.plot, log_path.as_deref(), temporary)?;
+    super::plot_and_clean(args.plot.as_deref(), log_path.as_deref(), temporary)?;
     let summary = SimSummary::of(&summary);
     if args.json {
         let text = serde_json::to_string_pretty(&summary)
