@@ -32,29 +32,7 @@ fn every_shipped_config_checks_out() {
 
 #[test]
 fn each_bad_config_gives_exit_2_and_a_line_naming_the_key() {
-    for (text, key) in [
-        ("[lqr]\nqq = [1, 2, 3]\n", "lqr.qq"),
-        ("[lqr_i]\nq = [1, 2, 3]\n", "lqr_i.q"),
-        ("[plant]\nm_c = -1.92\n", "plant.m_c"),
-        (
-            "[observer]\nmeasured = [\"p\", \"e\"]\n",
-            "observer.measured",
-        ),
-        ("[loop]\nrate_hz = 200\n", "observer.poles"),
-        ("[scenario]\nname = \"no-such-scenario\"\n", "scenario.name"),
-        (
-            "[joystick]\narm_button = \"BTN_NO_SUCH\"\n",
-            "joystick.arm_button",
-        ),
-        (
-            "[joystick]\ncut_button = \"BTN_TRIGGER\"\n",
-            "joystick.cut_button",
-        ),
-        ("[rig]\nbackend = \"usb\"\n", "rig.backend"),
-        ("[rig]\nwatchdog_ms = 2\n", "rig.watchdog_ms"),
-        ("[rig]\nmax_error_rate = 1.5\n", "rig.max_error_rate"),
-        ("[imu]\nuse_in_estimator = true\n", "imu.use_in_estimator"),
-    ] {
+    for &(text, key) in common::REFUSED {
         let (code, out, err) = check(text);
         assert_eq!(code, Some(2), "{text}: {out} {err}");
         assert!(

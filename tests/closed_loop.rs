@@ -242,25 +242,7 @@ fn fly_logged(
     )
     .unwrap();
     let bytes = log.finish().unwrap();
-    let mut reader = heli_telemetry::LogReader::new(&bytes[..]).unwrap();
-    let mut ticks = Vec::new();
-    let mut events = Vec::new();
-    while let Some(entry) = reader.next_entry().unwrap() {
-        match entry {
-            heli_telemetry::ReadEntry::Tick(t) => ticks.push(t),
-            heli_telemetry::ReadEntry::Event(e) => events.push(e),
-        }
-    }
-    let header = reader.header().clone();
-    (
-        s,
-        heli_telemetry::Log {
-            header,
-            ticks,
-            events,
-            truncated: false,
-        },
-    )
+    (s, heli_telemetry::read_log_from(&bytes[..]).unwrap())
 }
 
 #[test]

@@ -7,7 +7,7 @@ mod common;
 use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};
 
-use common::{heli, root, scratch, stderr, stdout, transitions, write_config};
+use common::{heli, root, scratch, sim_toml_with, stderr, stdout, transitions, write_config};
 use serde_json::Value;
 
 /// Real-time runs one at a time: several 1 kHz loops competing for two CPUs would measure
@@ -23,11 +23,6 @@ fn exclusive() -> std::sync::MutexGuard<'static, ()> {
 fn json(out: &std::process::Output) -> Value {
     serde_json::from_str(&stdout(out))
         .unwrap_or_else(|e| panic!("{e}: {}\n{}", stdout(out), stderr(out)))
-}
-
-fn sim_toml_with(extra: &str) -> String {
-    let base = std::fs::read_to_string(root().join("configs/sim.toml")).unwrap();
-    format!("{base}\n{extra}\n")
 }
 
 #[test]

@@ -4,45 +4,7 @@
 
 mod common;
 
-use common::{heli, scratch, stderr, write_config};
-
-/// Every refusal case of the check-config and sim tests: `(config text, a key it names)`.
-const REFUSED: &[(&str, &str)] = &[
-    ("[lqr]\nqq = [1, 2, 3]\n", "lqr.qq"),
-    ("[lqr_i]\nq = [1, 2, 3]\n", "lqr_i.q"),
-    ("[plant]\nm_c = -1.92\n", "plant.m_c"),
-    (
-        "[observer]\nmeasured = [\"p\", \"e\"]\n",
-        "observer.measured",
-    ),
-    (
-        "[estimator]\nkind = \"kalman\"\n[observer]\nmeasured = [\"p\", \"e\"]\n",
-        "observer.measured",
-    ),
-    ("[observer]\npoles = [-10, -20]\n", "observer.poles"),
-    // Observer poles too fast for the loop: once only check-config refused this.
-    ("[loop]\nrate_hz = 200\n", "observer.poles"),
-    ("[loop]\nrate_hz = 100\n", "observer.poles"),
-    ("[control]\nmode = \"lqr-j\"\n", "control.mode"),
-    ("[lqr_i]\nr = [0, 0.1]\n", "lqr_i.r"),
-    ("[scenario]\nname = \"no-such-scenario\"\n", "scenario.name"),
-    (
-        "[joystick]\narm_button = \"BTN_NO_SUCH\"\n",
-        "joystick.arm_button",
-    ),
-    (
-        "[joystick]\ncut_button = \"BTN_TRIGGER\"\n",
-        "joystick.cut_button",
-    ),
-    ("[rig]\nbackend = \"usb\"\n", "rig.backend"),
-    ("[rig]\nwatchdog_ms = 2\n", "rig.watchdog_ms"),
-    ("[rig]\nmax_error_rate = 1.5\n", "rig.max_error_rate"),
-    ("[imu]\nuse_in_estimator = true\n", "imu.use_in_estimator"),
-    (
-        "[lqr]\nr = [0, 1]\n[travel]\nk_rp = 1.6\n[supervisor]\nmotor_ramp_s = 0\n",
-        "supervisor.motor_ramp_s",
-    ),
-];
+use common::{REFUSED, heli, scratch, stderr, write_config};
 
 #[test]
 fn every_command_refuses_what_check_config_refuses_with_the_same_lines() {

@@ -216,12 +216,11 @@ fn scenario_files_fly() {
 #[test]
 fn a_fault_ends_the_simulation_as_it_ends_the_daemon_with_exit_3() {
     let dir = scratch("sim-fault");
-    let base = std::fs::read_to_string(common::root().join("configs/sim.toml")).unwrap();
     let cfg = write_config(
         &dir,
         "jump.toml",
-        &format!(
-            "{base}\n[[sim.faults]]\nkind = \"encoder-jump\"\nat_s = 4.0\naxis = \"travel\"\ncounts = 500\n"
+        &common::sim_toml_with(
+            "[[sim.faults]]\nkind = \"encoder-jump\"\nat_s = 4.0\naxis = \"travel\"\ncounts = 500",
         ),
     );
     let log = dir.join("jump.cbor");

@@ -93,11 +93,11 @@ fn to_text(s: &RunSummary) -> String {
     let _ = writeln!(
         out,
         "heli run: {} with {}, scenario {}: {:.2} s, {} ticks, {} missed periods, {} records dropped; ended: {} ({})",
-        s.mode,
-        s.estimator,
-        s.scenario,
-        s.duration_s,
-        s.ticks,
+        s.flight.mode,
+        s.flight.estimator,
+        s.flight.scenario,
+        s.flight.duration_s,
+        s.flight.ticks,
         s.missed_periods,
         s.dropped_records,
         s.ending.exit_reason,
@@ -126,9 +126,9 @@ fn to_text(s: &RunSummary) -> String {
     let _ = writeln!(
         out,
         "max |pitch| {:.3} rad, max |elevation| {:.3} rad, saturated {:.1} % of ticks",
-        s.metrics.max_abs_pitch,
-        s.metrics.max_abs_elevation,
-        100.0 * s.metrics.saturated_fraction
+        s.flight.metrics.max_abs_pitch,
+        s.flight.metrics.max_abs_elevation,
+        100.0 * s.flight.metrics.saturated_fraction
     );
     if let Some(l) = &s.link {
         let _ = writeln!(

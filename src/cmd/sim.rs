@@ -92,7 +92,13 @@ fn to_text(s: &SimSummary) -> String {
     let _ = writeln!(
         out,
         "heli sim: {} with {}, scenario {}, {:.1} s simulated ({} ticks) in {:.3} s wall: {:.0}x real time",
-        s.mode, s.estimator, s.scenario, s.duration_s, s.ticks, s.wall_s, s.speed
+        s.flight.mode,
+        s.flight.estimator,
+        s.flight.scenario,
+        s.flight.duration_s,
+        s.flight.ticks,
+        s.flight.wall_s,
+        s.flight.speed
     );
     for t in &s.ending.transitions {
         let _ = writeln!(
@@ -102,9 +108,10 @@ fn to_text(s: &SimSummary) -> String {
         );
     }
     let _ = writeln!(out, "tracking (true state against the references used):");
-    out.push_str(&s.metrics.tracking.pitch.to_text("pitch", "rad"));
+    out.push_str(&s.flight.metrics.tracking.pitch.to_text("pitch", "rad"));
     out.push_str(
-        &s.metrics
+        &s.flight
+            .metrics
             .tracking
             .elevation_rate
             .to_text("elevation rate", "rad/s"),
@@ -112,16 +119,16 @@ fn to_text(s: &SimSummary) -> String {
     let _ = writeln!(
         out,
         "max |pitch| {:.3} rad, max |elevation| {:.3} rad ({:.3} rad once level), saturated {:.1} % of ticks",
-        s.metrics.max_abs_pitch,
-        s.metrics.max_abs_elevation,
-        s.metrics.max_abs_elevation_after_level,
-        100.0 * s.metrics.saturated_fraction
+        s.flight.metrics.max_abs_pitch,
+        s.flight.metrics.max_abs_elevation,
+        s.flight.metrics.max_abs_elevation_after_level,
+        100.0 * s.flight.metrics.saturated_fraction
     );
     let _ = writeln!(
         out,
         "{}{}",
-        s.metrics.final_state_text(),
-        if s.metrics.diverged {
+        s.flight.metrics.final_state_text(),
+        if s.flight.metrics.diverged {
             "  (DIVERGED)"
         } else {
             ""

@@ -34,6 +34,44 @@ pub fn write_config(dir: &Path, name: &str, text: &str) -> PathBuf {
     path
 }
 
+/// Every refusal case of the check-config and sim tests: `(config text, a key it names)`.
+pub const REFUSED: &[(&str, &str)] = &[
+    ("[lqr]\nqq = [1, 2, 3]\n", "lqr.qq"),
+    ("[lqr_i]\nq = [1, 2, 3]\n", "lqr_i.q"),
+    ("[plant]\nm_c = -1.92\n", "plant.m_c"),
+    (
+        "[observer]\nmeasured = [\"p\", \"e\"]\n",
+        "observer.measured",
+    ),
+    (
+        "[estimator]\nkind = \"kalman\"\n[observer]\nmeasured = [\"p\", \"e\"]\n",
+        "observer.measured",
+    ),
+    ("[observer]\npoles = [-10, -20]\n", "observer.poles"),
+    // Observer poles too fast for the loop: once only check-config refused this.
+    ("[loop]\nrate_hz = 200\n", "observer.poles"),
+    ("[loop]\nrate_hz = 100\n", "observer.poles"),
+    ("[control]\nmode = \"lqr-j\"\n", "control.mode"),
+    ("[lqr_i]\nr = [0, 0.1]\n", "lqr_i.r"),
+    ("[scenario]\nname = \"no-such-scenario\"\n", "scenario.name"),
+    (
+        "[joystick]\narm_button = \"BTN_NO_SUCH\"\n",
+        "joystick.arm_button",
+    ),
+    (
+        "[joystick]\ncut_button = \"BTN_TRIGGER\"\n",
+        "joystick.cut_button",
+    ),
+    ("[rig]\nbackend = \"usb\"\n", "rig.backend"),
+    ("[rig]\nwatchdog_ms = 2\n", "rig.watchdog_ms"),
+    ("[rig]\nmax_error_rate = 1.5\n", "rig.max_error_rate"),
+    ("[imu]\nuse_in_estimator = true\n", "imu.use_in_estimator"),
+    (
+        "[lqr]\nr = [0, 1]\n[travel]\nk_rp = 1.6\n[supervisor]\nmotor_ramp_s = 0\n",
+        "supervisor.motor_ramp_s",
+    ),
+];
+
 pub fn stdout(o: &Output) -> String {
     String::from_utf8_lossy(&o.stdout).into_owned()
 }
@@ -61,6 +99,12 @@ pub fn transitions(s: &serde_json::Value) -> Vec<(String, String)> {
             )
         })
         .collect()
+}
+
+/// `configs/sim.toml` with `extra` appended (e.g. `[[sim.faults]]` tables).
+pub fn sim_toml_with(extra: &str) -> String {
+    let base = std::fs::read_to_string(root().join("configs/sim.toml")).expect("sim.toml");
+    format!("{base}\n{extra}\n")
 }
 
 /// A shipped config (`configs/NAME`) with keys set (`Some(value as TOML)`) or removed

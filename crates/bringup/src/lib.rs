@@ -126,15 +126,60 @@ where
     C: Clock,
     P: Procedure,
 {
-    let result = drive(
-        rig,
-        advance,
-        ticker,
-        limits,
-        stop_requests,
-        procedure,
-        observe,
-    );
+    let mut drive = || -> Result<Ended, BringupError> {
+        let period_ns = ticker.period_ns();
+        let mut stopping = false;
+        let mut armed = false;
+        let mut last_index = None;
+        loop {
+            let wake = ticker.wait();
+            let t_s = wake.time_s(period_ns);
+            let requests = stop_requests.load(Ordering::Relaxed);
+            if requests >= 2 && procedure.moves_motors() {
+                return Err(BringupError::SecondStop);
+            }
+            if requests >= 1 && !stopping {
+                stopping = true;
+                if !procedure.stop() {
+                    return Ok(Ended::Stopped);
+                }
+            }
+            let elapsed_s =
+                last_index.map_or(0.0, |i| (wake.index - i) as f64 * period_ns as f64 * 1e-9);
+            last_index = Some(wake.index);
+            advance(rig, elapsed_s);
+            let sample = rig.read().map_err(|error| BringupError::Rig {
+                during: "reading the rig",
+                error,
+            })?;
+            let measured = limits.conversion.measure(sample.counts);
+            if procedure.moves_motors() {
+                if !limits.envelope.contains(&measured) {
+                    return Err(BringupError::Envelope(measured));
+                }
+                if !armed {
+                    rig.set_armed(true).map_err(|error| BringupError::Rig {
+                        during: "arming the rig",
+                        error,
+                    })?;
+                    armed = true;
+                }
+            }
+            let command = procedure.step(t_s, &sample, &measured);
+            observe(procedure, t_s);
+            let Some(command) = command else {
+                return Ok(Ended::Finished);
+            };
+            if procedure.moves_motors() {
+                rig.write_motors(command)
+                    .map_err(|error| BringupError::Rig {
+                        during: "writing the motors",
+                        error,
+                    })?;
+            }
+        }
+    };
+    let result = drive();
     // Every way out: 0 V and, for a rig with its own arming, disarmed. A step that never
     // moved a motor has nothing to fail at here.
     let stopped = rig.stop_motors();
@@ -144,72 +189,5 @@ where
             error,
         }),
         (result, _) => result,
-    }
-}
-
-fn drive<R, C, P>(
-    rig: &mut R,
-    advance: &mut dyn FnMut(&mut R, f64),
-    ticker: &mut Ticker<C>,
-    limits: &Limits,
-    stop_requests: &AtomicUsize,
-    procedure: &mut P,
-    observe: &mut dyn FnMut(&P, f64),
-) -> Result<Ended, BringupError>
-where
-    R: Rig + ?Sized,
-    C: Clock,
-    P: Procedure,
-{
-    let period_ns = ticker.period_ns();
-    let mut stopping = false;
-    let mut armed = false;
-    let mut last_index = None;
-    loop {
-        let wake = ticker.wait();
-        let t_s = wake.time_s(period_ns);
-        let requests = stop_requests.load(Ordering::Relaxed);
-        if requests >= 2 && procedure.moves_motors() {
-            return Err(BringupError::SecondStop);
-        }
-        if requests >= 1 && !stopping {
-            stopping = true;
-            if !procedure.stop() {
-                return Ok(Ended::Stopped);
-            }
-        }
-        let elapsed_s =
-            last_index.map_or(0.0, |i| (wake.index - i) as f64 * period_ns as f64 * 1e-9);
-        last_index = Some(wake.index);
-        advance(rig, elapsed_s);
-        let sample = rig.read().map_err(|error| BringupError::Rig {
-            during: "reading the rig",
-            error,
-        })?;
-        let measured = limits.conversion.measure(sample.counts);
-        if procedure.moves_motors() {
-            if !limits.envelope.contains(&measured) {
-                return Err(BringupError::Envelope(measured));
-            }
-            if !armed {
-                rig.set_armed(true).map_err(|error| BringupError::Rig {
-                    during: "arming the rig",
-                    error,
-                })?;
-                armed = true;
-            }
-        }
-        let command = procedure.step(t_s, &sample, &measured);
-        observe(procedure, t_s);
-        let Some(command) = command else {
-            return Ok(Ended::Finished);
-        };
-        if procedure.moves_motors() {
-            rig.write_motors(command)
-                .map_err(|error| BringupError::Rig {
-                    during: "writing the motors",
-                    error,
-                })?;
-        }
     }
 }

@@ -68,26 +68,61 @@ impl Ending {
     }
 }
 
-/// `heli sim --json`.
+/// What `heli sim --json` and `heli run --json` both say of a flight.
 #[derive(Debug, Clone, PartialEq, Serialize)]
-pub struct SimSummary {
-    /// Simulated time, s.
+pub struct FlightFigures {
+    /// Loop time covered (periods run and skipped), s.
     pub duration_s: f64,
     /// Control periods run.
     pub ticks: u64,
-    /// Wall-clock time of the loop, s.
+    /// Wall-clock time, s.
     pub wall_s: f64,
-    /// Simulated seconds per wall second.
+    /// Loop seconds per wall second.
     pub speed: f64,
-    /// Tracking, extremes, saturation, the final (true) state.
+    /// Tracking (of the true state where known, else the estimate), extremes, saturation,
+    /// the final state.
     #[serde(flatten)]
     pub metrics: FlightMetrics,
     /// The controller.
     pub mode: &'static str,
-    /// The estimator.
+    /// The estimator, by its one name.
     pub estimator: &'static str,
     /// The scenario.
     pub scenario: String,
+}
+
+impl FlightFigures {
+    fn new(
+        duration_s: f64,
+        ticks: u64,
+        wall_s: f64,
+        metrics: FlightMetrics,
+        names: (&'static str, &'static str, String),
+    ) -> Self {
+        let (mode, estimator, scenario) = names;
+        Self {
+            duration_s,
+            ticks,
+            wall_s,
+            speed: if wall_s > 0.0 {
+                duration_s / wall_s
+            } else {
+                f64::INFINITY
+            },
+            metrics,
+            mode,
+            estimator,
+            scenario,
+        }
+    }
+}
+
+/// `heli sim --json`.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct SimSummary {
+    /// The flight.
+    #[serde(flatten)]
+    pub flight: FlightFigures,
     /// The noise seed.
     pub seed: u64,
     /// How the supervisor ended the flight.
@@ -99,14 +134,13 @@ impl SimSummary {
     /// The summary of a lockstep run.
     pub fn of(s: &heli_sim::Summary) -> Self {
         Self {
-            duration_s: s.duration_s,
-            ticks: s.ticks,
-            wall_s: s.wall_s,
-            speed: s.speed,
-            metrics: s.metrics.clone(),
-            mode: s.mode,
-            estimator: s.estimator,
-            scenario: s.scenario.clone(),
+            flight: FlightFigures::new(
+                s.duration_s,
+                s.ticks,
+                s.wall_s,
+                s.metrics.clone(),
+                (s.mode, s.estimator, s.scenario.clone()),
+            ),
             seed: s.seed,
             ending: Ending::of(&s.outcome, false, "duration reached"),
         }
@@ -148,23 +182,9 @@ pub struct LinkOut {
 /// `heli run --json`: `heli sim`'s keys and the daemon's.
 #[derive(Debug, Clone, PartialEq, Serialize)]
 pub struct RunSummary {
-    /// Loop time covered, periods run and skipped, s.
-    pub duration_s: f64,
-    /// Ticks run.
-    pub ticks: u64,
-    /// Wall time, s.
-    pub wall_s: f64,
-    /// Loop seconds per wall second.
-    pub speed: f64,
-    /// Tracking (of the estimate, on a real rig), extremes, saturation, the final state.
+    /// The flight.
     #[serde(flatten)]
-    pub metrics: FlightMetrics,
-    /// The controller.
-    pub mode: &'static str,
-    /// The estimator.
-    pub estimator: &'static str,
-    /// The scenario.
-    pub scenario: String,
+    pub flight: FlightFigures,
     /// Periods skipped because the loop woke too late for them.
     pub missed_periods: u64,
     /// Records the ring had no room for.
@@ -191,21 +211,19 @@ impl RunSummary {
     pub fn of(report: &DaemonReport, preflight: &Preflight, log: Option<PathBuf>) -> Self {
         let c = &report.control;
         let dt = crate::settings::loop_period_s(&preflight.config);
-        let duration_s = (c.ticks + c.missed_periods) as f64 * dt;
         let pitch_steps = preflight.config.file.control.mode != heli_config::ControlMode::PdTravel;
         Self {
-            duration_s,
-            ticks: c.ticks,
-            wall_s: report.wall_s,
-            speed: if report.wall_s > 0.0 {
-                duration_s / report.wall_s
-            } else {
-                0.0
-            },
-            metrics: report.logger.stats.finish(pitch_steps),
-            mode: preflight.mode_name(),
-            estimator: preflight.estimator_name(),
-            scenario: preflight.scenario.name.clone(),
+            flight: FlightFigures::new(
+                (c.ticks + c.missed_periods) as f64 * dt,
+                c.ticks,
+                report.wall_s,
+                report.logger.stats.finish(pitch_steps),
+                (
+                    preflight.mode_name(),
+                    preflight.estimator_name(),
+                    preflight.scenario.name.clone(),
+                ),
+            ),
             missed_periods: c.missed_periods,
             dropped_records: c.dropped_records,
             latency_us: c.wake_latency.percentiles(),

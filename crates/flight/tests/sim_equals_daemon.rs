@@ -15,7 +15,7 @@ use heli_hal_sim::SimRig;
 use heli_runtime::clock::ManualClock;
 use heli_runtime::daemon::{self, DaemonSettings, DaemonSpec, LogOpener};
 use heli_runtime::realtime::RealtimeSettings;
-use heli_telemetry::{Log, LogReader, LogWriter, ReadEntry, TickRecord};
+use heli_telemetry::{Log, LogWriter, TickRecord};
 
 fn sim_toml(extra: &str) -> Config {
     let base = include_str!("../../../configs/sim.toml");
@@ -23,20 +23,7 @@ fn sim_toml(extra: &str) -> Config {
 }
 
 fn read(bytes: &[u8]) -> Log {
-    let mut reader = LogReader::new(bytes).expect("a log");
-    let (mut ticks, mut events) = (Vec::new(), Vec::new());
-    while let Some(entry) = reader.next_entry().expect("well formed") {
-        match entry {
-            ReadEntry::Tick(t) => ticks.push(t),
-            ReadEntry::Event(e) => events.push(e),
-        }
-    }
-    Log {
-        header: reader.header().clone(),
-        ticks,
-        events,
-        truncated: reader.truncated(),
-    }
+    heli_telemetry::read_log_from(bytes).expect("a log")
 }
 
 /// `heli sim --land`'s log of the flight.

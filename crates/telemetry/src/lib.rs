@@ -420,6 +420,8 @@ pub mod stats;
 pub mod tracking;
 
 pub use fields::{DATA_COLUMNS, FieldValue};
-pub use read::{EventRecord, Log, LogError, LogHeader, LogReader, ReadEntry, read_log};
+pub use read::{
+    EventRecord, Log, LogError, LogHeader, LogReader, ReadEntry, read_log, read_log_from,
+};
 pub use stats::{FlightMetrics, FlightStats, Percentiles, TrackingSummary};
 pub use tracking::{StepMetrics, Tracking, tracking};

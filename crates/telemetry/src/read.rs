@@ -109,7 +109,15 @@ pub struct LogReader<R: BufRead> {
 /// entry is not an error: see [`Log::truncated`]).
 pub fn read_log(path: &Path) -> Result<Log, LogError> {
     let file = std::fs::File::open(path)?;
-    let mut reader = LogReader::new(io::BufReader::with_capacity(1 << 16, file))?;
+    read_log_from(io::BufReader::with_capacity(1 << 16, file))
+}
+
+/// Reads a whole log from any buffered input (a file, bytes in memory), as [`read_log`].
+///
+/// # Errors
+/// As [`read_log`].
+pub fn read_log_from<R: BufRead>(input: R) -> Result<Log, LogError> {
+    let mut reader = LogReader::new(input)?;
     let mut ticks = Vec::new();
     let mut events = Vec::new();
     while let Some(entry) = reader.next_entry()? {

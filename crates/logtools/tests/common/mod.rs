@@ -5,10 +5,7 @@
 use heli_config::Config;
 use heli_flight::sim::{SimOptions, Summary};
 use heli_scenario::Scenario;
-use heli_telemetry::{
-    COLUMNS, EventRecord, Log, LogHeader, LogReader, LogWriter, ReadEntry, TickRecord, VERSION,
-    flags,
-};
+use heli_telemetry::{COLUMNS, EventRecord, Log, LogHeader, LogWriter, TickRecord, VERSION, flags};
 
 /// The project's default configuration.
 pub fn sim_config() -> Config {
@@ -39,21 +36,7 @@ pub fn fly_bytes(config: &Config, scenario: &Scenario, duration_s: f64) -> (Summ
 
 /// Reads a log from bytes as `read_log` reads a file.
 pub fn read_bytes(bytes: &[u8]) -> Log {
-    let mut reader = LogReader::new(bytes).expect("a log");
-    let mut ticks = Vec::new();
-    let mut events = Vec::new();
-    while let Some(entry) = reader.next_entry().expect("well formed") {
-        match entry {
-            ReadEntry::Tick(t) => ticks.push(t),
-            ReadEntry::Event(e) => events.push(e),
-        }
-    }
-    Log {
-        header: reader.header().clone(),
-        ticks,
-        events,
-        truncated: reader.truncated(),
-    }
+    heli_telemetry::read_log_from(bytes).expect("a log")
 }
 
 /// Flies and reads back.
