@@ -72,7 +72,7 @@ fn main() -> ExitCode {
     match outcome {
         Ok(()) => ExitCode::SUCCESS,
         Err(failure) => {
-            eprintln!("{}", failure.message);
+            cmd::eprint(&format!("{}\n", failure.message));
             ExitCode::from(failure.exit_code)
         }
     }

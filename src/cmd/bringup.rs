@@ -12,10 +12,9 @@
 //! A step that moves a motor asks for confirmation on a terminal, or needs `--yes`. Results go
 //! to the config file `--out` names, which is never replaced without `--force`.
 
-use std::io::{BufRead, IsTerminal, Write as _};
+use std::io::{BufRead, IsTerminal};
 use std::path::{Path, PathBuf};
-use std::sync::Arc;
-use std::sync::atomic::{AtomicUsize, Ordering};
+use std::sync::atomic::{AtomicU32, Ordering};
 
 use heli_bringup::{
     BringupError, EncoderWatch, Ended, HoverId, Limits, MotorCheck, MotorName, OffsetsMeasurement,
@@ -25,7 +24,10 @@ use heli_config::Config;
 use heli_engine::EncoderConversion;
 use heli_flight::rig::{BackendRig, Purpose};
 use heli_flight::{Failure, Preflight, settings};
+
+use super::say;
 use heli_runtime::clock::MonotonicClock;
+use heli_runtime::signals::StopSignals;
 use heli_runtime::ticker::Ticker;
 
 /// A bring-up step.
@@ -72,24 +74,6 @@ pub struct BringupArgs {
     volts: f64,
 }
 
-/// SIGINT/SIGTERM count: the first asks a step to finish safely, the second cuts.
-fn stop_requests() -> Result<Arc<AtomicUsize>, Failure> {
-    let count = Arc::new(AtomicUsize::new(0));
-    for signal in [signal_hook::consts::SIGTERM, signal_hook::consts::SIGINT] {
-        let c = Arc::clone(&count);
-        // SAFETY-free: signal_hook's low-level register is unsafe; its flag API is not, so
-        // count through a counter thread instead.
-        let mut signals = signal_hook::iterator::Signals::new([signal])
-            .map_err(|e| Failure::internal(format!("cannot watch signals: {e}")))?;
-        std::thread::spawn(move || {
-            for _ in signals.forever() {
-                c.fetch_add(1, Ordering::Relaxed);
-            }
-        });
-    }
-    Ok(count)
-}
-
 /// Asks on the terminal (`prompt` on stderr) and returns the line typed; without a terminal to
 /// ask on, refuses with `refusal` (exit 2).
 fn ask(prompt: &str, refusal: String) -> Result<String, Failure> {
@@ -97,8 +81,7 @@ fn ask(prompt: &str, refusal: String) -> Result<String, Failure> {
     if !stdin.is_terminal() {
         return Err(Failure::usage(refusal));
     }
-    eprint!("{prompt}");
-    let _ = std::io::stderr().flush();
+    super::eprint(prompt);
     let mut line = String::new();
     let _ = stdin.lock().read_line(&mut line);
     Ok(line)
@@ -223,14 +206,18 @@ pub fn run(args: &BringupArgs) -> Result<(), Failure> {
             args.volts
         )));
     }
-    let stop = stop_requests()?;
+    // The first stop request asks a step to finish safely, the second cuts.
+    let signals = StopSignals::install()
+        .map_err(|e| Failure::internal(format!("cannot watch signals: {e}")))?;
+    let stop = signals.counter();
     if args.step == Step::Joystick {
         // The joystick alone: no rig needed.
         return joystick(&config, args, &stop);
     }
     // Every exit path, a panic's unwinding too (a closed stdout), stops the motors and
     // disarms the board: the rig's `Drop`.
-    let mut rig = heli_flight::rig::open(&preflight, args.port.as_deref(), Purpose::Bringup)?;
+    let mut rig =
+        heli_flight::rig::open(&preflight, args.port.as_deref(), Purpose::Bringup, &stop)?;
     match args.step {
         Step::Joystick => Ok(()),
         Step::Encoders => encoders(&preflight, &mut rig, args, &stop),
@@ -246,7 +233,7 @@ fn drive<P: Procedure>(
     preflight: &Preflight,
     rig: &mut BackendRig,
     conversion: EncoderConversion,
-    stop: &AtomicUsize,
+    stop: &AtomicU32,
     procedure: &mut P,
     observe: &mut dyn FnMut(&P, f64),
 ) -> Result<Ended, BringupError> {
@@ -279,18 +266,18 @@ fn cut(step: &str, e: &BringupError, hint: &str) -> Failure {
 
 /// Lists the evdev devices with two axes; with `[joystick] device`, shows its axes (as the
 /// daemon shapes them: dead zone, sign) and the logical buttons live.
-fn joystick(config: &Config, args: &BringupArgs, stop: &AtomicUsize) -> Result<(), Failure> {
+fn joystick(config: &Config, args: &BringupArgs, stop: &AtomicU32) -> Result<(), Failure> {
     let found = heli_hal_evdev::find_joysticks();
     if found.is_empty() {
-        println!(
+        say!(
             "no evdev device with two axes found that this user can open (is it plugged in? is the user in the input group?)"
         );
     }
     for (path, name) in &found {
-        println!("{}  {name}", path.display());
+        say!("{}  {name}", path.display());
     }
     let Some(device) = &config.file.joystick.device else {
-        println!(
+        say!(
             "[joystick] device is not set in {}: put one of the above (or its /dev/input/by-id/*-event-joystick link) there",
             config.source
         );
@@ -299,7 +286,7 @@ fn joystick(config: &Config, args: &BringupArgs, stop: &AtomicUsize) -> Result<(
     let Some(reader) = heli_flight::joystick::start(config)? else {
         return Ok(());
     };
-    println!(
+    say!(
         "{device}: move the stick and press the buttons (x: pitch or travel rate, y: elevation rate; arm {}, land {}, cut {}). Ctrl-C ends.",
         config.file.joystick.arm_button,
         config.file.joystick.land_button,
@@ -326,7 +313,7 @@ fn joystick(config: &Config, args: &BringupArgs, stop: &AtomicUsize) -> Result<(
             b(heli_hal::buttons::CUT, "CUT")
         );
         if last_line.as_ref() != Some(&line) {
-            println!("{line}");
+            say!("{line}");
             last_line = Some(line);
         }
     }
@@ -337,10 +324,10 @@ fn encoders(
     preflight: &Preflight,
     rig: &mut BackendRig,
     args: &BringupArgs,
-    stop: &AtomicUsize,
+    stop: &AtomicU32,
 ) -> Result<(), Failure> {
     let terminal = std::io::stderr().is_terminal();
-    println!(
+    say!(
         "Move each axis by hand and check its sign: pitch + is front motor up, elevation + is \
          the head up (0 is the arm level), travel + is the way the arm turns when the head \
          pitches front down. Ctrl-C ends."
@@ -357,25 +344,30 @@ fn encoders(
                 c.travel, m.lambda_rad, c.pitch, m.p_rad, c.elevation, m.e_rad
             );
             if terminal {
-                eprint!("\r\x1b[2K{text}");
+                super::eprint(&format!("\r\x1b[2K{text}"));
             } else {
-                println!("{text}");
+                say!("{text}");
             }
             next_line_s = t + if terminal { 0.1 } else { 0.5 };
         }
     })
     .map_err(|e| cut("encoders", &e, ""))?;
     if terminal {
-        eprintln!();
+        super::eprint("\n");
     }
     if let Some((c, m)) = watch.last() {
-        println!(
+        say!(
             "last: travel {} counts ({:+.4} rad), pitch {} counts ({:+.4} rad), elevation {} counts ({:+.4} rad)",
-            c.travel, m.lambda_rad, c.pitch, m.p_rad, c.elevation, m.e_rad
+            c.travel,
+            m.lambda_rad,
+            c.pitch,
+            m.p_rad,
+            c.elevation,
+            m.e_rad
         );
         let names = ["travel", "pitch", "elevation"];
         for (name, (lo, hi)) in names.iter().zip(watch.range_rad()) {
-            println!("{name}: seen from {lo:+.4} to {hi:+.4} rad");
+            say!("{name}: seen from {lo:+.4} to {hi:+.4} rad");
         }
     }
     Ok(())
@@ -387,7 +379,7 @@ fn motors(
     preflight: &Preflight,
     rig: &mut BackendRig,
     args: &BringupArgs,
-    stop: &AtomicUsize,
+    stop: &AtomicU32,
 ) -> Result<(), Failure> {
     let mut check = MotorCheck::new(args.volts, 1.0, 1.0);
     let (mut announced, mut judged) = (None, 0);
@@ -398,14 +390,14 @@ fn motors(
             let dp = r.pitch_change_rad;
             let de = r.elevation_rise_rad;
             match r.verdict {
-                PulseVerdict::TooLittle => println!(
+                PulseVerdict::TooLittle => say!(
                     "  pitch moved {dp:+.3} rad, elevation {de:+.3} rad: too little to tell the direction (expected at low voltage on the table). Watch the propeller: it must blow down."
                 ),
-                PulseVerdict::Right => println!(
+                PulseVerdict::Right => say!(
                     "  pitch moved {dp:+.3} rad ({}), elevation {de:+.3} rad: direction right",
                     if dp > 0.0 { "front up" } else { "front down" }
                 ),
-                PulseVerdict::Wrong => println!(
+                PulseVerdict::Wrong => say!(
                     "  pitch moved {dp:+.3} rad, the wrong way: motor wires swapped, propeller reversed, or encoders.pitch_sign wrong"
                 ),
             }
@@ -414,7 +406,7 @@ fn motors(
             && announced != Some(k)
         {
             announced = Some(k);
-            println!(
+            say!(
                 "{} motor at {:.1} V for {:.1} s",
                 motor.name(),
                 c.volts(),
@@ -424,12 +416,12 @@ fn motors(
     })
     .map_err(|e| cut("motors", &e, "; lower --volts"))?;
     if ended == Ended::Stopped {
-        println!("stopped: motors 0 V");
+        say!("stopped: motors 0 V");
         return Ok(());
     }
     let wrong: Vec<&str> = check.wrong().map(MotorName::name).collect();
     if wrong.is_empty() {
-        println!("motors: done, motors 0 V");
+        say!("motors: done, motors 0 V");
         Ok(())
     } else {
         Err(Failure::rig(format!(
@@ -445,7 +437,7 @@ fn offsets(
     preflight: &Preflight,
     rig: &mut BackendRig,
     args: &BringupArgs,
-    stop: &AtomicUsize,
+    stop: &AtomicU32,
 ) -> Result<(), Failure> {
     let average_s = args.duration_s.unwrap_or(3.0);
     let with_imu = rig.has_imu();
@@ -455,7 +447,7 @@ fn offsets(
             "heli bringup offsets: no IMU on this rig ([imu] device), and no terminal to ask on: hold the arm level by hand and run it on a terminal".to_owned(),
         )?;
     } else {
-        println!(
+        say!(
             "Leave the helicopter resting on the table; averaging {average_s:.1} s of the IMU's gravity vector."
         );
     }
@@ -496,11 +488,14 @@ fn offsets(
     } else {
         "held level by hand".to_owned()
     };
-    println!(
+    say!(
         "resting: encoders pitch {:+.4} rad, elevation {:+.4} rad (without offsets); true pitch {:+.4} rad, elevation {:+.4} rad ({how})",
-        r.encoder_pitch_rad, r.encoder_elevation_rad, r.true_pitch_rad, r.true_elevation_rad
+        r.encoder_pitch_rad,
+        r.encoder_elevation_rad,
+        r.true_pitch_rad,
+        r.true_elevation_rad
     );
-    println!(
+    say!(
         "encoders.pitch_offset_rad = {:.4}\nencoders.elevation_offset_rad = {:.4}",
         r.pitch_offset_rad(),
         r.elevation_offset_rad()
@@ -524,7 +519,7 @@ fn offsets(
         ],
         &format!("[encoders] offsets from `heli bringup offsets` ({how})."),
     )?;
-    println!("written: {}", out.display());
+    say!("written: {}", out.display());
     Ok(())
 }
 
@@ -537,26 +532,28 @@ fn hover(
     preflight: &Preflight,
     rig: &mut BackendRig,
     args: &BringupArgs,
-    stop: &AtomicUsize,
+    stop: &AtomicU32,
 ) -> Result<(), Failure> {
     let settings = settings::hover_id_settings(&preflight.config, &preflight.gains);
     let mut id = HoverId::new(settings)
         .map_err(|e| Failure::internal(format!("hover identification: {e}")))?;
-    println!(
+    say!(
         "raising V_s from {:.2} V at {:.2} V/s until the arm holds level, then averaging {:.0} s",
-        settings.start_v_s, settings.ramp_v_per_s, settings.measure_s
+        settings.start_v_s,
+        settings.ramp_v_per_s,
+        settings.measure_s
     );
     let mut phase = id.phase();
     let mut landing_said = false;
     let conversion = heli_flight::settings::encoder_conversion(&preflight.config);
     drive(preflight, rig, conversion, stop, &mut id, &mut |id, _| {
         if stop.load(Ordering::Relaxed) > 0 && !landing_said {
-            println!("stop requested: landing (a second request cuts the motors)");
+            say!("stop requested: landing (a second request cuts the motors)");
             landing_said = true;
         }
         if id.phase() != phase {
             phase = id.phase();
-            println!(
+            say!(
                 "{:7.2} s  {}  (V_s {:.3} V, elevation {:+.3} rad)",
                 id.time_s(),
                 phase.name(),
@@ -587,9 +584,13 @@ fn hover(
                 r.v_s_star
             ))
         })?;
-    println!(
+    say!(
         "V_s_star = {:.4} V (sd {:.3} V over {} ticks, mean elevation {:+.4} rad)\nK_f = {:.5} N/V",
-        r.v_s_star, r.v_s_sd, r.samples, r.mean_elevation_rad, k_f
+        r.v_s_star,
+        r.v_s_sd,
+        r.samples,
+        r.mean_elevation_rad,
+        k_f
     );
     let out = args.out.as_deref().unwrap_or(Path::new("-"));
     write_results(
@@ -609,6 +610,6 @@ fn hover(
             r.v_s_star
         ),
     )?;
-    println!("written: {}", out.display());
+    say!("written: {}", out.display());
     Ok(())
 }

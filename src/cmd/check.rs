@@ -17,8 +17,8 @@ pub fn run(path: &Path) -> Result<(), Failure> {
         .map(|a| a.name())
         .collect();
     let fastest = p.fastest_estimator_pole_rad_per_s;
-    println!(
-        "{}: ok: {} with {} (y = [{}]), {} Hz loop, fastest estimator pole {fastest:.0} rad/s (|s| T = {:.3}), scenario {}",
+    super::print(&format!(
+        "{}: ok: {} with {} (y = [{}]), {} Hz loop, fastest estimator pole {fastest:.0} rad/s (|s| T = {:.3}), scenario {}\n",
         path.display(),
         p.mode_name(),
         p.estimator_name(),
@@ -26,6 +26,5 @@ pub fn run(path: &Path) -> Result<(), Failure> {
         config.file.control_loop.rate_hz,
         fastest * settings::loop_period_s(&config),
         config.file.scenario.name
-    );
-    Ok(())
+    ))
 }

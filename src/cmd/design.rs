@@ -28,9 +28,9 @@ pub fn run(args: &DesignArgs) -> Result<(), Failure> {
     if args.json {
         let text = serde_json::to_string_pretty(&to_json(&gains))
             .map_err(|e| Failure::internal(format!("cannot encode the design as JSON: {e}")))?;
-        println!("{text}");
+        super::print(&format!("{text}\n"))?;
     } else {
-        print!("{}", to_text(&config.source, &gains));
+        super::print(&to_text(&config.source, &gains))?;
     }
     Ok(())
 }

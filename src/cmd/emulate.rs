@@ -8,12 +8,11 @@
 
 use std::io::Write as _;
 use std::path::{Path, PathBuf};
-use std::sync::Arc;
-use std::sync::atomic::AtomicBool;
 
 use heli_emulators::EmulatorEvent;
 use heli_flight::Failure;
 use heli_flight::emulate::EmulateOptions;
+use heli_runtime::signals::StopSignals;
 
 /// `heli emulate-rig`'s arguments.
 #[derive(Debug, clap::Args)]
@@ -99,11 +98,9 @@ pub fn run(args: &EmulateArgs) -> Result<(), Failure> {
     let (device, link) = session.board_device();
     say(&device_line("I/O board", device, link));
 
-    let stop = Arc::new(AtomicBool::new(false));
-    for signal in [signal_hook::consts::SIGTERM, signal_hook::consts::SIGINT] {
-        signal_hook::flag::register(signal, Arc::clone(&stop))
-            .map_err(|e| Failure::internal(format!("cannot watch signals: {e}")))?;
-    }
+    let signals = StopSignals::install()
+        .map_err(|e| Failure::internal(format!("cannot watch signals: {e}")))?;
+    let stop = signals.counter();
     let started = std::time::Instant::now();
     let end = session.run(duration_s, &stop, &mut |event| say(&event_line(event)))?;
     let s = session.board_stats();

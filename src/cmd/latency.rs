@@ -87,7 +87,7 @@ pub fn run(args: &LatencyArgs) -> Result<(), Failure> {
     if args.json {
         let text =
             serde_json::to_string_pretty(&out).map_err(|e| Failure::internal(e.to_string()))?;
-        println!("{text}");
+        super::print(&format!("{text}\n"))?;
     } else {
         let mut s = String::new();
         let _ = writeln!(
@@ -118,7 +118,7 @@ pub fn run(args: &LatencyArgs) -> Result<(), Failure> {
         for w in &report.realtime.warnings {
             let _ = writeln!(s, "warning: {w}");
         }
-        print!("{s}");
+        super::print(&s)?;
     }
     match args.max_us {
         Some(max) if p.max > max => Err(Failure {

@@ -57,9 +57,9 @@ pub fn run(cmd: &LogCommand) -> Result<(), Failure> {
             if *json {
                 let text = serde_json::to_string_pretty(&summary)
                     .map_err(|e| Failure::internal(format!("cannot encode the summary: {e}")))?;
-                println!("{text}");
+                super::print(&format!("{text}\n"))?;
             } else {
-                print!("{}", summary.to_text());
+                super::print(&summary.to_text())?;
             }
             Ok(())
         }

@@ -9,9 +9,34 @@ pub mod log;
 pub mod run;
 pub mod sim;
 
+use std::io::Write as _;
 use std::path::Path;
 
 use heli_flight::Failure;
+
+/// Writes to standard output without panicking: a closed pipe (`heli run | true`) or a full
+/// disk is an error the command reports (exit 4 unless a rig fault outranks it).
+pub fn print(text: &str) -> Result<(), Failure> {
+    let mut out = std::io::stdout().lock();
+    out.write_all(text.as_bytes())
+        .and_then(|()| out.flush())
+        .map_err(|e| Failure::internal(format!("cannot write to standard output: {e}")))
+}
+
+/// Writes to standard error, best effort: a closed terminal or a full disk loses the text,
+/// never the process.
+pub fn eprint(text: &str) {
+    let mut err = std::io::stderr().lock();
+    let _ = err.write_all(text.as_bytes()).and_then(|()| err.flush());
+}
+
+/// `println!` for the live lines of a command (bring-up's): best effort, never a panic.
+macro_rules! say {
+    ($($t:tt)*) => {{
+        let _ = $crate::cmd::print(&format!("{}\n", format_args!($($t)*)));
+    }};
+}
+pub(crate) use say;
 
 /// Draws a log's figure (the `heli log plot` figure) to a PNG.
 pub fn plot_log(log: &Path, png: &Path) -> Result<(), Failure> {
@@ -36,4 +61,26 @@ pub fn plot_and_clean(
         let _ = std::fs::remove_file(log);
     }
     drawn
+}
+
+/// The most severe of a flight's own failure and what failed after it, by the exit codes'
+/// precedence: a rig fault (3) over an internal, log or output error (4) over the rest. Every
+/// message is kept, the flight's first. `None`: all went well.
+pub fn settle(flight: Option<Failure>, later: Vec<Failure>) -> Option<Failure> {
+    let rank = |code: u8| match code {
+        heli_flight::EXIT_RIG_FAULT => 3,
+        heli_flight::EXIT_INTERNAL => 2,
+        0 => 0,
+        _ => 1,
+    };
+    let all: Vec<Failure> = flight.into_iter().chain(later).collect();
+    let worst = all.iter().map(|f| f.exit_code).max_by_key(|&c| rank(c))?;
+    Some(Failure {
+        message: all
+            .iter()
+            .map(|f| f.message.as_str())
+            .collect::<Vec<_>>()
+            .join("\n"),
+        exit_code: worst,
+    })
 }

@@ -44,6 +44,9 @@ pub fn run(args: &RunArgs) -> Result<(), Failure> {
     // Everything is designed and checked before a thread starts or a file is created.
     let preflight = heli_flight::preflight(&config, args.scenario.as_deref())?;
     let duration_s = heli_flight::positive_seconds("--duration", args.duration_s)?;
+    if let Some(log) = &args.log {
+        heli_flight::check_log_path(log, args.config.as_deref())?;
+    }
     let (log, temporary) = heli_flight::log_path(
         args.log.as_deref(),
         config.file.realtime.log_dir.as_deref(),
@@ -59,33 +62,38 @@ pub fn run(args: &RunArgs) -> Result<(), Failure> {
             stall_logger: args.stall_logger_ms.map(Duration::from_millis),
         },
     )?;
-    let log_error = flown.report.logger.error.as_ref();
-    if log_error.is_none() {
-        super::plot_and_clean(args.plot.as_deref(), log.as_deref(), temporary)?;
+    // What went wrong after the flight, in the order it happened; the exit status is the
+    // most severe of these and the flight's own (a rig fault is never masked).
+    let mut later = Vec::new();
+    if let Some(e) = &flown.report.logger.error {
+        later.push(Failure::internal(format!(
+            "the log could not be written: {e}"
+        )));
+    } else if let Err(f) = super::plot_and_clean(args.plot.as_deref(), log.as_deref(), temporary) {
+        later.push(f);
     }
     let mut summary = flown.summary;
     if temporary {
         summary.log = None;
     }
-    if args.json {
-        let text = serde_json::to_string_pretty(&summary)
-            .map_err(|e| Failure::internal(format!("cannot encode the summary: {e}")))?;
-        println!("{text}");
+    let flight = (summary.ending.exit_code != 0).then(|| Failure {
+        message: format!("heli run: {} (motors at 0 V)", summary.ending.exit_reason),
+        exit_code: summary.ending.exit_code,
+    });
+    // The summary says the status the process exits with.
+    summary.ending.exit_code =
+        super::settle(flight.clone(), later.clone()).map_or(0, |f| f.exit_code);
+    let text = if args.json {
+        serde_json::to_string_pretty(&summary)
+            .map(|t| t + "\n")
+            .map_err(|e| Failure::internal(format!("cannot encode the summary: {e}")))
     } else {
-        print!("{}", to_text(&summary));
+        Ok(to_text(&summary))
+    };
+    if let Err(f) = text.and_then(|t| super::print(&t)) {
+        later.push(f);
     }
-    if let Some(e) = log_error {
-        return Err(Failure::internal(format!(
-            "the log could not be written: {e}"
-        )));
-    }
-    match summary.ending.exit_code {
-        0 => Ok(()),
-        code => Err(Failure {
-            message: format!("heli run: {} (motors at 0 V)", summary.ending.exit_reason),
-            exit_code: code,
-        }),
-    }
+    super::settle(flight, later).map_or(Ok(()), Err)
 }
 
 fn to_text(s: &RunSummary) -> String {

@@ -40,8 +40,14 @@ pub fn run(args: &SimArgs) -> Result<(), Failure> {
     let config = heli_flight::load_config(args.config.as_deref())?;
     // Refuse a config that cannot be flown before creating any file.
     let preflight = heli_flight::preflight(&config, args.scenario.as_deref())?;
-    let duration_s = heli_flight::positive_seconds("--duration", args.duration_s)?
-        .unwrap_or(preflight.scenario.duration_s);
+    let duration_s = heli_flight::positive_seconds(
+        "--duration",
+        args.duration_s.or(Some(preflight.scenario.duration_s)),
+    )?
+    .unwrap_or(preflight.scenario.duration_s);
+    if let Some(log) = &args.log {
+        heli_flight::check_log_path(log, args.config.as_deref())?;
+    }
     let (log_path, temporary) =
         heli_flight::log_path(args.log.as_deref(), None, args.plot.is_some(), "sim");
     let mut log = match &log_path {
@@ -64,26 +70,32 @@ pub fn run(args: &SimArgs) -> Result<(), Failure> {
         },
     )?;
     bar.finish();
-    if let Some(log) = log {
-        log.finish()
-            .map_err(|e| Failure::internal(format!("cannot finish the log: {e}")))?;
+    let mut later = Vec::new();
+    if let Some(Err(e)) = log.map(LogWriter::finish) {
+        later.push(Failure::internal(format!("cannot finish the log: {e}")));
+    } else if let Err(f) =
+        super::plot_and_clean(args.plot.as_deref(), log_path.as_deref(), temporary)
+    {
+        later.push(f);
     }
-    super::plot_and_clean(args.plot.as_deref(), log_path.as_deref(), temporary)?;
-    let summary = SimSummary::of(&summary);
-    if args.json {
-        let text = serde_json::to_string_pretty(&summary)
-            .map_err(|e| Failure::internal(format!("cannot encode the summary: {e}")))?;
-        println!("{text}");
+    let mut summary = SimSummary::of(&summary);
+    let flight = (summary.ending.exit_code != 0).then(|| Failure {
+        message: format!("heli sim: {} (motors at 0 V)", summary.ending.exit_reason),
+        exit_code: summary.ending.exit_code,
+    });
+    summary.ending.exit_code =
+        super::settle(flight.clone(), later.clone()).map_or(0, |f| f.exit_code);
+    let text = if args.json {
+        serde_json::to_string_pretty(&summary)
+            .map(|t| t + "\n")
+            .map_err(|e| Failure::internal(format!("cannot encode the summary: {e}")))
     } else {
-        print!("{}", to_text(&summary));
+        Ok(to_text(&summary))
+    };
+    if let Err(f) = text.and_then(|t| super::print(&t)) {
+        later.push(f);
     }
-    match summary.ending.exit_code {
-        0 => Ok(()),
-        code => Err(Failure {
-            message: format!("heli sim: {} (motors at 0 V)", summary.ending.exit_reason),
-            exit_code: code,
-        }),
-    }
+    super::settle(flight, later).map_or(Ok(()), Err)
 }
 
 /// The summary as text.

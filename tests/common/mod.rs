@@ -70,6 +70,27 @@ pub const REFUSED: &[(&str, &str)] = &[
         "[lqr]\nr = [0, 1]\n[travel]\nk_rp = 1.6\n[supervisor]\nmotor_ramp_s = 0\n",
         "supervisor.motor_ramp_s",
     ),
+    // Values each key's own range lets through but that cannot fly (reliability issue).
+    ("[control]\nmotor_max_v = 0\n", "control.motor_max_v"),
+    ("[control]\nmotor_max_v = 3\n", "control.motor_max_v"),
+    (
+        "[supervisor]\narm_window_s = 1e9\n",
+        "supervisor.arm_window_s",
+    ),
+    (
+        "[rig]\nstale_after_ticks = 4000000000\n",
+        "rig.stale_after_ticks",
+    ),
+    ("[plant]\nv_s_star = 1e300\n", "plant.v_s_star"),
+    ("[plant]\nk_f = 1e-300\n", "plant.k_f"),
+    (
+        "[supervisor]\nstall_land_s = 0\n",
+        "supervisor.stall_land_s",
+    ),
+    (
+        "[supervisor]\nstall_land_s = 0.2\nstall_cut_s = 0.1\n",
+        "supervisor.stall_cut_s",
+    ),
 ];
 
 pub fn stdout(o: &Output) -> String {

@@ -23,7 +23,7 @@ mod hover;
 mod motors;
 mod offsets;
 
-use std::sync::atomic::{AtomicUsize, Ordering};
+use std::sync::atomic::{AtomicU32, Ordering};
 
 use heli_control::Measurement;
 use heli_engine::EncoderConversion;
@@ -117,7 +117,7 @@ pub fn run<R, C, P>(
     advance: &mut dyn FnMut(&mut R, f64),
     ticker: &mut Ticker<C>,
     limits: &Limits,
-    stop_requests: &AtomicUsize,
+    stop_requests: &AtomicU32,
     procedure: &mut P,
     observe: &mut dyn FnMut(&P, f64),
 ) -> Result<Ended, BringupError>

@@ -4,7 +4,7 @@
 //! it instead of hanging. No waiting: the ticker's clock moves by hand.
 
 use std::sync::Arc;
-use std::sync::atomic::{AtomicUsize, Ordering};
+use std::sync::atomic::{AtomicU32, Ordering};
 
 use heli_bringup::{BringupError, Ended, HoverId, HoverIdError, HoverPhase, Limits};
 use heli_config::Config;
@@ -41,7 +41,7 @@ fn identify(
         conversion: settings::encoder_conversion(config),
         envelope: settings::supervisor_settings(config, &gains).envelope(),
     };
-    let stops = AtomicUsize::new(0);
+    let stops = AtomicU32::new(0);
     let mut max_pitch = 0.0f64;
     let ended = heli_bringup::run(
         rig,
@@ -119,7 +119,7 @@ fn a_second_stop_request_cuts_the_motors() {
         conversion: settings::encoder_conversion(&config),
         envelope: settings::supervisor_settings(&config, &gains).envelope(),
     };
-    let stops = AtomicUsize::new(0);
+    let stops = AtomicU32::new(0);
     let ended = heli_bringup::run(
         &mut rig,
         &mut |rig: &mut SimRig, dt| rig.advance(dt),

@@ -4,7 +4,7 @@
 //! out of the envelope is cut.
 
 use std::sync::Arc;
-use std::sync::atomic::AtomicUsize;
+use std::sync::atomic::AtomicU32;
 
 use heli_bringup::{
     BringupError, EncoderWatch, Ended, Limits, MotorCheck, MotorName, OffsetsMeasurement,
@@ -47,7 +47,7 @@ fn drive<P: Procedure>(
             conversion,
             envelope: settings::supervisor_settings(config, &gains).envelope(),
         },
-        &AtomicUsize::new(0),
+        &AtomicU32::new(0),
         procedure,
         &mut |_, _| {},
     )
@@ -129,7 +129,7 @@ fn pulses(swapped: bool) -> (MotorCheck, Seesaw) {
             conversion: settings::encoder_conversion(&config),
             envelope: settings::supervisor_settings(&config, &gains).envelope(),
         },
-        &AtomicUsize::new(0),
+        &AtomicU32::new(0),
         &mut check,
         &mut |_, _| {},
     );

@@ -202,10 +202,29 @@ pub(crate) fn plant_of(section: &PlantSection) -> Result<Plant, (String, String)
         (None, Some(v)) => Thrust::HoverVoltage(v),
         (None, None) => Thrust::HoverVoltage(DEFAULT_V_S_STAR),
     };
-    Params::new(geometry, thrust)
+    let plant = Params::new(geometry, thrust)
         .map(Plant::new)
-        .map_err(|e| (format!("plant.{}", e.parameter), e.reason))
+        .map_err(|e| (format!("plant.{}", e.parameter), e.reason))?;
+    // Two motors at the DAC's +-24 V at most: a rig that needs more to hover is a typo.
+    let v_s_star = plant.derived().v_s_star;
+    if !(v_s_star.is_finite() && v_s_star <= MAX_V_S_STAR) {
+        let key = if section.k_f.is_some() {
+            "plant.k_f"
+        } else {
+            "plant.v_s_star"
+        };
+        return Err((
+            key.to_owned(),
+            format!(
+                "gives a hover voltage V_s_star of {v_s_star} V; two motors give at most {MAX_V_S_STAR} V"
+            ),
+        ));
+    }
+    Ok(plant)
 }
+
+/// The highest hover voltage a rig can have: both motors at the DAC's 24 V, V.
+pub const MAX_V_S_STAR: f64 = 48.0;
 
 fn describe_serde_error(source: &str, key: String, inner: String) -> ConfigError {
     // The path already ends at the offending key; the message may carry a trailing

@@ -658,8 +658,18 @@ pub struct SupervisorSection {
     pub joystick_hold_after_s: f64,
     /// Joystick silence before landing, s (default 3).
     pub joystick_land_after_s: f64,
-    /// Missed deadlines in a row before landing (default 50).
+    /// Missed periods in a row before landing: consecutive late wake-ups, counted in the
+    /// periods they skipped (default 50).
     pub overrun_streak_limit: u32,
+    /// A wake-up that skipped more than this (the loop did not run: the rig flew on its last
+    /// command) lands, s (default 0.02).
+    pub stall_land_s: f64,
+    /// A wake-up that skipped more than this cuts the motors, s (default 0.25).
+    pub stall_cut_s: f64,
+    /// What a log that cannot be written does to the flight: `"land"` (default: the flight's
+    /// record is the point of a lab run) or `"fly-on"` (the flight goes on unrecorded; the
+    /// daemon still exits 4 at the end).
+    pub on_log_failure: LogFailurePolicy,
     /// Descent rate while landing, rad/s (default 0.15).
     pub landing_rate_rad_per_s: f64,
     /// Touchdown: this close to the table, rad (default 0.04).
@@ -687,6 +697,9 @@ impl Default for SupervisorSection {
             joystick_hold_after_s: 0.5,
             joystick_land_after_s: 3.0,
             overrun_streak_limit: 50,
+            stall_land_s: 0.02,
+            stall_cut_s: 0.25,
+            on_log_failure: LogFailurePolicy::Land,
             landing_rate_rad_per_s: 0.15,
             touchdown_margin_rad: 0.04,
             touchdown_rate_rad_per_s: 0.05,
@@ -694,6 +707,16 @@ impl Default for SupervisorSection {
             blind_ramp_s: 3.0,
         }
     }
+}
+
+/// What a log that cannot be written does to the flight.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum LogFailurePolicy {
+    /// Land at once.
+    Land,
+    /// Fly on without the log.
+    FlyOn,
 }
 
 /// `[realtime]`: how the daemon sets up its control thread, and where telemetry goes.

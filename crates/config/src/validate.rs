@@ -104,7 +104,15 @@ fn sections(problems: &mut Problems, file: &ConfigFile) {
         24.0,
         "V",
     );
-    if c.motor_max_v <= c.motor_min_v {
+    if c.motor_max_v.is_finite() && c.motor_max_v <= 0.0 {
+        problems.push((
+            "control.motor_max_v".to_owned(),
+            format!(
+                "must be positive: a motor that cannot be driven forward cannot lift, got {} V",
+                c.motor_max_v
+            ),
+        ));
+    } else if c.motor_max_v <= c.motor_min_v {
         problems.push((
             "control.motor_max_v".to_owned(),
             format!(
@@ -298,7 +306,16 @@ fn sections(problems: &mut Problems, file: &ConfigFile) {
 
 fn supervisor(problems: &mut Problems, file: &ConfigFile) {
     let s = &file.supervisor;
-    non_negative(problems, "supervisor.arm_window_s", s.arm_window_s);
+    // Arming waits this long for the encoders to be still: longer than a minute never arms
+    // a rig anyone is waiting for.
+    within(
+        problems,
+        "supervisor.arm_window_s",
+        s.arm_window_s,
+        0.0,
+        60.0,
+        "s",
+    );
     positive(
         problems,
         "supervisor.at_rest_motion_rad",
@@ -360,6 +377,25 @@ fn supervisor(problems: &mut Problems, file: &ConfigFile) {
             "must be at least 1".to_owned(),
         ));
     }
+    // A stall is at least two loop periods long (one late period is an overrun), at most a
+    // second: a loop that did not run for longer has long lost the rig.
+    let period_s = 1.0 / file.control_loop.rate_hz;
+    within(
+        problems,
+        "supervisor.stall_land_s",
+        s.stall_land_s,
+        2.0 * period_s,
+        1.0,
+        "s",
+    );
+    within(
+        problems,
+        "supervisor.stall_cut_s",
+        s.stall_cut_s,
+        s.stall_land_s.max(2.0 * period_s),
+        1.0,
+        "s (and at least stall_land_s)",
+    );
     positive(
         problems,
         "supervisor.landing_rate_rad_per_s",
@@ -440,10 +476,15 @@ fn devices(problems: &mut Problems, file: &ConfigFile) {
             format!("must be within [5, 1000] ms, got {}", rig.watchdog_ms),
         ));
     }
-    if rig.stale_after_ticks == 0 {
+    // A stale line must be noticed within a second at any loop rate.
+    let max_stale = (file.control_loop.rate_hz.max(1.0) as u32).max(1);
+    if !(1..=max_stale).contains(&rig.stale_after_ticks) {
         problems.push((
             "rig.stale_after_ticks".to_owned(),
-            "must be at least 1".to_owned(),
+            format!(
+                "must be within [1, {max_stale}] reads (a second at the loop rate), got {}",
+                rig.stale_after_ticks
+            ),
         ));
     }
     if !(100..=100_000).contains(&rig.sample_period_us) {

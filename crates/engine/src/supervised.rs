@@ -55,8 +55,10 @@ pub struct StepInputs {
     /// Loop periods since the previous step: 1 on schedule, more when the loop woke late and
     /// skipped periods (ignored on the first step).
     pub periods: u32,
-    /// Late wake-ups in a row.
+    /// Missed periods in a row (the periods consecutive late wake-ups skipped).
     pub overrun_streak: u32,
+    /// The log could not be written.
+    pub log_failed: bool,
     /// Stop requests so far (signals).
     pub stop_requests: u32,
     /// The joystick, when one is in use.
@@ -90,6 +92,8 @@ pub struct FlightOutcome {
     pub cause: Option<Trigger>,
     /// What the rig said when its error ended the flight.
     pub fault_detail: Option<&'static str>,
+    /// The longest time the loop did not run (a wake-up's skipped periods), s.
+    pub longest_stall_s: f64,
 }
 
 impl FlightOutcome {
@@ -119,6 +123,7 @@ pub struct SupervisedLoop {
     non_finite: bool,
     rig_armed: bool,
     fault_detail: Option<&'static str>,
+    longest_stall_s: f64,
     transitions: Vec<TimedTransition>,
 }
 
@@ -142,6 +147,7 @@ impl SupervisedLoop {
             non_finite: false,
             rig_armed: false,
             fault_detail: None,
+            longest_stall_s: 0.0,
             transitions: Vec::with_capacity(MAX_TRANSITIONS),
         }
     }
@@ -199,6 +205,7 @@ impl SupervisedLoop {
         }
         let dt_s = self.control.period_s();
         let time_s = self.time_s();
+        self.longest_stall_s = self.longest_stall_s.max(f64::from(periods - 1) * dt_s);
         let sensed = self.control.sense_over(rig, clock, periods);
         let joystick_sample = inputs.joystick.and_then(|j| j.sample);
         let decision = self.supervisor.step(&SupervisorInputs {
@@ -210,6 +217,7 @@ impl SupervisedLoop {
             non_finite: self.non_finite,
             applied_v_s: self.applied_v_s,
             overrun_streak: inputs.overrun_streak,
+            log_failed: inputs.log_failed,
             stop_requests: inputs.stop_requests,
             joystick_silence_s: inputs.joystick.map(|j| j.silence_s),
             buttons: joystick_sample.map_or(0, |j| j.buttons),
@@ -290,19 +298,21 @@ impl SupervisedLoop {
         }
     }
 
-    /// Whether the run ends after the step at `time_s`: a fault ends it at once; a landing
-    /// after a stop ends it, in a bounded run only once its time is up (it idles out what is
-    /// left, motors at 0, so that it lasts what was asked).
+    /// Whether the run ends after the step at `time_s`, once the supervisor is done with
+    /// it (landed, or latched in `Fault`): at once, but after the landing a bounded run makes
+    /// for its own end, which idles out what is left of its time (motors at 0, so that it
+    /// lasts what was asked).
     fn run_over(&self, time_s: f64) -> bool {
         if !self.supervisor.finished() {
             return false;
         }
         let dt_s = self.control.period_s();
-        let fault = self.supervisor.cause().is_none_or(Trigger::is_fault);
+        let now = self.supervisor.state() == SupervisorState::Fault
+            || self.supervisor.cause().is_none_or(Trigger::ends_the_run);
         let time_up = self
             .duration_s
             .is_none_or(|d| time_s + dt_s >= d - 0.5 * dt_s);
-        fault || time_up
+        now || time_up
     }
 
     /// The log event that ends a run, at the period after the last step: its detail is the
@@ -328,6 +338,7 @@ impl SupervisedLoop {
             final_state: self.supervisor.state(),
             cause: self.supervisor.cause(),
             fault_detail: self.fault_detail,
+            longest_stall_s: self.longest_stall_s,
             transitions: self.transitions,
         }
     }
@@ -340,6 +351,7 @@ impl SupervisedLoop {
             final_state: self.supervisor.state(),
             cause: self.supervisor.cause(),
             fault_detail: self.fault_detail,
+            longest_stall_s: self.longest_stall_s,
         }
     }
 }

@@ -92,6 +92,11 @@ pub enum Trigger {
     Envelope,
     /// Too many missed deadlines in a row (`Land`).
     OverrunStreak,
+    /// The loop woke so late that it skipped more than `stall_land_s` (`Land`), or more than
+    /// `stall_cut_s` (`Cut`): the rig flew without control meanwhile.
+    Stall,
+    /// The log could not be written (`Land`, unless the settings say fly on).
+    LogFailed,
     /// The joystick went quiet (`Hold`, then `Land`).
     JoystickLost,
     /// A stop was asked for (a signal) (`Land`).
@@ -127,6 +132,8 @@ impl Trigger {
             Trigger::NonFinite => "non-finite control output",
             Trigger::Envelope => "flight envelope",
             Trigger::OverrunStreak => "overrun streak",
+            Trigger::Stall => "loop stalled",
+            Trigger::LogFailed => "log write failed",
             Trigger::JoystickLost => "joystick lost",
             Trigger::StopRequested => "stop requested",
             Trigger::ForcedStop => "second stop request",
@@ -176,7 +183,14 @@ impl Trigger {
                 | Trigger::LandButton
                 | Trigger::CutButton
                 | Trigger::Landed
+                | Trigger::LogFailed
         )
+    }
+
+    /// Whether the run ends as soon as the supervisor is done with it (all but the
+    /// schedule's own landing, after which a bounded run idles out its time).
+    pub fn ends_the_run(self) -> bool {
+        self != Trigger::TimeUp
     }
 }
 
@@ -214,8 +228,15 @@ pub struct SupervisorSettings {
     pub joystick_hold_after_s: f64,
     /// Joystick silence before `Land`, s.
     pub joystick_land_after_s: f64,
-    /// Missed deadlines in a row that make a fault (`Land`).
+    /// Missed periods in a row (consecutive late wake-ups, counted in the periods they
+    /// skipped) that make a fault (`Land`).
     pub overrun_streak_limit: u32,
+    /// A wake-up that skipped more than this while the motors may run lands, s.
+    pub stall_land_s: f64,
+    /// A wake-up that skipped more than this while the motors may run cuts, s.
+    pub stall_cut_s: f64,
+    /// Land when the log cannot be written (else fly on without it).
+    pub land_on_log_failure: bool,
     /// The table's elevation (where landing ends), rad.
     pub table_elevation_rad: f64,
     /// Descent rate while landing, rad/s.
@@ -290,8 +311,10 @@ pub struct SupervisorInputs {
     pub non_finite: bool,
     /// `V_s` actually applied last tick, V.
     pub applied_v_s: f64,
-    /// Missed deadlines in a row.
+    /// Missed periods in a row (the periods consecutive late wake-ups skipped).
     pub overrun_streak: u32,
+    /// The log could not be written.
+    pub log_failed: bool,
     /// Stop requests so far (signals).
     pub stop_requests: u32,
     /// How long since the joystick's last sample, s (`None`: no joystick in use).
@@ -516,6 +539,19 @@ impl Supervisor {
         }
         if i.overrun_streak >= s.overrun_streak_limit {
             raise(Failsafe::Land, Trigger::OverrunStreak);
+        }
+        // Time the loop did not run: the rig flew on the last command meanwhile. It matters
+        // only while the motors may run (a slow start before arming does not).
+        let stalled_s = i.elapsed_s - s.dt_s;
+        if self.state != SupervisorState::Disarmed {
+            if stalled_s > s.stall_cut_s {
+                raise(Failsafe::Cut, Trigger::Stall);
+            } else if stalled_s > s.stall_land_s {
+                raise(Failsafe::Land, Trigger::Stall);
+            }
+        }
+        if i.log_failed && s.land_on_log_failure {
+            raise(Failsafe::Land, Trigger::LogFailed);
         }
         if let Some(silence) = i.joystick_silence_s {
             if silence > s.joystick_land_after_s {

@@ -10,6 +10,7 @@ use heli_runtime::daemon::{
     self, DaemonError, DaemonReport, DaemonSettings, DaemonSpec, LogOpener,
 };
 use heli_runtime::realtime::RealtimeReport;
+use heli_runtime::signals::StopSignals;
 use heli_telemetry::LogWriter;
 
 use crate::report::RunSummary;
@@ -46,7 +47,11 @@ pub struct Flown {
 /// joystick cannot be opened; exit 4 when the log cannot be created or a thread fails.
 pub fn fly(preflight: &Preflight, options: &RunOptions<'_>) -> Result<Flown, Failure> {
     let config = &preflight.config;
-    let rig = rig::open(preflight, options.port, Purpose::Flight)?;
+    // Signals count from here: a stop while waiting for the board ends the run with nothing
+    // moved; in flight, the first lands and the second cuts.
+    let signals = StopSignals::install()
+        .map_err(|e| Failure::internal(format!("cannot watch signals: {e}")))?;
+    let rig = rig::open(preflight, options.port, Purpose::Flight, &signals.counter())?;
     // The joystick flies when [joystick] names a device; else the scenario gives the
     // references. Its reader stops when this goes out of scope, after the flight.
     let joystick = joystick::start(config)?;
@@ -71,13 +76,13 @@ pub fn fly(preflight: &Preflight, options: &RunOptions<'_>) -> Result<Flown, Fai
         flight,
         clock: Arc::new(MonotonicClock),
         joystick: joystick.as_ref().map(|j| Arc::clone(&j.slot)),
+        stop_requests: Some(signals.counter()),
         advance_rig: Box::new(|rig: &mut BackendRig, dt_s: f64| rig.advance(dt_s)),
         log: opener,
         settings: DaemonSettings {
             realtime: settings::realtime_settings(config),
             ring_capacity: r.ring_capacity,
             status_hz: r.status_hz,
-            handle_signals: true,
             stall_logger: options.stall_logger,
             notify_systemd: true,
         },

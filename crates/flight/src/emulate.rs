@@ -2,7 +2,7 @@
 //! (and the IMU's), with the `[emulator]` faults, on pseudo-terminals or a serial port.
 
 use std::path::Path;
-use std::sync::atomic::AtomicBool;
+use std::sync::atomic::AtomicU32;
 
 use heli_emulators::{
     BoardStats, EmulatedBoard, EmulatedRig, EmulatorEnd, EmulatorEvent, EmulatorStats, ImuEmulator,
@@ -152,7 +152,7 @@ impl Session {
     pub fn run(
         &mut self,
         duration_s: Option<f64>,
-        stop: &AtomicBool,
+        stop: &AtomicU32,
         on_event: &mut dyn FnMut(EmulatorEvent),
     ) -> Result<EmulatorEnd, Failure> {
         let rt = setup_current_thread(&RealtimeSettings {

@@ -72,6 +72,15 @@ impl Failure {
         }
     }
 
+    /// A stop request (a signal) before anything moved: not a failure of the program, exit 0
+    /// with what it says printed.
+    pub fn stopped(message: impl Into<String>) -> Self {
+        Self {
+            message: message.into(),
+            exit_code: 0,
+        }
+    }
+
     /// An internal error (exit 4).
     pub fn internal(message: impl Into<String>) -> Self {
         Self {
@@ -107,17 +116,53 @@ pub fn load_config(path: Option<&Path>) -> Result<Config, Failure> {
     }
 }
 
-/// A seconds argument (`--duration`): positive and finite.
+/// The longest run a `--duration` (or a scenario) may ask for, s: about eleven and a half
+/// days. A service that runs for longer runs without one (until it is stopped).
+pub const MAX_DURATION_S: f64 = 1e6;
+
+/// A seconds argument (`--duration`): positive, finite, at most [`MAX_DURATION_S`].
 ///
 /// # Errors
 /// Exit 2 naming the argument.
 pub fn positive_seconds(name: &str, value: Option<f64>) -> Result<Option<f64>, Failure> {
     match value {
-        Some(d) if !(d.is_finite() && d > 0.0) => Err(Failure::usage(format!(
-            "{name} must be a positive number of seconds, got {d}"
-        ))),
+        Some(d) if !(d.is_finite() && d > 0.0 && d <= MAX_DURATION_S) => Err(Failure::usage(
+            format!("{name} must be a positive number of seconds up to {MAX_DURATION_S}, got {d}"),
+        )),
         v => Ok(v),
     }
+}
+
+/// Refuses a `--log` path that would destroy something: the configuration file itself, or
+/// an existing file that is not a heli log (a heli log is replaced: a new run, the same name).
+///
+/// # Errors
+/// Exit 2, naming the path.
+pub fn check_log_path(log: &Path, config: Option<&Path>) -> Result<(), Failure> {
+    use std::os::unix::fs::MetadataExt;
+    let Ok(meta) = std::fs::metadata(log) else {
+        return Ok(());
+    };
+    let same = |other: &Path| {
+        std::fs::metadata(other).is_ok_and(|m| m.dev() == meta.dev() && m.ino() == meta.ino())
+    };
+    if config.is_some_and(same) {
+        return Err(Failure::usage(format!(
+            "{}: is the configuration file; refusing to write the log over it (give another --log)",
+            log.display()
+        )));
+    }
+    let is_log = meta.is_file()
+        && std::fs::File::open(log)
+            .map(std::io::BufReader::new)
+            .is_ok_and(|r| heli_telemetry::LogReader::new(r).is_ok());
+    if meta.len() > 0 && !is_log {
+        return Err(Failure::usage(format!(
+            "{}: exists and is not a heli log; refusing to replace it (give another --log)",
+            log.display()
+        )));
+    }
+    Ok(())
 }
 
 /// A log name in `dir` with the UTC time of day: `heli-20261213-171500.cbor`.

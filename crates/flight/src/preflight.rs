@@ -139,6 +139,19 @@ fn check(config: &Config) -> Result<Checked, Vec<String>> {
             ));
         }
     }
+    if let Some(gains) = &gains {
+        let v_s_star = gains.plant.derived().v_s_star;
+        let most = 2.0 * config.file.control.motor_max_v;
+        if most <= v_s_star {
+            problems.push(config.error(
+                "control.motor_max_v",
+                format!(
+                    "the motors cannot lift the arm: both at {} V give {most} V, the rig needs V_s_star = {v_s_star:.2} V to hover",
+                    config.file.control.motor_max_v
+                ),
+            ));
+        }
+    }
     if let Err(e) = settings::joystick_mapping(config) {
         problems.push(e);
     }

@@ -36,6 +36,8 @@ pub struct Ending {
     pub exit_reason: &'static str,
     /// What the rig said, when its error ended the flight.
     pub fault_detail: Option<&'static str>,
+    /// The longest time the loop did not run (a wake-up's skipped periods), s.
+    pub longest_stall_s: f64,
     /// 0, or 3 when a fault ended the flight (motors cut, or a failsafe landing) or the
     /// motors could not be stopped at the end.
     pub exit_code: u8,
@@ -59,6 +61,7 @@ impl Ending {
             supervisor_state: outcome.final_state.name(),
             exit_reason: outcome.cause.map_or(without_cause, |c| c.name()),
             fault_detail: outcome.fault_detail,
+            longest_stall_s: outcome.longest_stall_s,
             exit_code: if outcome.is_fault() || stop_failed {
                 EXIT_RIG_FAULT
             } else {

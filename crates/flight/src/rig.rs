@@ -3,7 +3,7 @@
 //! IMU. A new backend is a new [`BackendRig`] variant and a new arm of [`open`].
 
 use std::sync::Arc;
-use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::atomic::{AtomicBool, AtomicU32, Ordering};
 use std::sync::mpsc::{Receiver, SyncSender, TryRecvError, sync_channel};
 use std::time::{Duration, Instant};
 
@@ -206,7 +206,11 @@ fn device<'a>(config: &'a Config, port: Option<&'a str>) -> &'a str {
 /// # Errors
 /// Exit 3 (a rig fault) when the board did not answer in time or the IMU cannot be opened,
 /// naming the device and why.
-fn connect_serial(config: &Config, port: Option<&str>) -> Result<BoardRig, Failure> {
+fn connect_serial(
+    config: &Config,
+    port: Option<&str>,
+    stop: &AtomicU32,
+) -> Result<BoardRig, Failure> {
     let target = Target {
         path: device(config, port).to_owned(),
         baud: config.file.rig.baud,
@@ -216,6 +220,11 @@ fn connect_serial(config: &Config, port: Option<&str>) -> Result<BoardRig, Failu
     let deadline = Instant::now() + Duration::from_secs_f64(config.file.rig.connect_timeout_s);
     let mut said = false;
     let board = loop {
+        if stop.load(Ordering::Relaxed) > 0 {
+            return Err(Failure::stopped(format!(
+                "{path}: stopped while waiting for the I/O board; nothing moved"
+            )));
+        }
         match target.open() {
             Ok(board) => break board,
             Err(e) if Instant::now() < deadline => {
@@ -232,8 +241,9 @@ fn connect_serial(config: &Config, port: Option<&str>) -> Result<BoardRig, Failu
             Err(e) => {
                 return Err(Failure {
                     message: format!(
-                        "{path}: the I/O board did not answer: {e} (check the cable and \
+                        "{path}: the I/O board did not answer: {e}{} (check the cable and \
                          [rig] device/baud in {}; `heli emulate-rig --pty` plays a board)",
+                        holders(path),
                         config.source
                     ),
                     exit_code: EXIT_RIG_FAULT,
@@ -375,7 +385,8 @@ impl Drop for BackendRig {
 }
 
 /// Opens the rig `[rig] backend` names (`port`: `--port`, the serial device over `[rig]
-/// device`). Disarmed: opening moves nothing.
+/// device`). Disarmed: opening moves nothing. A stop request (`stop`, a signal) while it waits
+/// for the board ends the wait: exit 0, nothing moved.
 ///
 /// # Errors
 /// Exit 2 for `--port` with a backend that has no port; exit 3 when the board does not
@@ -384,6 +395,7 @@ pub fn open(
     preflight: &Preflight,
     port: Option<&str>,
     purpose: Purpose,
+    stop: &AtomicU32,
 ) -> Result<BackendRig, Failure> {
     let config = &preflight.config;
     let backend = config.file.rig.backend;
@@ -399,7 +411,7 @@ pub fn open(
     }
     Ok(match backend {
         RigBackend::Sim => BackendRig::Sim(Box::new(sim_rig(preflight, purpose))),
-        RigBackend::Serial => BackendRig::Serial(Box::new(connect_serial(config, port)?)),
+        RigBackend::Serial => BackendRig::Serial(Box::new(connect_serial(config, port, stop)?)),
     })
 }
 
@@ -422,4 +434,40 @@ pub fn sim_rig(preflight: &Preflight, purpose: Purpose) -> SimRig {
 /// Whether a simulated rig starts in the air (at the equilibrium).
 pub fn starts_in_flight(rig: &SimRig) -> bool {
     rig.settings().start == Start::Hover
+}
+
+/// Which processes hold `device` open, where the OS tells (Linux: `/proc/PID/fd`), as
+/// "; held open by PID 123 (name)" for a message, or "" when none is found.
+pub fn holders(device: &str) -> String {
+    let Ok(target) = std::fs::canonicalize(device) else {
+        return String::new();
+    };
+    let mut found = Vec::new();
+    let me = std::process::id();
+    for entry in std::fs::read_dir("/proc").into_iter().flatten().flatten() {
+        let Some(pid) = entry
+            .file_name()
+            .to_str()
+            .and_then(|p| p.parse::<u32>().ok())
+        else {
+            continue;
+        };
+        if pid == me {
+            continue;
+        }
+        let holds = std::fs::read_dir(entry.path().join("fd"))
+            .into_iter()
+            .flatten()
+            .flatten()
+            .any(|fd| std::fs::read_link(fd.path()).is_ok_and(|t| t == target));
+        if holds {
+            let name = std::fs::read_to_string(entry.path().join("comm")).unwrap_or_default();
+            found.push(format!("PID {pid} ({})", name.trim()));
+        }
+    }
+    if found.is_empty() {
+        String::new()
+    } else {
+        format!("; held open by {}", found.join(", "))
+    }
 }

@@ -76,6 +76,7 @@ fn daemon_on_a_manual_clock(p: &Preflight, duration_s: f64) -> Log {
         flight,
         clock: Arc::new(ManualClock::new(1_000_000_000)),
         joystick: None,
+        stop_requests: None,
         advance_rig: Box::new(|rig: &mut SimRig, dt_s: f64| {
             rig.advance(dt_s);
             let mut x = [0.0; 6];
@@ -93,7 +94,6 @@ fn daemon_on_a_manual_clock(p: &Preflight, duration_s: f64) -> Log {
             },
             ring_capacity: 1 << 17,
             status_hz: 5.0,
-            handle_signals: false,
             stall_logger: None,
             notify_systemd: false,
         },

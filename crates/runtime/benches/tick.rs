@@ -58,6 +58,7 @@ fn main() {
         ring: producer,
         status: Arc::new(StatusBoard::default()),
         stop_requests: Arc::new(AtomicU32::new(0)),
+        log_failed: Arc::new(AtomicBool::new(false)),
         done: Arc::clone(&done),
         joystick: None,
         advance_rig: Box::new(|rig: &mut SimRig, dt: f64| {

@@ -93,6 +93,8 @@ pub struct ControlThread<R: Rig, C: Clock> {
     pub status: Arc<StatusBoard>,
     /// Stop requests (signals) in.
     pub stop_requests: Arc<AtomicU32>,
+    /// Set by the logger when the log cannot be written.
+    pub log_failed: Arc<AtomicBool>,
     /// Set when the thread is done (the logger drains and closes then).
     pub done: Arc<AtomicBool>,
     /// The joystick, when one is in use.
@@ -165,6 +167,7 @@ impl<R: Rig, C: Clock> ControlThread<R, C> {
             mut ring,
             status,
             stop_requests,
+            log_failed,
             done,
             joystick,
             mut advance_rig,
@@ -184,9 +187,11 @@ impl<R: Rig, C: Clock> ControlThread<R, C> {
         let mut ticks = 0u64;
         loop {
             let wake = ticker.wait();
+            // Consecutive late wake-ups, counted in the periods they skipped: one long stall
+            // weighs as much as many short ones.
             if wake.skipped > 0 {
                 missed += wake.skipped;
-                streak += 1;
+                streak = streak.saturating_add(u32::try_from(wake.skipped).unwrap_or(u32::MAX));
             } else {
                 streak = 0;
             }
@@ -214,6 +219,7 @@ impl<R: Rig, C: Clock> ControlThread<R, C> {
                 &StepInputs {
                     periods: u32::try_from(wake.periods).unwrap_or(u32::MAX),
                     overrun_streak: streak,
+                    log_failed: log_failed.load(Ordering::Relaxed),
                     stop_requests: stop_requests.load(Ordering::Relaxed),
                     joystick,
                     truth,

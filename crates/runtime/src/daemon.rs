@@ -1,6 +1,6 @@
 //! The daemon: the control thread with its real-time setup, the logger thread draining the
 //! telemetry ring into the CBOR log, the housekeeping thread (systemd notification, status),
-//! and the signal watcher. `run` returns once the supervisor has ended the flight and the log
+//! and the signals' counter. `run` returns once the supervisor has ended the flight and the log
 //! is flushed and closed.
 
 use std::io::{IsTerminal, Write};
@@ -28,8 +28,6 @@ pub struct DaemonSettings {
     pub ring_capacity: usize,
     /// Live status rate on a terminal, Hz.
     pub status_hz: f64,
-    /// Watch SIGTERM and SIGINT (off in tests that run several daemons in one process).
-    pub handle_signals: bool,
     /// Test hook: the logger sleeps this long before draining anything.
     pub stall_logger: Option<Duration>,
     /// Talk to systemd (`NOTIFY_SOCKET`) when it is there.
@@ -49,6 +47,9 @@ pub struct DaemonSpec<R: Rig, C: Clock, W: Write> {
     pub clock: Arc<C>,
     /// The joystick slot, when a reader thread feeds one.
     pub joystick: Option<Arc<JoystickSlot>>,
+    /// Stop requests (the counter of [`crate::signals::StopSignals`]); `None`: nothing stops
+    /// the run but its flight (tests that run several daemons in one process).
+    pub stop_requests: Option<Arc<AtomicU32>>,
     /// The simulated backend's time step and truth (see [`ControlThread::advance_rig`]).
     pub advance_rig: AdvanceRig<R>,
     /// Opens the log, if one is written, once the real-time setup is known (its header says
@@ -127,6 +128,7 @@ fn logger<W: Write>(
     mut ring: rtrb::Consumer<Entry>,
     mut log: Option<LogWriter<W>>,
     stall: Option<Duration>,
+    failed: &AtomicBool,
 ) -> LoggerReport {
     if let Some(d) = stall {
         thread::sleep(d);
@@ -209,6 +211,13 @@ fn logger<W: Write>(
                 && report.error.is_none()
                 && let Err(e) = w.write(&entry)
             {
+                // Once, loudly, at once: the supervisor hears of it on the next tick.
+                tracing::error!(
+                    error = %e,
+                    records = report.ticks,
+                    "the log cannot be written: nothing more is recorded (supervisor.on_log_failure: land by default)"
+                );
+                failed.store(true, Ordering::Relaxed);
                 report.error = Some(e);
             }
         }
@@ -281,7 +290,8 @@ fn housekeeping(
             last_status = Instant::now();
         }
         if terminal && last_line.elapsed() >= line_every {
-            eprint!("\r\x1b[2K{text}");
+            // Best effort: a closed terminal (SIGHUP) loses the line, not the thread.
+            let _ = write!(std::io::stderr(), "\r\x1b[2K{text}");
             last_line = Instant::now();
         } else if !terminal && last_line.elapsed() >= Duration::from_secs(10) {
             tracing::info!(
@@ -298,7 +308,7 @@ fn housekeeping(
         }
     }
     if terminal {
-        eprintln!();
+        let _ = writeln!(std::io::stderr());
     }
     if notify {
         let _ = sd_notify::notify(&[sd_notify::NotifyState::Stopping]);
@@ -335,36 +345,10 @@ where
     let (producer, consumer) = rtrb::RingBuffer::<Entry>::new(settings.ring_capacity);
     let status = Arc::new(StatusBoard::default());
     let done = Arc::new(AtomicBool::new(false));
-    let stop_requests = Arc::new(AtomicU32::new(0));
-
-    let signals = if settings.handle_signals {
-        let mut signals = signal_hook::iterator::Signals::new([
-            signal_hook::consts::SIGTERM,
-            signal_hook::consts::SIGINT,
-        ])
-        .map_err(DaemonError::Spawn)?;
-        let handle = signals.handle();
-        let counter = Arc::clone(&stop_requests);
-        let watcher = thread::Builder::new()
-            .name("heli-signals".into())
-            .spawn(move || {
-                for signal in signals.forever() {
-                    let n = counter.fetch_add(1, Ordering::Relaxed) + 1;
-                    if n == 1 {
-                        tracing::warn!(
-                            signal,
-                            "stop requested: landing (a second signal cuts the motors)"
-                        );
-                    } else {
-                        tracing::warn!(signal, "second stop request: cutting the motors");
-                    }
-                }
-            })
-            .map_err(DaemonError::Spawn)?;
-        Some((handle, watcher))
-    } else {
-        None
-    };
+    let stop_requests = spec
+        .stop_requests
+        .unwrap_or_else(|| Arc::new(AtomicU32::new(0)));
+    let log_failed = Arc::new(AtomicBool::new(false));
 
     let rate_hz = 1.0 / spec.flight.period_s();
     let control_thread = ControlThread {
@@ -374,6 +358,7 @@ where
         ring: producer,
         status: Arc::clone(&status),
         stop_requests: Arc::clone(&stop_requests),
+        log_failed: Arc::clone(&log_failed),
         done: Arc::clone(&done),
         joystick: spec.joystick,
         advance_rig: spec.advance_rig,
@@ -420,19 +405,16 @@ where
                 let _ = control.join();
                 done.store(true, Ordering::Release);
                 let _ = keeper.join();
-                if let Some((handle, watcher)) = signals {
-                    handle.close();
-                    let _ = watcher.join();
-                }
                 return Err(DaemonError::Log(e));
             }
         },
         None => None,
     };
     let stall = settings.stall_logger;
+    let failed = Arc::clone(&log_failed);
     let logger_thread = thread::Builder::new()
         .name("heli-logger".into())
-        .spawn(move || logger(consumer, log, stall))
+        .spawn(move || logger(consumer, log, stall, &failed))
         .map_err(DaemonError::Spawn)?;
     let _ = go_tx.send(true);
 
@@ -444,10 +426,6 @@ where
         .join()
         .map_err(|_| DaemonError::Panicked("logger"))?;
     let _ = keeper.join();
-    if let Some((handle, watcher)) = signals {
-        handle.close();
-        let _ = watcher.join();
-    }
     let (control_report, realtime) = joined
         .map_err(|_| DaemonError::Panicked("control"))?
         .ok_or(DaemonError::Panicked("control"))?;

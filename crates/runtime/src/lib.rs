@@ -13,5 +13,6 @@ pub mod histogram;
 pub mod joystick;
 pub mod latency;
 pub mod realtime;
+pub mod signals;
 pub mod slot;
 pub mod ticker;

@@ -243,6 +243,7 @@ fn spec<W: std::io::Write + Send + 'static>(
         flight: p.flight,
         clock: Arc::new(ManualClock::new(0)),
         joystick: None,
+        stop_requests: None,
         advance_rig: common::advance_rig(),
         log: Some(opener),
         settings: DaemonSettings {
@@ -255,7 +256,6 @@ fn spec<W: std::io::Write + Send + 'static>(
             },
             ring_capacity,
             status_hz: 5.0,
-            handle_signals: false,
             stall_logger,
             notify_systemd: false,
         },

@@ -2,7 +2,7 @@
 //! the IMU, driven by one simulated plant on the program's ticker.
 
 use std::io;
-use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::atomic::{AtomicU32, Ordering};
 
 use heli_hal_serial::Link;
 use heli_protocol::WatchdogState;
@@ -148,7 +148,7 @@ impl EmulatedRig {
     }
 
     /// Serves the host on `line` (and the IMU on `imu_line`) at every tick of `ticker` until
-    /// `stop` is set, `duration_s` has passed or the board hangs up, telling `on_event` what
+    /// `stop` counts a request, `duration_s` has passed or the board hangs up, telling `on_event` what
     /// happens.
     ///
     /// # Errors
@@ -159,7 +159,7 @@ impl EmulatedRig {
         mut imu_line: Option<&mut I>,
         ticker: &mut Ticker<C>,
         duration_s: Option<f64>,
-        stop: &AtomicBool,
+        stop: &AtomicU32,
         on_event: &mut dyn FnMut(EmulatorEvent),
     ) -> Result<EmulatorEnd, EmulatorError>
     where
@@ -175,7 +175,7 @@ impl EmulatedRig {
         let mut tripped_seen = None;
         loop {
             let wake = ticker.wait();
-            if stop.load(Ordering::Relaxed) {
+            if stop.load(Ordering::Relaxed) > 0 {
                 return Ok(EmulatorEnd::Stopped);
             }
             let now_us = (wake.wake_ns - ticker.start_ns()) / 1000;

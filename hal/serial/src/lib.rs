@@ -30,7 +30,8 @@ impl<T: std::io::Read + std::io::Write + ?Sized> Link for T {}
 ///
 /// # Errors
 /// [`heli_hal::ErrorKind::LinkLost`] if the device does not exist,
-/// [`heli_hal::ErrorKind::Io`] if it cannot be opened or configured.
+/// [`heli_hal::ErrorKind::Io`] if another process holds it (`busy`) or it cannot be opened or
+/// configured (`cannot_open`).
 #[cfg(unix)]
 pub fn open_port(
     path: &str,
@@ -39,6 +40,9 @@ pub fn open_port(
     cannot_open: &'static str,
 ) -> Result<serialport::TTYPort, heli_hal::HalError> {
     use heli_hal::{ErrorKind, HalError};
+    // serialport reports a device locked by another process (EBUSY from TIOCEXCL, or its
+    // flock) as `NoDevice`, like a missing one: tell them apart by whether the path is there.
+    let exists = std::path::Path::new(path).exists();
     serialport::new(path, baud)
         .data_bits(serialport::DataBits::Eight)
         .parity(serialport::Parity::None)
@@ -47,6 +51,10 @@ pub fn open_port(
         .timeout(std::time::Duration::ZERO)
         .open_native()
         .map_err(|e| match e.kind() {
+            serialport::ErrorKind::NoDevice if exists => HalError::new(
+                ErrorKind::Io,
+                "serial device busy: another process holds it open",
+            ),
             serialport::ErrorKind::NoDevice
             | serialport::ErrorKind::Io(std::io::ErrorKind::NotFound) => {
                 HalError::new(ErrorKind::LinkLost, not_found)

@@ -74,6 +74,7 @@ pub fn thread(
         ring: producer,
         status: Arc::new(StatusBoard::default()),
         stop_requests: Arc::new(AtomicU32::new(0)),
+        log_failed: Arc::new(AtomicBool::new(false)),
         done: Arc::new(AtomicBool::new(false)),
         joystick: None,
         advance_rig: advance_rig(),
