@@ -125,3 +125,60 @@ fn a_missing_serial_device_or_joystick_is_a_rig_fault_before_anything_moves() {
         stderr(&out)
     );
 }
+
+#[test]
+fn a_busy_serial_port_says_so_and_who_holds_it() {
+    use nix::fcntl::{Flock, FlockArg};
+    let dir = scratch("busy-port");
+    let pty = nix::pty::openpty(None, None).expect("a pseudo-terminal");
+    let path = nix::unistd::ttyname(&pty.slave).expect("its name");
+    // Held as another program holding the board would (serialport takes an exclusive flock).
+    let _held = Flock::lock(pty.slave, FlockArg::LockExclusiveNonblock).expect("locked");
+    let cfg = write_config(
+        &dir,
+        "busy.toml",
+        "[rig]\nbackend = \"serial\"\nconnect_timeout_s = 0.3\n",
+    );
+    let out = heli(&[
+        "run",
+        "--config",
+        cfg.to_str().unwrap(),
+        "--port",
+        path.to_str().unwrap(),
+        "--duration",
+        "1",
+    ]);
+    assert_eq!(out.status.code(), Some(3), "{}", stderr(&out));
+    let err = stderr(&out);
+    assert!(err.contains("busy"), "{err}");
+    assert!(!err.contains("not found"), "{err}");
+    assert!(
+        err.contains(&format!("held open by PID {}", std::process::id())),
+        "{err}"
+    );
+}
+
+#[test]
+fn a_signal_while_waiting_for_the_board_exits_0_with_nothing_moved() {
+    let dir = scratch("signal-waiting");
+    let cfg = write_config(
+        &dir,
+        "waiting.toml",
+        "[rig]\nbackend = \"serial\"\ndevice = \"/dev/heli-not-there\"\nconnect_timeout_s = 30\n",
+    );
+    let child = std::process::Command::new(env!("CARGO_BIN_EXE_heli"))
+        .args(["run", "--config", cfg.to_str().unwrap()])
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .unwrap();
+    std::thread::sleep(std::time::Duration::from_millis(800));
+    let pid = nix::unistd::Pid::from_raw(i32::try_from(child.id()).unwrap());
+    nix::sys::signal::kill(pid, nix::sys::signal::Signal::SIGTERM).unwrap();
+    let out = child.wait_with_output().unwrap();
+    assert_eq!(out.status.code(), Some(0), "{}", stderr(&out));
+    assert!(
+        stderr(&out).contains("stopped while waiting for the I/O board; nothing moved"),
+        "{}",
+        stderr(&out)
+    );
+}

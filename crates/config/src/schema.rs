@@ -803,9 +803,10 @@ pub struct RigSection {
     pub stale_after_ticks: u32,
     /// The board's sample period, us (default 1000); gaps in its clock count as lost samples.
     pub sample_period_us: u32,
-    /// Fraction of bad frames (CRC or framing errors) against intact samples over the window
-    /// above which the supervisor lands, 0..1 (default 0.05). Lost samples are counted apart;
-    /// a board that goes quiet is stale (`stale_after_ticks`).
+    /// Fraction of bad frames (CRC or framing errors, and lost frames: a gap in the board's
+    /// clock no bad frame explains counts once) against intact samples over the window above
+    /// which the supervisor lands, 0..1 (default 0.05). A board that goes quiet is stale
+    /// (`stale_after_ticks`).
     pub max_error_rate: f64,
     /// Frames the error rate is averaged over (default 500: half a second at 1 kHz).
     pub error_window_frames: u32,

@@ -233,7 +233,7 @@ pub fn summary(log: &Log) -> LogSummary {
     // In pd-travel the pitch reference is the travel loop's output, not a script (as in
     // `heli sim`): none of its moves is a step.
     let pitch_steps = control_mode(&log.header.config) != Some("pd-travel");
-    let mut stats = FlightStats::with_capacity(n);
+    let mut stats = FlightStats::new();
     for t in ticks {
         stats.push(t);
     }

@@ -67,10 +67,6 @@ impl<R: Rig, C: Clock, W: Write> std::fmt::Debug for DaemonSpec<R, C, W> {
     }
 }
 
-/// Ticks the logger keeps for the exit summary's flight statistics: 10 minutes at 1 kHz
-/// (about 40 MB); a longer run's summary covers its first 10 minutes.
-pub const MAX_STATS_RECORDS: usize = 600_000;
-
 /// What the logger thread did.
 #[derive(Debug)]
 pub struct LoggerReport {
@@ -80,7 +76,7 @@ pub struct LoggerReport {
     pub events: u64,
     /// Dropped records the markers announced.
     pub dropped_marked: u64,
-    /// Flight statistics over the records received (at most [`MAX_STATS_RECORDS`]).
+    /// Flight statistics over every record received (bounded memory, however long the run).
     pub stats: FlightStats,
     /// The log could not be written or closed.
     pub error: Option<std::io::Error>,
@@ -137,7 +133,7 @@ fn logger<W: Write>(
         ticks: 0,
         events: 0,
         dropped_marked: 0,
-        stats: FlightStats::with_capacity(1 << 16),
+        stats: FlightStats::new(),
         error: None,
     };
     // Missed deadlines: the first one loudly, then a count at most every 10 s.
@@ -151,11 +147,7 @@ fn logger<W: Write>(
             match &entry {
                 Entry::Tick(t) => {
                     report.ticks += 1;
-                    // A service runs for days: the summary's statistics cover the first
-                    // MAX_STATS_RECORDS ticks (the log has them all), so memory stays bounded.
-                    if report.stats.len() < MAX_STATS_RECORDS {
-                        report.stats.push(t);
-                    }
+                    report.stats.push(t);
                     if t.flags & heli_telemetry::flags::DEADLINE_MISSED != 0 {
                         missed_ticks += 1;
                         if missed_ticks == 1 {

@@ -79,8 +79,8 @@ pub fn run<W: Write>(
 ) -> std::io::Result<Summary> {
     let dt = flight.period_s();
     let ticks = (options.duration_s / dt).round().max(0.0) as u64;
-    let n = usize::try_from(ticks).unwrap_or(usize::MAX);
-    let mut stats = FlightStats::with_capacity(n);
+    // Streamed: memory does not grow with the duration (the log goes to disk).
+    let mut stats = FlightStats::new();
     let RunOptions {
         duration_s: _,
         mut log,

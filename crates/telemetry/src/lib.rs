@@ -424,4 +424,4 @@ pub use read::{
     EventRecord, Log, LogError, LogHeader, LogReader, ReadEntry, read_log, read_log_from,
 };
 pub use stats::{FlightMetrics, FlightStats, Percentiles, TrackingSummary};
-pub use tracking::{StepMetrics, Tracking, tracking};
+pub use tracking::{StepMetrics, Tracking, TrackingAccumulator, tracking};

@@ -4,7 +4,7 @@
 
 use serde::Serialize;
 
-use crate::{TickRecord, Tracking, flags, tracking};
+use crate::{TickRecord, Tracking, TrackingAccumulator, flags};
 
 /// Tracking of the two references the lab's controllers follow.
 #[derive(Debug, Clone, PartialEq, Serialize)]
@@ -55,47 +55,63 @@ impl FlightMetrics {
     }
 }
 
-/// Accumulates records (allocates as it grows: not for the real-time thread).
+/// Accumulates records into a run's [`FlightMetrics`], in memory that does not grow with the
+/// run (only with the number of reference steps): a run of any length, a service that runs
+/// for days. Not for the real-time thread (a step's window allocates a little).
 #[derive(Debug, Clone)]
 pub struct FlightStats {
-    t: Vec<f64>,
-    ref_p: Vec<f64>,
-    ref_e_dot: Vec<f64>,
-    ref_lambda_dot: Vec<f64>,
-    p: Vec<f64>,
-    e: Vec<f64>,
-    e_dot: Vec<f64>,
-    lambda_dot: Vec<f64>,
+    /// Pitch with steps analysed, and with none (`pd-travel`: a loop's output).
+    pitch: [TrackingAccumulator; 2],
+    elevation_rate: TrackingAccumulator,
+    travel_rate: TrackingAccumulator,
+    ticks: u64,
+    max_abs_pitch: f64,
+    max_abs_elevation: f64,
+    /// When the arm first came within 0.05 rad of level, s.
+    level_at_s: Option<f64>,
+    max_abs_elevation_after_level: f64,
+    /// The first elevation, and the elevation the commanded rates put the arm at since.
+    commanded_e: Option<f64>,
+    max_drift: f64,
+    /// The previous record's time and elevation-rate reference.
+    previous: Option<(f64, f64)>,
     saturated: u64,
     non_finite: u64,
     last: [f64; 6],
     diverged: bool,
-    dt_s: f64,
 }
 
 impl Default for FlightStats {
     fn default() -> Self {
-        Self::with_capacity(0)
+        Self::new()
     }
 }
 
+/// A reference step at least this large from one tick to the next is a step.
+const STEP_JUMP: f64 = 0.01;
+
 impl FlightStats {
-    /// Room for `n` records.
-    pub fn with_capacity(n: usize) -> Self {
+    /// No record yet.
+    pub fn new() -> Self {
         Self {
-            t: Vec::with_capacity(n),
-            ref_p: Vec::with_capacity(n),
-            ref_e_dot: Vec::with_capacity(n),
-            ref_lambda_dot: Vec::with_capacity(n),
-            p: Vec::with_capacity(n),
-            e: Vec::with_capacity(n),
-            e_dot: Vec::with_capacity(n),
-            lambda_dot: Vec::with_capacity(n),
+            pitch: [
+                TrackingAccumulator::new(STEP_JUMP),
+                TrackingAccumulator::new(f64::INFINITY),
+            ],
+            elevation_rate: TrackingAccumulator::new(STEP_JUMP),
+            travel_rate: TrackingAccumulator::new(STEP_JUMP),
+            ticks: 0,
+            max_abs_pitch: 0.0,
+            max_abs_elevation: 0.0,
+            level_at_s: None,
+            max_abs_elevation_after_level: 0.0,
+            commanded_e: None,
+            max_drift: 0.0,
+            previous: None,
             saturated: 0,
             non_finite: 0,
             last: [f64::NAN; 6],
             diverged: false,
-            dt_s: 0.0,
         }
     }
 
@@ -106,94 +122,82 @@ impl FlightStats {
         } else {
             r.estimate
         };
-        if let Some(&t_prev) = self.t.last() {
-            self.dt_s = r.time_s - t_prev;
+        let t = r.time_s;
+        let (p, e, e_dot, lambda_dot) = (x[0], x[2], x[3], x[5]);
+        for acc in &mut self.pitch {
+            acc.push(t, r.reference[0], p);
         }
-        self.t.push(r.time_s);
-        self.ref_p.push(r.reference[0]);
-        self.ref_e_dot.push(r.reference[1]);
-        self.ref_lambda_dot.push(r.reference[3]);
-        self.p.push(x[0]);
-        self.e.push(x[2]);
-        self.e_dot.push(x[3]);
-        self.lambda_dot.push(x[5]);
+        self.elevation_rate.push(t, r.reference[1], e_dot);
+        self.travel_rate.push(t, r.reference[3], lambda_dot);
+        self.ticks += 1;
+        self.max_abs_pitch = self.max_abs_pitch.max(p.abs());
+        self.max_abs_elevation = self.max_abs_elevation.max(e.abs());
+        if self.level_at_s.is_none() && e.abs() < 0.05 {
+            self.level_at_s = Some(t);
+        }
+        if self.level_at_s.is_some_and(|at| t >= at + 1.0) {
+            self.max_abs_elevation_after_level = self.max_abs_elevation_after_level.max(e.abs());
+        }
+        // Drift: how far the elevation strays from where the commanded rates, integrated over
+        // the time they held, put it.
+        let commanded = self.commanded_e.get_or_insert(e);
+        if let Some((t_prev, rate_prev)) = self.previous
+            && rate_prev.is_finite()
+        {
+            *commanded += rate_prev * (t - t_prev);
+        }
+        self.max_drift = self.max_drift.max((e - *commanded).abs());
+        self.previous = Some((t, r.reference[1]));
         if r.flags & flags::SATURATED != 0 {
             self.saturated += 1;
         }
         if r.flags & flags::NON_FINITE != 0 {
             self.non_finite += 1;
         }
-        if !x.iter().all(|v| v.is_finite()) || x[2].abs() > 1.5 {
+        if !x.iter().all(|v| v.is_finite()) || e.abs() > 1.5 {
             self.diverged = true;
         }
         self.last = x;
     }
 
     /// Records so far.
-    pub fn len(&self) -> usize {
-        self.t.len()
+    pub fn len(&self) -> u64 {
+        self.ticks
     }
 
     /// Whether no record came.
     pub fn is_empty(&self) -> bool {
-        self.t.is_empty()
+        self.ticks == 0
     }
 
     /// The statistics. `pitch_steps`: whether the pitch reference is scripted (steps are
     /// analysed) or a loop's output (`pd-travel`: rms only).
     pub fn finish(&self, pitch_steps: bool) -> FlightMetrics {
-        let ticks = self.t.len() as u64;
         let ratio = |a: u64| {
-            if ticks == 0 {
+            if self.ticks == 0 {
                 0.0
             } else {
-                a as f64 / ticks as f64
+                a as f64 / self.ticks as f64
             }
         };
-        let level = self.e.iter().position(|e| e.abs() < 0.05);
         FlightMetrics {
             tracking: TrackingSummary {
-                pitch: tracking(
-                    &self.t,
-                    &self.ref_p,
-                    &self.p,
-                    if pitch_steps { 0.01 } else { f64::INFINITY },
-                ),
-                elevation_rate: tracking(&self.t, &self.ref_e_dot, &self.e_dot, 0.01),
-                travel_rate: tracking(&self.t, &self.ref_lambda_dot, &self.lambda_dot, 0.01),
+                pitch: self.pitch[usize::from(!pitch_steps)].finish(),
+                elevation_rate: self.elevation_rate.finish(),
+                travel_rate: self.travel_rate.finish(),
             },
-            max_abs_pitch: self.p.iter().fold(0.0, |m, v| m.max(v.abs())),
-            max_abs_elevation: self.e.iter().fold(0.0, |m, v| m.max(v.abs())),
-            max_abs_elevation_after_level: level.map_or(f64::NAN, |i| {
-                let from = self.t[i] + 1.0;
-                self.t
-                    .iter()
-                    .zip(&self.e)
-                    .filter(|(t, _)| **t >= from)
-                    .fold(0.0, |m, (_, e)| m.max(e.abs()))
-            }),
-            level_at_s: level.map_or(f64::NAN, |i| self.t[i]),
-            max_elevation_drift: self.drift(),
+            max_abs_pitch: self.max_abs_pitch,
+            max_abs_elevation: self.max_abs_elevation,
+            max_abs_elevation_after_level: self
+                .level_at_s
+                .map_or(f64::NAN, |_| self.max_abs_elevation_after_level),
+            level_at_s: self.level_at_s.unwrap_or(f64::NAN),
+            max_elevation_drift: self.max_drift,
             saturated_fraction: ratio(self.saturated),
             non_finite_fraction: ratio(self.non_finite),
             final_state: self.last,
             diverged: self.diverged,
         }
-    }
-
-    fn drift(&self) -> f64 {
-        let Some(&e0) = self.e.first() else {
-            return 0.0;
-        };
-        let mut commanded = e0;
-        let mut worst = 0.0f64;
-        for (e, r) in self.e.iter().zip(&self.ref_e_dot) {
-            worst = worst.max((e - commanded).abs());
-            if r.is_finite() {
-                commanded += r * self.dt_s;
-            }
-        }
-        worst
     }
 }
 

@@ -5,6 +5,8 @@
 //! command moves by at most its slew limit per tick and does not count). So the same code
 //! serves `heli sim` and the analysis of any log.
 
+use std::collections::VecDeque;
+
 use serde::Serialize;
 
 /// One step of a reference.
@@ -62,63 +64,158 @@ impl Tracking {
 }
 
 /// Analyses a sampled reference `r` and response `y` at times `t` (equal lengths).
-/// `jump` is the smallest one-sample change of `r` that counts as a step.
+/// `jump` is the smallest one-sample change of `r` that counts as a step. The same analysis
+/// as [`TrackingAccumulator`], over slices.
 pub fn tracking(t: &[f64], r: &[f64], y: &[f64], jump: f64) -> Tracking {
-    let n = t.len().min(r.len()).min(y.len());
-    let mut sum_sq = 0.0;
-    let mut count = 0usize;
-    for i in 0..n {
-        let e = y[i] - r[i];
-        if e.is_finite() {
-            sum_sq += e * e;
-            count += 1;
+    let mut acc = TrackingAccumulator::new(jump);
+    for ((&t, &r), &y) in t.iter().zip(r).zip(y) {
+        acc.push(t, r, y);
+    }
+    acc.finish()
+}
+
+/// Only this much of a step's end decides its final error, s.
+const FINAL_WINDOW_S: f64 = 1.0;
+
+/// A step whose window is still open.
+#[derive(Debug, Clone)]
+struct OpenStep {
+    t0: f64,
+    from: f64,
+    target: f64,
+    t10: Option<f64>,
+    t90: Option<f64>,
+    overshoot: f64,
+    /// `(t, |y - target|)` of the step's last [`FINAL_WINDOW_S`] (and a little more).
+    recent: VecDeque<(f64, f64)>,
+}
+
+impl OpenStep {
+    fn observe(&mut self, t: f64, y: f64) {
+        let progress = (y - self.from) / (self.target - self.from);
+        if self.t10.is_none() && progress >= 0.1 {
+            self.t10 = Some(t);
+        }
+        if self.t90.is_none() && progress >= 0.9 {
+            self.t90 = Some(t);
+        }
+        self.overshoot = self.overshoot.max(progress - 1.0);
+        while self
+            .recent
+            .front()
+            .is_some_and(|&(old, _)| old < t - FINAL_WINDOW_S)
+        {
+            self.recent.pop_front();
+        }
+        self.recent.push_back((t, (y - self.target).abs()));
+    }
+
+    /// The step's metrics, its window ending at `t_end` (the first sample after it).
+    fn close(self, t_end: f64) -> StepMetrics {
+        StepMetrics {
+            t0: self.t0,
+            from: self.from,
+            target: self.target,
+            rise_s: match (self.t10, self.t90) {
+                (Some(a), Some(b)) => Some(b - a),
+                _ => None,
+            },
+            overshoot: self.overshoot,
+            final_error: self
+                .recent
+                .iter()
+                .filter(|&&(t, _)| t >= t_end - FINAL_WINDOW_S)
+                .fold(0.0f64, |m, &(_, e)| m.max(e)),
+            hold_s: t_end - self.t0,
         }
     }
-    let rms = if count > 0 {
-        (sum_sq / count as f64).sqrt()
-    } else {
-        f64::NAN
-    };
-    let changes: Vec<usize> = (1..n).filter(|&i| (r[i] - r[i - 1]).abs() > jump).collect();
-    let mut steps = Vec::new();
-    for (k, &i0) in changes.iter().enumerate() {
-        let (from, target) = (r[i0 - 1], r[i0]);
-        // The step lasts while the reference holds its new value: until the next jump, or
-        // until it drifts away (a loop took over the reference).
-        let next = changes.get(k + 1).copied().unwrap_or(n);
-        let end = (i0..next)
-            .find(|&i| (r[i] - target).abs() > jump)
-            .unwrap_or(next);
-        let size = target - from;
-        let t0 = t[i0];
-        let t_end = if end < n {
-            t[end]
-        } else {
-            t[n - 1] + (t[n - 1] - t[n.saturating_sub(2)])
-        };
-        let progress = |i: usize| (y[i] - from) / size;
-        let t10 = (i0..end).find(|&i| progress(i) >= 0.1).map(|i| t[i]);
-        let t90 = (i0..end).find(|&i| progress(i) >= 0.9).map(|i| t[i]);
-        let rise_s = match (t10, t90) {
-            (Some(a), Some(b)) => Some(b - a),
-            _ => None,
-        };
-        let overshoot = (i0..end).map(|i| progress(i) - 1.0).fold(0.0f64, f64::max);
-        let final_error = (i0..end)
-            .filter(|&i| t[i] >= t_end - 1.0)
-            .map(|i| (y[i] - target).abs())
-            .fold(0.0f64, f64::max);
-        steps.push(StepMetrics {
-            t0,
-            from,
-            target,
-            rise_s,
-            overshoot,
-            final_error,
-            hold_s: t_end - t0,
-        });
+}
+
+/// Tracking of a signal against its reference, one sample at a time, in memory that does not
+/// grow with the run (only with the number of steps): rms error, and per step (a change of the
+/// reference larger than `jump` from one sample to the next) the 10-90 % rise time, the
+/// overshoot and the final error (the largest error over the step's last second). A step
+/// lasts while the reference holds its new value: until the next jump, or until it drifts
+/// away (a loop took over the reference).
+#[derive(Debug, Clone)]
+pub struct TrackingAccumulator {
+    jump: f64,
+    sum_sq: f64,
+    count: u64,
+    previous: Option<(f64, f64)>,
+    last_dt: f64,
+    open: Option<OpenStep>,
+    steps: Vec<StepMetrics>,
+}
+
+impl TrackingAccumulator {
+    /// An empty analysis; `jump`: the smallest one-sample change of the reference that is a
+    /// step (`f64::INFINITY`: rms only).
+    pub fn new(jump: f64) -> Self {
+        Self {
+            jump,
+            sum_sq: 0.0,
+            count: 0,
+            previous: None,
+            last_dt: 0.0,
+            open: None,
+            steps: Vec::new(),
+        }
     }
-    Tracking { rms, steps }
+
+    /// The sample at time `t`: reference `r`, response `y`.
+    pub fn push(&mut self, t: f64, r: f64, y: f64) {
+        let e = y - r;
+        if e.is_finite() {
+            self.sum_sq += e * e;
+            self.count += 1;
+        }
+        if let Some((t_prev, r_prev)) = self.previous {
+            self.last_dt = t - t_prev;
+            let change = (r - r_prev).abs() > self.jump;
+            let drifted = self
+                .open
+                .as_ref()
+                .is_some_and(|step| (r - step.target).abs() > self.jump);
+            if (change || drifted)
+                && let Some(step) = self.open.take()
+            {
+                self.steps.push(step.close(t));
+            }
+            if change {
+                self.open = Some(OpenStep {
+                    t0: t,
+                    from: r_prev,
+                    target: r,
+                    t10: None,
+                    t90: None,
+                    overshoot: 0.0,
+                    recent: VecDeque::new(),
+                });
+            }
+        }
+        if let Some(step) = self.open.as_mut() {
+            step.observe(t, y);
+        }
+        self.previous = Some((t, r));
+    }
+
+    /// The analysis of the samples so far (a step still open ends one sample period after
+    /// the last sample).
+    pub fn finish(&self) -> Tracking {
+        let mut steps = self.steps.clone();
+        if let (Some(step), Some((t_last, _))) = (self.open.clone(), self.previous) {
+            steps.push(step.close(t_last + self.last_dt));
+        }
+        Tracking {
+            rms: if self.count > 0 {
+                (self.sum_sq / self.count as f64).sqrt()
+            } else {
+                f64::NAN
+            },
+            steps,
+        }
+    }
 }
 
 #[cfg(test)]

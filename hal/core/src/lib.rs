@@ -267,8 +267,8 @@ pub struct LinkStats {
     pub lost_samples: u64,
     /// Reconnections (only ever while disarmed).
     pub reconnects: u64,
-    /// Bad frames (checksum, framing) against intact samples over the backend's recent
-    /// window, 0..1 (lost samples are not in it: a silent board is stale, not noisy).
+    /// Bad frames (checksum, framing) and lost ones (a gap in the board's clock, once per
+    /// gap) against intact samples over the backend's recent window, 0..1.
     pub error_rate: f64,
 }
 

@@ -73,8 +73,10 @@ pub struct SerialStats {
 #[derive(Debug, Default)]
 struct RxState {
     stats: SerialStats,
-    /// Exponential average of bad frames (1) and good samples (0).
+    /// Exponential average of bad frames and unexplained gaps (1) and good samples (0).
     error_rate: f64,
+    /// Bad frames since the last intact sample (each may have been a sample).
+    bad_since_sample: u64,
     newest: Option<Sample>,
     fresh: bool,
     last_fault: Option<FaultCode>,
@@ -103,11 +105,16 @@ impl RxState {
                         let periods = (dt + p / 2) / p;
                         let lost = periods.saturating_sub(1);
                         self.stats.sequence_gaps += lost;
-                        // Gaps are counted but not part of the error rate: a sample the
-                        // board sent late or not at all is the board's timing (and a long
-                        // silence is `Stale`), not noise on the line.
+                        // A gap the bad frames since the last sample do not explain is a
+                        // line that loses frames: one bad outcome per gap (not per sample,
+                        // so that one long stall of the board, which `Stale` catches, does
+                        // not read as a noisy line).
+                        if lost > self.bad_since_sample {
+                            self.outcome(true, 1, alpha);
+                        }
                     }
                 }
+                self.bad_since_sample = 0;
                 self.outcome(false, 1, alpha);
                 self.stats.samples += 1;
                 self.newest = Some(s);
@@ -123,14 +130,17 @@ impl RxState {
             }) => self.hello_ack = Some((protocol_version, firmware)),
             Ok(_) => {
                 self.stats.frame_errors += 1;
+                self.bad_since_sample += 1;
                 self.outcome(true, 1, alpha);
             }
             Err(DecodeError::Crc) => {
                 self.stats.crc_errors += 1;
+                self.bad_since_sample += 1;
                 self.outcome(true, 1, alpha);
             }
             Err(_) => {
                 self.stats.frame_errors += 1;
+                self.bad_since_sample += 1;
                 self.outcome(true, 1, alpha);
             }
         }

@@ -384,6 +384,8 @@ fn small_read_budget_still_delivers_every_sample() {
         ..SerialSettings::default()
     };
     let mut b = Bench::new(BoardFaults::default(), settings);
+    // What the handshake read depends on how the threads were scheduled: count from here.
+    let before = b.rig.stats().samples;
     // 27 bytes per sample frame, 7 per read: the host falls behind but loses nothing.
     for _ in 0..40 {
         let _ = b.tick();
@@ -393,7 +395,9 @@ fn small_read_budget_still_delivers_every_sample() {
         (st.crc_errors, st.frame_errors, st.sequence_gaps),
         (0, 0, 0)
     );
-    assert!(st.samples > 5 && st.samples < 20, "{st:?}");
+    // 40 reads of 7 bytes hold 10 frames of 27 bytes (11 with one begun before).
+    let read = st.samples - before;
+    assert!((9..=11).contains(&read), "{read} samples in 40 reads: {st:?}");
 }
 
 fn error_rate_after(faults: BoardFaults, ticks: usize) -> (f64, Bench) {
@@ -405,11 +409,11 @@ fn error_rate_after(faults: BoardFaults, ticks: usize) -> (f64, Bench) {
 }
 
 #[test]
-fn link_error_rate_counts_bad_frames_not_gaps() {
+fn link_error_rate_counts_bad_frames_and_lost_ones() {
     let (clean, _) = error_rate_after(BoardFaults::default(), 2000);
     assert_eq!(clean, 0.0);
-    // A corrupted frame is a CRC error (and a gap in the board clock, which is not in the
-    // rate).
+    // A corrupted frame is a CRC error (and a gap in the board clock, which that error
+    // explains: counted once).
     let (corrupt, b) = error_rate_after(
         BoardFaults {
             corrupt_every_n: Some(10),
@@ -427,8 +431,18 @@ fn link_error_rate_counts_bad_frames_not_gaps() {
         },
         3000,
     );
-    // Lost frames are gaps, counted apart: not line noise.
-    assert_eq!(dropped, 0.0, "drop 1 in 4");
+    // A lost frame is a gap nothing explains: a bad outcome like a corrupted one.
+    assert!((dropped - 0.25).abs() < 0.05, "drop 1 in 4: {dropped}");
+    // Every second frame lost: far above any sane `rig.max_error_rate` (default 0.05).
+    let (halved, b) = error_rate_after(
+        BoardFaults {
+            drop_every_n: Some(2),
+            ..BoardFaults::default()
+        },
+        3000,
+    );
+    assert!((halved - 0.5).abs() < 0.05, "drop 1 in 2: {halved}");
+    assert!(b.rig.stats().sequence_gaps >= 1400, "{:?}", b.rig.stats());
 }
 
 #[test]
