@@ -397,7 +397,10 @@ fn small_read_budget_still_delivers_every_sample() {
     );
     // 40 reads of 7 bytes hold 10 frames of 27 bytes (11 with one begun before).
     let read = st.samples - before;
-    assert!((9..=11).contains(&read), "{read} samples in 40 reads: {st:?}");
+    assert!(
+        (9..=11).contains(&read),
+        "{read} samples in 40 reads: {st:?}"
+    );
 }
 
 fn error_rate_after(faults: BoardFaults, ticks: usize) -> (f64, Bench) {
