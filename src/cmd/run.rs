@@ -114,12 +114,13 @@ fn to_text(s: &RunSummary) -> String {
     let l = s.latency_us;
     let _ = writeln!(
         out,
-        "wake-up latency: min {:.1} us, p50 {:.1}, p99 {:.1}, p99.9 {:.1}, max {:.1}; tick compute p50 {:.1} us, p99.9 {:.1} us; {}",
+        "wake-up latency: min {:.1} us, p50 {:.1}, p99 {:.1}, p99.9 {:.1}, max {:.1}; longest stall {:.1} ms; tick compute p50 {:.1} us, p99.9 {:.1} us; {}",
         l.min,
         l.p50,
         l.p99,
         l.p999,
         l.max,
+        1e3 * s.ending.longest_stall_s,
         s.compute_us.tick.p50,
         s.compute_us.tick.p999,
         s.realtime
