@@ -317,7 +317,7 @@ impl SupervisedLoop {
 
     /// The log event that ends a run, at the period after the last step: its detail is the
     /// supervisor's cause, or `without_cause` (a simulation's "duration reached", the
-    /// daemon's "stopped").
+    /// daemon's "stopped"); its value the longest stall of the run, s.
     pub fn end_event(&self, without_cause: &'static str) -> Event {
         Event {
             tick: self.control.ticks(),
@@ -328,7 +328,7 @@ impl SupervisedLoop {
             },
             kind: EventKind::End,
             detail: self.supervisor.cause().map_or(without_cause, Trigger::name),
-            value: 0.0,
+            value: self.longest_stall_s,
         }
     }
 

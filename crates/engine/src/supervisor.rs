@@ -408,6 +408,9 @@ pub struct Supervisor {
     /// `lambda_dot_hat - integral of modelled travel acceleration`, over the window.
     consistency: Window,
     modelled_travel_rate: f64,
+    /// The consistency residual of the previous tick, and whether that tick was late.
+    last_residual: Option<f64>,
+    late_before: bool,
     stop_requests_seen: u32,
     /// Since when a rig error has been waited out while disarmed.
     rig_error_since_s: Option<f64>,
@@ -438,6 +441,8 @@ impl Supervisor {
             last_measured: None,
             consistency: Window::new(window_ticks),
             modelled_travel_rate: 0.0,
+            last_residual: None,
+            late_before: false,
             stop_requests_seen: 0,
             rig_error_since_s: None,
         }
@@ -579,7 +584,20 @@ impl Supervisor {
             return true;
         }
         self.modelled_travel_rate += a * i.elapsed_s.max(s.dt_s);
-        let residual = i.estimate[idx::LAMBDA_DOT] - self.modelled_travel_rate;
+        let mut residual = i.estimate[idx::LAMBDA_DOT] - self.modelled_travel_rate;
+        // A late tick (and the one after it, which may read what the stall held back) steps
+        // the estimator through periods it did not see: a jump of the estimate then is the
+        // stall's, not evidence against the encoders. It is carried into the model, so the
+        // residual goes on from where it was; on-time ticks alone can break the check.
+        let late = i.elapsed_s > 1.5 * s.dt_s;
+        if (late || self.late_before)
+            && let Some(before) = self.last_residual
+        {
+            self.modelled_travel_rate += residual - before;
+            residual = before;
+        }
+        self.late_before = late;
+        self.last_residual = Some(residual);
         match self.consistency.push(residual) {
             Some(old) => (residual - old).abs() <= s.consistency_threshold_rad_per_s,
             None => true,
@@ -664,6 +682,7 @@ impl Supervisor {
                 } else if i.time_s - self.since_s >= self.settings.arm_delay_s {
                     self.consistency.clear();
                     self.modelled_travel_rate = i.estimate[idx::LAMBDA_DOT];
+                    self.last_residual = None;
                     transition = Some(self.go(SupervisorState::Flying, Trigger::TakeOff, i.time_s));
                 }
             }

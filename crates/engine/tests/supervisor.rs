@@ -283,6 +283,52 @@ fn travel_accelerating_without_a_measured_pitch_is_a_frozen_encoder() {
 }
 
 #[test]
+fn a_stall_that_moves_the_travel_estimate_is_not_a_frozen_encoder_but_a_frozen_pitch_still_is() {
+    // Every 70 ticks a tick 9 periods late on which the travel-rate estimate steps by 0.16
+    // rad/s and stays (the estimator stepped through periods it did not see), up one time,
+    // down the next: the steps alone are not a disagreement of travel and pitch.
+    let (mut s, mut t) = flying();
+    let mut offset = 0.0;
+    for k in 0..3000 {
+        let late = k % 70 == 69;
+        let dt = if late { 9.0 * DT } else { DT };
+        if late {
+            offset = if offset == 0.0 { 0.16 } else { 0.0 };
+        }
+        t += dt;
+        let mut i = still(t, 0.0);
+        i.elapsed_s = dt;
+        i.estimate[5] = offset;
+        let d = s.step(&i);
+        assert_ne!(
+            d.state,
+            SupervisorState::Fault,
+            "tick {k}: {:?}",
+            d.transition
+        );
+    }
+    // A frozen pitch encoder with the same stalls is still caught on the on-time ticks.
+    let (mut s, mut t) = flying();
+    let accel = -0.0838 * 7.3 * 0.5f64.sin();
+    let mut rate = 0.0;
+    for k in 0..3000 {
+        let late = k % 70 == 69;
+        let dt = if late { 9.0 * DT } else { DT };
+        t += dt;
+        rate += accel * dt;
+        let mut i = still(t, 0.0);
+        i.elapsed_s = dt;
+        i.estimate[5] = rate;
+        let d = s.step(&i);
+        if d.state == SupervisorState::Fault {
+            assert_eq!(d.transition.unwrap().trigger, Trigger::EncoderImplausible);
+            return;
+        }
+    }
+    panic!("a frozen pitch with stalls was not detected");
+}
+
+#[test]
 fn travel_that_matches_the_measured_pitch_is_fine() {
     let (mut s, mut t) = flying();
     // A pitch step to 0.3 rad over 0.3 s, then held: travel accelerates accordingly.
