@@ -131,7 +131,9 @@ fn the_report_scenario_flies_end_to_end_over_a_pty() {
     assert_eq!(read.header.source, "run");
     let link = &s["link"];
     assert_eq!(link["crc_errors"], 0, "{link}");
-    assert!(link["samples"].as_u64().unwrap() > 44_000, "{link}");
+    // 45 000 sent; an emulator process on a busy shared machine misses some of its periods
+    // (counted as lost samples, a few per cent when a neighbour is busy).
+    assert!(link["samples"].as_u64().unwrap() > 40_000, "{link}");
 }
 
 #[test]

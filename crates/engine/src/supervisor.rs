@@ -585,11 +585,12 @@ impl Supervisor {
         }
         self.modelled_travel_rate += a * i.elapsed_s.max(s.dt_s);
         let mut residual = i.estimate[idx::LAMBDA_DOT] - self.modelled_travel_rate;
-        // A late tick (and the one after it, which may read what the stall held back) steps
-        // the estimator through periods it did not see: a jump of the estimate then is the
-        // stall's, not evidence against the encoders. It is carried into the model, so the
-        // residual goes on from where it was; on-time ticks alone can break the check.
-        let late = i.elapsed_s > 1.5 * s.dt_s;
+        // A tick that skipped periods (three or more: a stall, not jitter) and the one after
+        // it, which may read what the stall held back, step the estimator through periods it
+        // did not see: a jump of the estimate then is the stall's, not evidence against the
+        // encoders. It is carried into the model, so the residual goes on from where it was;
+        // the other ticks alone can break the check.
+        let late = i.elapsed_s > 3.5 * s.dt_s;
         if (late || self.late_before)
             && let Some(before) = self.last_residual
         {
