@@ -17,6 +17,9 @@ use heli_runtime::ticker::Ticker;
 /// Default period of the emulated board's `Sample` stream (and of [`EmulatedBoard::run`]), µs.
 pub const DEFAULT_SAMPLE_PERIOD_US: u32 = 1000;
 
+/// Most samples one [`EmulatedBoard::serve`] takes to catch up with the board's clock.
+const MAX_CATCH_UP: u32 = 100;
+
 /// The firmware id the emulated board reports in `HelloAck`.
 const FIRMWARE: [u8; FIRMWARE_ID_LEN] = *b"heli-emu";
 
@@ -60,7 +63,9 @@ pub struct BoardStats {
 /// The I/O board, emulated: a [`SimRig`] behind the board protocol.
 ///
 /// Each [`EmulatedBoard::serve`] call, at a monotonic time `now_us`:
-/// 1. advances the plant by the time since the previous call (with the motor command in force);
+/// 1. advances the plant by the time since the previous call (with the motor command in force),
+///    sending on the way the samples the board's clock was due to take since (a call that
+///    comes whole periods late catches up, at most 100 samples, each at its own time);
 /// 2. reads and decodes what the host sent: `Hello` is answered with `HelloAck` (or
 ///    `Fault { VersionMismatch }`), `Configure`/`Arm`/`Disarm`/`SetMotors` go to the
 ///    [`BoardWatchdog`];
@@ -183,11 +188,27 @@ impl EmulatedBoard {
         {
             return Ok(());
         }
-        let last = *self.last_us.get_or_insert(now_us);
+        let mut last = *self.last_us.get_or_insert(now_us);
+        // Samples the board's own clock took while this emulator, a process, was not
+        // scheduled: taken now, each at its time with the plant where it was then, so that a
+        // late emulator does not look like a line that loses frames (a board samples on its
+        // own clock). At most a tenth of a second of them: longer, the board itself stalled.
+        let mut due = self.next_sample_us.max(start);
+        let mut caught_up = 0;
+        while due + self.period_us <= now_us && caught_up < MAX_CATCH_UP {
+            if due > last {
+                self.sim.advance((due - last) as f64 * 1e-6);
+                last = due;
+            }
+            self.send_sample(link, due, start)?;
+            due += self.period_us;
+            caught_up += 1;
+        }
+        self.next_sample_us = due;
         if now_us > last {
             self.sim.advance((now_us - last) as f64 * 1e-6);
-            self.last_us = Some(now_us);
         }
+        self.last_us = Some(now_us.max(last));
 
         loop {
             match link.read(&mut self.rx_buf) {

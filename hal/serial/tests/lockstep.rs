@@ -485,3 +485,25 @@ fn reconnect_is_refused_while_armed_and_works_while_disarmed() {
     }
     assert!(b.rig.read().is_ok());
 }
+
+#[test]
+fn an_emulated_board_served_late_catches_up_on_its_own_clock() {
+    let mut b = bench(BoardFaults::default());
+    for _ in 0..5 {
+        b.tick().unwrap();
+    }
+    let before = b.rig.stats();
+    // The emulator (a process) was not scheduled for 7 periods: a real board would have
+    // sampled all along, and so does this one, at its own times.
+    b.now_us += 6 * TICK_US;
+    let s = b.tick().unwrap();
+    let after = b.rig.stats();
+    assert_eq!(after.sequence_gaps, before.sequence_gaps, "{after:?}");
+    assert_eq!(after.samples - before.samples, 7, "{after:?}");
+    // The read says the newest sample covers the 7 periods since the previous one.
+    assert_eq!(s.board_elapsed_us, Some(7 * 1000));
+    for _ in 0..5 {
+        b.tick().unwrap();
+    }
+    assert_eq!(b.rig.stats().sequence_gaps, 0);
+}
