@@ -1,17 +1,53 @@
 //! Telemetry records and the CBOR flight-log format.
 //!
-//! A log is a sequence of CBOR items (RFC 8949, one after the other, no framing):
-//! 1. a header map: `format = "heli-log"`, `version`, `program`, `source` (`"sim"` or `"run"`),
-//!    `loop_rate_hz`, `estimator`, `columns` (the names of a tick record's fields, in order) and `config`
-//!    (the whole configuration used, every default filled in);
-//! 2. then, per control period, a tick record: a CBOR array of numbers in `columns` order;
-//! 3. interleaved, events: CBOR maps with `event`, `tick`, `time_s`, `detail`, `value`
-//!    (state transitions, faults, dropped-record markers, scenario phases, the end of the run).
+//! # Format version 2
+//! A log is a sequence of frames. Every frame is a 40-byte frame header, then its payload:
 //!
-//! Floats are written in the shortest CBOR width that holds them exactly, so values round-trip
-//! bit for bit (NaN stays NaN). Nothing time-of-day or machine dependent is written by the
-//! simulator, so one config and seed give a byte-identical file. The reader accepts a file cut
-//! off mid-record (a crash, a full disk) and says so.
+//! | bytes  | field                                                                         |
+//! |--------|-------------------------------------------------------------------------------|
+//! | 0..8   | sync marker [`SYNC`]: `48 4c 4f 47 b1 0c e5 9a` (`HLOG`, then bytes no CBOR text holds) |
+//! | 8      | kind: `H` (0x48) the header, `B` (0x42) a block of entries                     |
+//! | 9      | ticks in the block (0 for the header)                                          |
+//! | 10     | events in the block (0 for the header); ticks + events is 1..=[`BLOCK_ENTRIES`] (64) |
+//! | 11     | reserved, 0                                                                    |
+//! | 12..16 | payload length, bytes, u32 little-endian, at most [`MAX_PAYLOAD`] (1 MiB)      |
+//! | 16..24 | ticks in all the blocks before this one, u64 LE (0 for the header)             |
+//! | 24..32 | events in all the blocks before this one, u64 LE (0 for the header)            |
+//! | 32..36 | CRC-32 of the payload, u32 LE                                                  |
+//! | 36..40 | CRC-32 of bytes 0..36 of this frame header, u32 LE                             |
+//!
+//! CRC-32 is ISO-HDLC (zlib's and PNG's: reflected polynomial 0xedb88320, init and final xor
+//! 0xffffffff). The frame header has its own CRC so that a length is trusted only once it
+//! checks out.
+//!
+//! 1. The first frame is the header (`H`): its payload is one CBOR map (RFC 8949):
+//!    `format = "heli-log"`, `version` (2), `program`, `source` (`"sim"` or `"run"`),
+//!    `loop_rate_hz`, `estimator`, `realtime` (the daemon's), `columns` (the names of a tick
+//!    record's fields, in order) and `config` (the whole configuration used, every default
+//!    filled in). [`LogWriter::new`] writes and flushes it before anything else.
+//! 2. Then blocks (`B`), each the CBOR items of up to 64 entries in the order they were
+//!    written: per control period a tick record (a CBOR array of numbers in `columns` order)
+//!    and, interleaved, events (CBOR maps with `event`, `tick`, `time_s`, `detail`, `value`:
+//!    state transitions, faults, dropped-record markers, scenario phases, the end of the run).
+//!    A block closes after 64 entries and on [`LogWriter::flush`] and [`LogWriter::finish`].
+//!
+//! Reading ([`LogReader`], [`read_log`]): a damaged header (any check failing) is an error
+//! that says so. A block whose frame header or payload fails its CRC, or where no frame
+//! starts where one should, is skipped: the reader scans forward for the next [`SYNC`] whose
+//! frame checks out (a candidate that fails is skipped too) and goes on. Each skipped region
+//! is reported ([`Damage`]: offset, bytes, the last good tick before and the first after,
+//! and the records lost by the next good block's counts), so one damaged byte costs the one
+//! block it is in. A file that ends inside its last block reads as [`Log::truncated`], every
+//! complete block kept.
+//!
+//! # Version 1
+//! The same CBOR header map, tick records and events one after the other with no framing or
+//! checksum. It is still read, as before (no damage detection; a file cut off mid-record is
+//! accepted and said so).
+//!
+//! In both, floats are written in the shortest CBOR width that holds them exactly, so values
+//! round-trip bit for bit (NaN stays NaN). Nothing time-of-day or machine dependent is
+//! written by the simulator, so one config and seed give a byte-identical file.
 
 #![deny(unsafe_code)]
 
@@ -23,8 +59,8 @@ use serde::Serialize;
 
 /// The `format` field of every header.
 pub const FORMAT: &str = "heli-log";
-/// The format version this crate writes and reads.
-pub const VERSION: u32 = 1;
+/// The format version this crate writes (it reads this one and version 1).
+pub const VERSION: u32 = 2;
 
 /// Bits of [`TickRecord::flags`].
 pub mod flags {
@@ -220,11 +256,26 @@ pub struct RunInfo {
     pub realtime: Option<String>,
 }
 
-/// Writes a log. Buffered; call [`LogWriter::finish`] to flush and get the writer back (a
-/// dropped writer flushes best-effort through its `BufWriter`).
+/// Writes a log. Entries are gathered into a block in memory and each block is written to
+/// the underlying writer with one `write_all` when it closes: after [`BLOCK_ENTRIES`]
+/// entries, on [`LogWriter::flush`] and on [`LogWriter::finish`]. The header is written and
+/// flushed by [`LogWriter::new`]. A dropped writer writes its open block best-effort.
+///
+/// The block buffer is kept and reused, so writing allocates nothing in steady state.
 #[derive(Debug)]
 pub struct LogWriter<W: Write> {
-    out: io::BufWriter<W>,
+    /// `None` only once [`LogWriter::finish`] has taken it.
+    out: Option<W>,
+    /// The open block: [`FRAME_LEN`] bytes for its frame header, then its entries.
+    block: Vec<u8>,
+    /// One event's encoding, before it goes into the block.
+    scratch: Vec<u8>,
+    /// Ticks and events in the open block.
+    ticks: u8,
+    events: u8,
+    /// Ticks and events in the blocks before it (written or not).
+    ticks_before: u64,
+    events_before: u64,
 }
 
 #[derive(Serialize)]
@@ -252,13 +303,17 @@ impl LogWriter<std::fs::File> {
     }
 }
 
+/// The largest tick record (9 bytes per item) or event worth reserving for in a block.
+const TICK_MAX: usize = 9 * (COLUMNS.len() + 1);
+
 impl<W: Write> LogWriter<W> {
-    /// Starts a log on any writer and writes its header.
+    /// Starts a log on any writer: writes its header frame and flushes it, so a writer that
+    /// cannot take it (a full disk) fails here, before any flight.
     ///
     /// # Errors
-    /// Writing fails, or the config cannot be encoded.
-    pub fn new<C: Serialize>(writer: W, info: &RunInfo, config: &C) -> io::Result<Self> {
-        let mut buffered = io::BufWriter::with_capacity(1 << 16, writer);
+    /// Writing or flushing fails, or the config cannot be encoded (or is larger than
+    /// [`MAX_PAYLOAD`]).
+    pub fn new<C: Serialize>(mut writer: W, info: &RunInfo, config: &C) -> io::Result<Self> {
         let header = HeaderOut {
             format: FORMAT,
             version: VERSION,
@@ -270,9 +325,40 @@ impl<W: Write> LogWriter<W> {
             columns: &COLUMNS,
             config,
         };
-        ciborium::into_writer(&header, &mut buffered)
-            .map_err(|e| io::Error::other(e.to_string()))?;
-        Ok(Self { out: buffered })
+        let mut bytes = vec![0u8; FRAME_LEN];
+        ciborium::into_writer(&header, &mut bytes).map_err(|e| io::Error::other(e.to_string()))?;
+        let len = bytes.len() - FRAME_LEN;
+        if len > MAX_PAYLOAD {
+            return Err(io::Error::new(
+                io::ErrorKind::InvalidInput,
+                format!(
+                    "the log header is {len} bytes, more than the format allows ({MAX_PAYLOAD})"
+                ),
+            ));
+        }
+        let frame = block::Frame {
+            kind: block::KIND_HEADER,
+            ticks: 0,
+            events: 0,
+            len: len as u32,
+            ticks_before: 0,
+            events_before: 0,
+            payload_crc: block::CRC32.checksum(&bytes[FRAME_LEN..]),
+        };
+        bytes[..FRAME_LEN].copy_from_slice(&frame.encode());
+        writer.write_all(&bytes)?;
+        writer.flush()?;
+        let mut block = Vec::with_capacity(FRAME_LEN + BLOCK_ENTRIES * TICK_MAX);
+        block.resize(FRAME_LEN, 0);
+        Ok(Self {
+            out: Some(writer),
+            block,
+            scratch: Vec::with_capacity(256),
+            ticks: 0,
+            events: 0,
+            ticks_before: 0,
+            events_before: 0,
+        })
     }
 
     /// Appends one entry.
@@ -289,10 +375,9 @@ impl<W: Write> LogWriter<W> {
     /// Appends a tick record.
     ///
     /// # Errors
-    /// Writing fails.
+    /// Writing a block fails.
     pub fn write_tick(&mut self, t: &TickRecord) -> io::Result<()> {
-        // One record is encoded into a stack buffer and written once: ~40 small writes into
-        // the BufWriter cost as much as the rest of a simulated tick.
+        // One record is encoded into a stack buffer and copied into the block once.
         let mut buf = TickBuf::new();
         buf.header(4, COLUMNS.len() as u64);
         for field in t.fields() {
@@ -301,58 +386,142 @@ impl<W: Write> LogWriter<W> {
                 FieldValue::Float(f) => buf.float(f),
             }
         }
-        self.out.write_all(buf.bytes())
+        self.push(true, buf.bytes())
     }
 
     /// Appends an event.
     ///
     /// # Errors
-    /// Writing fails.
+    /// Writing a block fails, or the event alone is larger than a block may be.
     pub fn write_event(&mut self, ev: &Event) -> io::Result<()> {
-        let e = &mut Encoder::from(&mut self.out);
-        e.push(Header::Map(Some(5)))?;
-        e.text("event", None)?;
-        e.text(ev.kind.name(), None)?;
-        e.text("tick", None)?;
-        e.push(Header::Positive(ev.tick))?;
-        e.text("time_s", None)?;
-        e.push(Header::Float(ev.time_s))?;
-        e.text("detail", None)?;
-        e.text(ev.detail, None)?;
-        e.text("value", None)?;
-        e.push(Header::Float(ev.value))?;
+        let mut scratch = std::mem::take(&mut self.scratch);
+        scratch.clear();
+        let encoded = encode_event(&mut scratch, ev);
+        let r = encoded.and_then(|()| self.push(false, &scratch));
+        self.scratch = scratch;
+        r
+    }
+
+    /// Adds one encoded entry to the open block, closing it first if it would grow past
+    /// [`MAX_PAYLOAD`] and after it when it holds [`BLOCK_ENTRIES`].
+    fn push(&mut self, tick: bool, bytes: &[u8]) -> io::Result<()> {
+        if bytes.len() > MAX_PAYLOAD {
+            return Err(io::Error::new(
+                io::ErrorKind::InvalidInput,
+                format!("a log entry of {} bytes does not fit a block", bytes.len()),
+            ));
+        }
+        if self.block.len() - FRAME_LEN + bytes.len() > MAX_PAYLOAD {
+            self.close_block()?;
+        }
+        self.block.extend_from_slice(bytes);
+        if tick {
+            self.ticks += 1;
+        } else {
+            self.events += 1;
+        }
+        if usize::from(self.ticks) + usize::from(self.events) >= BLOCK_ENTRIES {
+            self.close_block()?;
+        }
         Ok(())
     }
 
-    /// Flushes everything written so far to the underlying writer.
-    ///
-    /// # Errors
-    /// The flush fails.
-    pub fn flush(&mut self) -> io::Result<()> {
-        self.out.flush()
+    /// Frames the open block and writes it in one `write_all`; nothing if it is empty. The
+    /// block is emptied and counted as written even if writing fails (the reader sees the
+    /// entries missing by the next block's counts).
+    fn close_block(&mut self) -> io::Result<()> {
+        if self.ticks == 0 && self.events == 0 {
+            return Ok(());
+        }
+        let payload = &self.block[FRAME_LEN..];
+        let frame = block::Frame {
+            kind: block::KIND_BLOCK,
+            ticks: self.ticks,
+            events: self.events,
+            // At most MAX_PAYLOAD (push keeps it so).
+            len: payload.len() as u32,
+            ticks_before: self.ticks_before,
+            events_before: self.events_before,
+            payload_crc: block::CRC32.checksum(payload),
+        };
+        self.block[..FRAME_LEN].copy_from_slice(&frame.encode());
+        self.ticks_before += u64::from(self.ticks);
+        self.events_before += u64::from(self.events);
+        self.ticks = 0;
+        self.events = 0;
+        let r = match self.out.as_mut() {
+            Some(out) => out.write_all(&self.block),
+            None => Ok(()),
+        };
+        self.block.truncate(FRAME_LEN);
+        r
     }
 
-    /// Flushes and returns the underlying writer.
+    /// Closes the open block and flushes everything written so far to the underlying
+    /// writer.
     ///
     /// # Errors
-    /// The flush fails.
-    pub fn finish(self) -> io::Result<W> {
-        self.out
-            .into_inner()
-            .map_err(io::IntoInnerError::into_error)
+    /// Writing the block or the flush fails.
+    pub fn flush(&mut self) -> io::Result<()> {
+        self.close_block()?;
+        match self.out.as_mut() {
+            Some(out) => out.flush(),
+            None => Ok(()),
+        }
     }
+
+    /// Closes the open block, flushes and returns the underlying writer.
+    ///
+    /// # Errors
+    /// Writing the block or the flush fails.
+    pub fn finish(mut self) -> io::Result<W> {
+        self.close_block()?;
+        let mut out = self
+            .out
+            .take()
+            .ok_or_else(|| io::Error::other("the log was already finished"))?;
+        out.flush()?;
+        Ok(out)
+    }
+}
+
+impl<W: Write> Drop for LogWriter<W> {
+    /// Best-effort: the open block and a flush, errors ignored ([`LogWriter::finish`] reports
+    /// them).
+    fn drop(&mut self) {
+        if self.out.is_some() {
+            let _ = self.flush();
+        }
+    }
+}
+
+/// An event's CBOR map, as version 1 wrote it.
+fn encode_event(out: &mut Vec<u8>, ev: &Event) -> io::Result<()> {
+    let e = &mut Encoder::from(out);
+    e.push(Header::Map(Some(5)))?;
+    e.text("event", None)?;
+    e.text(ev.kind.name(), None)?;
+    e.text("tick", None)?;
+    e.push(Header::Positive(ev.tick))?;
+    e.text("time_s", None)?;
+    e.push(Header::Float(ev.time_s))?;
+    e.text("detail", None)?;
+    e.text(ev.detail, None)?;
+    e.text("value", None)?;
+    e.push(Header::Float(ev.value))?;
+    Ok(())
 }
 
 /// A tick record's CBOR bytes: at most 9 bytes per item, 45 items.
 struct TickBuf {
-    bytes: [u8; 9 * (COLUMNS.len() + 1)],
+    bytes: [u8; TICK_MAX],
     len: usize,
 }
 
 impl TickBuf {
     fn new() -> Self {
         Self {
-            bytes: [0; 9 * (COLUMNS.len() + 1)],
+            bytes: [0; TICK_MAX],
             len: 0,
         }
     }
@@ -414,14 +583,17 @@ impl TickBuf {
     }
 }
 
+pub mod block;
 mod fields;
 mod read;
 pub mod stats;
 pub mod tracking;
 
+pub use block::{BLOCK_ENTRIES, FRAME_LEN, MAX_PAYLOAD, SYNC};
 pub use fields::{DATA_COLUMNS, FieldValue};
 pub use read::{
-    EventRecord, Log, LogError, LogHeader, LogReader, ReadEntry, read_log, read_log_from,
+    Damage, EventRecord, Log, LogError, LogHeader, LogReader, ReadEntry, TickMark, read_log,
+    read_log_from,
 };
 pub use stats::{FlightMetrics, FlightStats, Percentiles, TrackingSummary};
 pub use tracking::{StepMetrics, Tracking, tracking};

@@ -1,51 +1,9 @@
 //! The log format: round trips, cut-off files, determinism.
 
-use heli_telemetry::{
-    Entry, Event, EventKind, LogReader, LogWriter, ReadEntry, RunInfo, TickRecord, flags,
-};
-use serde::Serialize;
+mod common;
 
-#[derive(Serialize)]
-struct FakeConfig {
-    rate: f64,
-    name: &'static str,
-    poles: Vec<f64>,
-}
-
-fn info() -> RunInfo {
-    RunInfo {
-        source: "sim",
-        program: "heli test".into(),
-        loop_rate_hz: 1000.0,
-        estimator: Some("luenberger".into()),
-        realtime: None,
-    }
-}
-
-fn record(i: u64) -> TickRecord {
-    let x = i as f64;
-    TickRecord {
-        tick: i,
-        time_s: x * 1e-3,
-        counts: [i as i32 * 3, -(i as i32), i32::MIN + i as i32],
-        measured: [0.1 * x, -0.5 + 1e-3 * x, 1.0 / (x + 1.0)],
-        estimate: [x.sin(), x.cos(), 1e-300, -1e300, f64::MIN_POSITIVE, 0.1],
-        truth: if i.is_multiple_of(2) {
-            [f64::NAN; 6]
-        } else {
-            [1.5; 6]
-        },
-        reference: [0.3, -0.1, f64::NAN, 0.0],
-        integrators: [1e-7 * x, -2.0],
-        v_s: 7.3,
-        v_d: -0.25,
-        v_f: 3.525,
-        v_b: 3.775,
-        flags: flags::SATURATED | flags::ELEVATION_HOLD,
-        state: 3,
-        timing_ns: [1, 2, 3, 4, u32::MAX],
-    }
-}
+use common::{FakeConfig, info, record, same};
+use heli_telemetry::{Entry, Event, EventKind, LogReader, LogWriter, ReadEntry};
 
 fn write_all(n: u64) -> Vec<u8> {
     let cfg = FakeConfig {
@@ -70,13 +28,13 @@ fn write_all(n: u64) -> Vec<u8> {
     w.finish().unwrap()
 }
 
-fn same(a: &TickRecord, b: &TickRecord) -> bool {
-    // Bit-for-bit, NaN included.
-    let bits = |t: &TickRecord| t.values().map(f64::to_bits);
-    bits(a) == bits(b)
-}
-
-fn read(bytes: &[u8]) -> (Vec<TickRecord>, Vec<heli_telemetry::EventRecord>, bool) {
+fn read(
+    bytes: &[u8],
+) -> (
+    Vec<heli_telemetry::TickRecord>,
+    Vec<heli_telemetry::EventRecord>,
+    bool,
+) {
     let mut r = LogReader::new(bytes).unwrap();
     let (mut ticks, mut events) = (Vec::new(), Vec::new());
     while let Some(e) = r.next_entry().unwrap() {
@@ -144,20 +102,27 @@ fn a_file_cut_anywhere_keeps_what_came_before() {
 fn garbage_is_an_error_not_a_panic() {
     assert!(LogReader::new(&b"not cbor at all"[..]).is_err());
     assert!(LogReader::new(&[][..]).is_err());
-    let mut bytes = write_all(3);
-    let n = bytes.len();
-    // A complete but wrong entry after the header: a text string.
-    bytes.truncate(n);
-    bytes.extend_from_slice(&[0x63, b'a', b'b', b'c']);
-    let mut r = LogReader::new(&bytes[..]).unwrap();
+    // A complete but wrong entry after a version-1 header is an error (version 1 has no
+    // framing to skip it by).
+    let mut v1 = include_bytes!("fixtures/v1-300.cbor").to_vec();
+    v1.extend_from_slice(&[0x63, b'a', b'b', b'c']);
+    let mut r = LogReader::new(&v1[..]).unwrap();
     let mut result = Ok(None);
-    for _ in 0..10 {
+    for _ in 0..1000 {
         result = r.next_entry();
         if !matches!(result, Ok(Some(_))) {
             break;
         }
     }
     assert!(result.is_err(), "{result:?}");
+    // After version-2 blocks the same bytes are skipped and reported as damage.
+    let mut bytes = write_all(3);
+    let n = bytes.len();
+    bytes.extend_from_slice(&[0x63, b'a', b'b', b'c']);
+    let log = heli_telemetry::read_log_from(&bytes[..]).unwrap();
+    assert_eq!(log.ticks.len(), 3);
+    assert_eq!(log.damage.len(), 1, "{:?}", log.damage);
+    assert_eq!((log.damage[0].offset, log.damage[0].bytes), (n as u64, 4));
 }
 
 #[test]

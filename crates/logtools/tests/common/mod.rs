@@ -133,5 +133,6 @@ pub fn run_like_log() -> Log {
             event(1005, 1.005, "end", "operator stop", 0.0),
         ],
         truncated: false,
+        damage: Vec::new(),
     }
 }

@@ -59,7 +59,7 @@ pub fn record(i: u64) -> TickRecord {
 
 /// The event written after tick `i`, if any: a phase every 10 ticks.
 pub fn phase_event(i: u64) -> Option<Event> {
-    i.is_multiple_of(10).then(|| Event {
+    i.is_multiple_of(10).then_some(Event {
         tick: i,
         time_s: i as f64 * 1e-3,
         kind: EventKind::Phase,
