@@ -14,4 +14,4 @@ mod summary;
 pub use csv::{CsvError, EVENT_COLUMNS, read_csv, write_csv, write_events_csv};
 pub use heli_telemetry::Percentiles;
 pub use plot::{MAX_POINTS_PER_SERIES, PlotError, plot};
-pub use summary::{FaultMark, LogSummary, StageTimes, TransitionMark, summary};
+pub use summary::{DamageMark, FaultMark, LogSummary, StageTimes, TransitionMark, summary};

@@ -129,8 +129,13 @@ fn draw<DB: DrawingBackend>(
         (Some(a), Some(b)) => b.time_s - a.time_s,
         _ => 0.0,
     };
+    let damaged = match log.damage.len() {
+        0 => String::new(),
+        1 => " (1 damaged region skipped)".into(),
+        n => format!(" ({n} damaged regions skipped)"),
+    };
     let title = format!(
-        "heli flight log: {}, {} source, {} ticks at {} Hz, {:.2} s{}",
+        "heli flight log: {}, {} source, {} ticks at {} Hz, {:.2} s{}{}",
         if h.program.is_empty() {
             "?"
         } else {
@@ -140,7 +145,8 @@ fn draw<DB: DrawingBackend>(
         ticks.len(),
         h.loop_rate_hz,
         duration,
-        if log.truncated { " (truncated)" } else { "" }
+        if log.truncated { " (truncated)" } else { "" },
+        damaged
     );
     let body = root
         .titled(&title, (FAMILY, f64::from(px(22.0))))

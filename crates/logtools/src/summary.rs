@@ -3,7 +3,9 @@
 use std::fmt::Write as _;
 
 use ciborium::Value;
-use heli_telemetry::{FlightMetrics, FlightStats, Log, Percentiles, TickRecord, Tracking, flags};
+use heli_telemetry::{
+    Damage, FlightMetrics, FlightStats, Log, Percentiles, TickRecord, Tracking, flags,
+};
 use serde::Serialize;
 
 /// The summary of a log (`heli log summary --json` prints it).
@@ -28,9 +30,20 @@ pub struct LogSummary {
     pub ticks: u64,
     /// The file ended inside an entry (the writer was cut off).
     pub truncated: bool,
+    /// Regions of the file skipped because they failed their checks (a damaged version-2
+    /// log; version 1 has no checks).
+    pub damaged_regions: u64,
+    /// Tick records lost in them, as the blocks after them count (a region that runs to the
+    /// end of the file has no count: see [`DamageMark::ticks_missing`]).
+    pub damaged_ticks_missing: u64,
+    /// Events lost in them, likewise.
+    pub damaged_events_missing: u64,
+    /// Each skipped region: where in the file, and which ticks are missing around it.
+    pub damage: Vec<DamageMark>,
     /// Ticks flagged [`flags::DEADLINE_MISSED`].
     pub deadline_missed: u64,
-    /// Tick numbers absent from the sequence (records dropped or periods skipped).
+    /// Tick numbers absent from the sequence (records dropped, or lost to damage: see
+    /// `damaged_ticks_missing`).
     pub tick_gaps: u64,
     /// Records the writer said it dropped: the sum of the `dropout` events' values.
     pub dropped_records: u64,
@@ -56,6 +69,84 @@ pub struct LogSummary {
     pub metrics: FlightMetrics,
     /// Which state the tracking and extremes use: `"truth"`, `"estimate"` or `"mixed"`.
     pub state_source: &'static str,
+}
+
+/// A region of the file that failed its checks and was skipped.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct DamageMark {
+    /// Byte offset of its first byte in the file.
+    pub offset: u64,
+    /// Bytes skipped.
+    pub bytes: u64,
+    /// Tick records lost, by the next good block's count (`None`: the region runs to the end
+    /// of the file, with nothing after it to count by).
+    pub ticks_missing: Option<u64>,
+    /// Events lost, likewise.
+    pub events_missing: Option<u64>,
+    /// The last tick read before the region (`None`: it is at the start of the log).
+    pub last_tick_before: Option<u64>,
+    /// That tick's loop time, s.
+    pub last_time_before_s: Option<f64>,
+    /// The first tick read after it (`None`: no tick follows).
+    pub first_tick_after: Option<u64>,
+    /// That tick's loop time, s.
+    pub first_time_after_s: Option<f64>,
+}
+
+impl From<&Damage> for DamageMark {
+    fn from(d: &Damage) -> Self {
+        Self {
+            offset: d.offset,
+            bytes: d.bytes,
+            ticks_missing: d.ticks_missing,
+            events_missing: d.events_missing,
+            last_tick_before: d.last_tick_before.map(|t| t.tick),
+            last_time_before_s: d.last_tick_before.map(|t| t.time_s),
+            first_tick_after: d.first_tick_after.map(|t| t.tick),
+            first_time_after_s: d.first_tick_after.map(|t| t.time_s),
+        }
+    }
+}
+
+impl DamageMark {
+    /// One line for a person: the missing tick numbers and times, the counts, the bytes.
+    fn to_text(&self) -> String {
+        let at = |tick: Option<u64>, time: Option<f64>| match (tick, time) {
+            (Some(n), Some(t)) => format!("tick {n} ({t:.3} s)"),
+            _ => "?".into(),
+        };
+        let place = match (self.last_tick_before, self.first_tick_after) {
+            (Some(b), Some(a)) if a > b + 1 => format!(
+                "ticks {}-{} ({:.3} s to {:.3} s, between the good ticks {b} and {a})",
+                b + 1,
+                a - 1,
+                self.last_time_before_s.unwrap_or(f64::NAN),
+                self.first_time_after_s.unwrap_or(f64::NAN),
+            ),
+            (Some(_), Some(_)) => format!(
+                "between {} and {} (no tick number absent)",
+                at(self.last_tick_before, self.last_time_before_s),
+                at(self.first_tick_after, self.first_time_after_s)
+            ),
+            (None, Some(_)) => format!(
+                "before {}, the first read",
+                at(self.first_tick_after, self.first_time_after_s)
+            ),
+            (Some(_), None) => format!(
+                "after {} to the end",
+                at(self.last_tick_before, self.last_time_before_s)
+            ),
+            (None, None) => "with no tick read on either side".into(),
+        };
+        let counts = match (self.ticks_missing, self.events_missing) {
+            (Some(t), Some(e)) => format!("{t} ticks and {e} events missing"),
+            _ => "records missing: unknown (no good block after it)".into(),
+        };
+        format!(
+            "{place}: {counts}; {} bytes at offset {}",
+            self.bytes, self.offset
+        )
+    }
 }
 
 /// A supervisor state change.
@@ -238,6 +329,10 @@ pub fn summary(log: &Log) -> LogSummary {
         stats.push(t);
     }
 
+    let damage: Vec<DamageMark> = log.damage.iter().map(DamageMark::from).collect();
+    let damaged_ticks_missing = damage.iter().filter_map(|d| d.ticks_missing).sum();
+    let damaged_events_missing = damage.iter().filter_map(|d| d.events_missing).sum();
+
     LogSummary {
         version: log.header.version,
         program: log.header.program.clone(),
@@ -248,6 +343,10 @@ pub fn summary(log: &Log) -> LogSummary {
         duration_s,
         ticks: n as u64,
         truncated: log.truncated,
+        damaged_regions: damage.len() as u64,
+        damaged_ticks_missing,
+        damaged_events_missing,
+        damage,
         deadline_missed,
         tick_gaps,
         dropped_records,
@@ -301,6 +400,36 @@ impl LogSummary {
                 ""
             }
         );
+        if !self.damage.is_empty() {
+            let unknown = self.damage.iter().any(|d| d.ticks_missing.is_none());
+            let _ = writeln!(
+                out,
+                "DAMAGED: {} region{} of the file failed {} checks and {} skipped: {} ticks and \
+                 {} events missing{}",
+                self.damaged_regions,
+                if self.damaged_regions == 1 { "" } else { "s" },
+                if self.damaged_regions == 1 {
+                    "its"
+                } else {
+                    "their"
+                },
+                if self.damaged_regions == 1 {
+                    "was"
+                } else {
+                    "were"
+                },
+                self.damaged_ticks_missing,
+                self.damaged_events_missing,
+                if unknown {
+                    ", and an unknown number at the end"
+                } else {
+                    ""
+                }
+            );
+            for d in &self.damage {
+                let _ = writeln!(out, "  {}", d.to_text());
+            }
+        }
         if let Some(estimator) = &self.estimator {
             let _ = writeln!(out, "estimator: {estimator}");
         }

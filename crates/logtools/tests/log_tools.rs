@@ -266,7 +266,8 @@ fn summary_counts_a_runs_events_misses_and_latency_percentiles() {
 fn a_truncated_file_is_summarised_as_truncated() {
     let (_, bytes) = fly_bytes(&sim_config(), &Scenario::hover(), 2.0);
     let whole = read_bytes(&bytes);
-    // Cut inside the last entry (the end event).
+    // Cut inside the last entry (the end event), so inside the last block: the blocks
+    // before it are kept, the ticks of the last block (at most 64 entries) are not.
     let path = tmp("truncated.cbor");
     std::fs::File::create(&path)
         .unwrap()
@@ -274,10 +275,16 @@ fn a_truncated_file_is_summarised_as_truncated() {
         .unwrap();
     let log = heli_telemetry::read_log(&path).unwrap();
     assert!(log.truncated);
-    assert_eq!(log.ticks.len(), whole.ticks.len());
+    let kept = log.ticks.len();
+    assert!(
+        kept < 2000 && kept + heli_telemetry::BLOCK_ENTRIES >= 2000,
+        "{kept}"
+    );
+    assert_same_ticks(&log.ticks, &whole.ticks[..kept]);
     let s = summary(&log);
     assert!(s.truncated);
-    assert_eq!(s.ticks, 2000);
+    assert_eq!(s.ticks, kept as u64);
+    assert_eq!(s.damaged_regions, 0);
     assert_eq!(s.end_reason, None);
     assert!(s.to_text().contains("TRUNCATED"), "{}", s.to_text());
     assert_eq!(serde_json::to_value(&s).unwrap()["truncated"], true);
@@ -402,4 +409,100 @@ fn in_pd_travel_the_pitch_reference_is_the_loops_and_has_no_steps_as_in_heli_sim
         sim.metrics.tracking.elevation_rate
     );
     assert!(!s.metrics.tracking.travel_rate.steps.is_empty());
+}
+
+/// Offsets of the frames of a version-2 log (the header's first), found by their sync marker.
+fn frame_offsets(bytes: &[u8]) -> Vec<usize> {
+    let sync = heli_telemetry::SYNC;
+    (0..bytes.len().saturating_sub(sync.len()))
+        .filter(|&i| bytes[i..i + sync.len()] == sync)
+        .collect()
+}
+
+#[test]
+fn a_damaged_log_is_summarised_with_its_damage_and_still_exported_and_plotted() {
+    let (_, bytes) = fly_bytes(&sim_config(), &Scenario::steps(), 3.0);
+    let whole = read_bytes(&bytes);
+    let frames = frame_offsets(&bytes);
+    // A byte in the payload of the 20th block.
+    let mut copy = bytes.clone();
+    copy[frames[20] + heli_telemetry::FRAME_LEN + 50] ^= 0x55;
+    let log = read_bytes(&copy);
+    assert_eq!(log.damage.len(), 1);
+    let missing = whole.ticks.len() - log.ticks.len();
+    assert!(missing > 0 && missing <= heli_telemetry::BLOCK_ENTRIES);
+    let s = summary(&log);
+    assert_eq!(s.damaged_regions, 1);
+    assert_eq!(s.damaged_ticks_missing, missing as u64);
+    assert_eq!(
+        s.tick_gaps, missing as u64,
+        "the damage leaves tick numbers absent"
+    );
+    assert_eq!(s.missed_periods, 0, "and no missed period");
+    let d = &s.damage[0];
+    assert_eq!(d.offset, frames[20] as u64);
+    assert_eq!(d.bytes, (frames[21] - frames[20]) as u64);
+    let (before, after) = (d.last_tick_before.unwrap(), d.first_tick_after.unwrap());
+    assert_eq!(after - before - 1, missing as u64);
+    assert!((d.first_time_after_s.unwrap() - after as f64 * 1e-3).abs() < 1e-9);
+    let text = s.to_text();
+    for needle in [
+        "DAMAGED: 1 region of the file failed its checks and was skipped".to_owned(),
+        format!("{missing} ticks and 0 events missing"),
+        format!("ticks {}-{}", before + 1, after - 1),
+        format!("at offset {}", frames[20]),
+    ] {
+        assert!(text.contains(&needle), "{needle:?} in\n{text}");
+    }
+    let json = serde_json::to_value(&s).unwrap();
+    assert_eq!(json["damaged_regions"], 1);
+    assert_eq!(json["damaged_ticks_missing"], missing as u64);
+    assert_eq!(json["damage"][0]["first_tick_after"], after);
+    assert_eq!(json["damage"][0]["offset"], frames[20] as u64);
+
+    // The tools use what was read.
+    let mut csv = Vec::new();
+    write_csv(&log, &mut csv).unwrap();
+    assert_same_ticks(&read_csv(&csv[..]).unwrap(), &log.ticks);
+    let path = tmp("damaged.png");
+    heli_logtools::plot(&log, &path, 900, 1200).unwrap();
+    assert_panels_have_ink(&path, 900, 1200);
+
+    // Damage in the last block: it runs to the end, its count unknown.
+    let mut copy = bytes.clone();
+    let last = *frames.last().unwrap();
+    copy[last + heli_telemetry::FRAME_LEN + 3] ^= 0x01;
+    let s = summary(&read_bytes(&copy));
+    assert_eq!(s.damage[0].ticks_missing, None);
+    assert_eq!(s.damaged_ticks_missing, 0);
+    let text = s.to_text();
+    assert!(text.contains("to the end"), "{text}");
+    assert!(text.contains("unknown"), "{text}");
+    assert_eq!(s.end_reason, None, "the end event was in the last block");
+}
+
+#[test]
+fn a_version_1_log_is_still_summarised_exported_and_plotted() {
+    let log = read_bytes(include_bytes!("../../telemetry/tests/fixtures/v1-300.cbor"));
+    let s = summary(&log);
+    assert_eq!(s.version, 1);
+    assert_eq!(s.ticks, 300);
+    assert!(!s.truncated);
+    assert_eq!(s.damaged_regions, 0);
+    assert!(s.damage.is_empty());
+    assert_eq!(s.end_reason.as_deref(), Some("duration reached"));
+    assert_eq!(s.faults.len(), 1);
+    assert!(
+        s.to_text().contains("format 1: 300 ticks"),
+        "{}",
+        s.to_text()
+    );
+    assert!(!s.to_text().contains("DAMAGED"));
+    let mut csv = Vec::new();
+    write_csv(&log, &mut csv).unwrap();
+    assert_same_ticks(&read_csv(&csv[..]).unwrap(), &log.ticks);
+    let path = tmp("v1.png");
+    heli_logtools::plot(&log, &path, 900, 1200).unwrap();
+    let (w, h, _) = decode(&path);
+    assert_eq!((w, h), (900, 1200));
 }
