@@ -32,9 +32,11 @@
 //!    A block closes after 64 entries and on [`LogWriter::flush`] and [`LogWriter::finish`].
 //!
 //! Reading ([`LogReader`], [`read_log`]): a damaged header (any check failing) is an error
-//! that says so. A block whose frame header or payload fails its CRC, or where no frame
-//! starts where one should, is skipped: the reader scans forward for the next [`SYNC`] whose
-//! frame checks out (a candidate that fails is skipped too) and goes on. Each skipped region
+//! that says so. Where no frame header that checks out starts where one should (a damaged
+//! sync marker, length or any other field), the reader scans forward for the next [`SYNC`]
+//! whose frame header checks out (a candidate that fails is skipped too); a block whose frame
+//! header checks out but whose payload fails its CRC is skipped by its length; and the reader
+//! goes on. Each skipped region
 //! is reported ([`Damage`]: offset, bytes, the last good tick before and the first after,
 //! and the records lost by the next good block's counts), so one damaged byte costs the one
 //! block it is in. A file that ends inside its last block reads as [`Log::truncated`], every

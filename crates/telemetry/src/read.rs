@@ -359,14 +359,17 @@ impl<R: BufRead> LogReader<R> {
                 return Ok(());
             }
             let payload = &self.input.peek()[FRAME_LEN..total];
+            // A frame header that checks out is taken at its word for its length: a damaged
+            // payload is skipped whole, and no byte is checked as a payload twice (scanning
+            // inside it would cost a payload's CRC per sync marker a crafted file holds).
             if crate::block::CRC32.checksum(payload) != frame.payload_crc {
-                self.skip(at)?;
+                self.skip_frame(at, total);
                 continue;
             }
             let Some(entries) = entries_of(payload, &frame) else {
                 // It checks out but does not hold what it says: not written by a writer of
                 // this format; skipped as damage.
-                self.skip(at)?;
+                self.skip_frame(at, total);
                 continue;
             };
             self.input.advance(total);
@@ -383,6 +386,15 @@ impl<R: BufRead> LogReader<R> {
         }
         self.input.advance(1);
         self.input.seek_sync()
+    }
+
+    /// The frame at `at`, `total` bytes long with its payload, checked out but its payload
+    /// did not: skipping starts there (if it had not already) and goes on after it.
+    fn skip_frame(&mut self, at: u64, total: usize) {
+        if let Some(b) = self.blocks.as_mut() {
+            b.skipping_from.get_or_insert(at);
+        }
+        self.input.advance(total);
     }
 
     /// The skipped bytes end at `at` (a good block, the end, or a cut-off): records them.

@@ -573,6 +573,24 @@ fn garbage_and_hostile_lengths_are_errors_or_damage_never_panics() {
     hostile[b + 36..b + 40].copy_from_slice(&crc.to_le_bytes());
     let log = read_log_from(&hostile[..]).unwrap();
     assert_eq!(log.damage.len(), 1);
+    // A crafted file: 2 MiB of frame headers that check out, each claiming a 1 MiB payload
+    // that fails its CRC. Each is skipped by its length, so reading stays linear (checking
+    // every one's payload would CRC 50 000 MiB).
+    let mut forged = [0u8; FRAME_LEN];
+    forged[..8].copy_from_slice(&SYNC);
+    forged[8] = b'B';
+    forged[9] = 1;
+    forged[12..16].copy_from_slice(&(heli_telemetry::MAX_PAYLOAD as u32).to_le_bytes());
+    let crc = crc32(&forged[..36]);
+    forged[36..40].copy_from_slice(&crc.to_le_bytes());
+    let mut crafted = good[..header_len].to_vec();
+    while crafted.len() < 2 << 20 {
+        crafted.extend_from_slice(&forged);
+    }
+    let started = std::time::Instant::now();
+    let log = read_log_from(&crafted[..]).unwrap();
+    assert!(log.ticks.is_empty());
+    assert!(started.elapsed() < std::time::Duration::from_secs(20));
     // A version-1 header map with a text claiming 2^62 bytes: an error.
     let mut v1 = vec![0xa1, 0x66];
     v1.extend_from_slice(b"format");
