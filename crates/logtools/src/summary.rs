@@ -28,7 +28,8 @@ pub struct LogSummary {
     pub duration_s: f64,
     /// Tick records in the file.
     pub ticks: u64,
-    /// The file ended inside an entry (the writer was cut off).
+    /// The file ended inside an entry (version 1) or a block (version 2): the writer was cut
+    /// off.
     pub truncated: bool,
     /// Regions of the file skipped because they failed their checks (a damaged version-2
     /// log; version 1 has no checks).
@@ -116,7 +117,7 @@ impl DamageMark {
             _ => "?".into(),
         };
         let place = match (self.last_tick_before, self.first_tick_after) {
-            (Some(b), Some(a)) if a > b + 1 => format!(
+            (Some(b), Some(a)) if a > b.saturating_add(1) => format!(
                 "ticks {}-{} ({:.3} s to {:.3} s, between the good ticks {b} and {a})",
                 b + 1,
                 a - 1,
@@ -330,8 +331,15 @@ pub fn summary(log: &Log) -> LogSummary {
     }
 
     let damage: Vec<DamageMark> = log.damage.iter().map(DamageMark::from).collect();
-    let damaged_ticks_missing = damage.iter().filter_map(|d| d.ticks_missing).sum();
-    let damaged_events_missing = damage.iter().filter_map(|d| d.events_missing).sum();
+    // Saturating: the counts of a crafted file may be anything.
+    let total = |f: fn(&DamageMark) -> Option<u64>| {
+        damage
+            .iter()
+            .filter_map(f)
+            .fold(0u64, |a, n| a.saturating_add(n))
+    };
+    let damaged_ticks_missing = total(|d| d.ticks_missing);
+    let damaged_events_missing = total(|d| d.events_missing);
 
     LogSummary {
         version: log.header.version,
@@ -394,10 +402,10 @@ impl LogSummary {
             self.ticks,
             self.loop_rate_hz,
             self.duration_s,
-            if self.truncated {
-                "  (TRUNCATED: the file ends inside a record)"
-            } else {
-                ""
+            match (self.truncated, self.version) {
+                (false, _) => "",
+                (true, 0 | 1) => "  (TRUNCATED: the file ends inside a record)",
+                (true, _) => "  (TRUNCATED: the file ends inside a block, whose records are lost)",
             }
         );
         if !self.damage.is_empty() {

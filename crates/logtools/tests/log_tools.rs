@@ -287,6 +287,7 @@ fn a_truncated_file_is_summarised_as_truncated() {
     assert_eq!(s.damaged_regions, 0);
     assert_eq!(s.end_reason, None);
     assert!(s.to_text().contains("TRUNCATED"), "{}", s.to_text());
+    assert!(s.to_text().contains("inside a block"), "{}", s.to_text());
     assert_eq!(serde_json::to_value(&s).unwrap()["truncated"], true);
 }
 

@@ -451,8 +451,9 @@ impl<R: BufRead> LogReader<R> {
             d.ticks_missing = Some(ticks_missing);
             d.events_missing = Some(events_missing);
         }
-        b.ticks_expected = frame.ticks_before + u64::from(frame.ticks);
-        b.events_expected = frame.events_before + u64::from(frame.events);
+        // Saturating: the counts of a crafted file may be anything.
+        b.ticks_expected = frame.ticks_before.saturating_add(u64::from(frame.ticks));
+        b.events_expected = frame.events_before.saturating_add(u64::from(frame.events));
         let mark = |e: &ReadEntry| match e {
             ReadEntry::Tick(t) => Some(TickMark {
                 tick: t.tick,

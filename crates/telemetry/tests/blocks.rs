@@ -591,6 +591,22 @@ fn garbage_and_hostile_lengths_are_errors_or_damage_never_panics() {
     let log = read_log_from(&crafted[..]).unwrap();
     assert!(log.ticks.is_empty());
     assert!(started.elapsed() < std::time::Duration::from_secs(20));
+    // Blocks that check out with counts no writer writes (u64::MAX ticks before, then 0):
+    // read, the jump reported, nothing overflows.
+    let one = write(&[Entry::Tick(record(5))]);
+    let block = &one[walk_frames(&one)[1].offset..];
+    let mut crafted = one.clone();
+    for before in [u64::MAX, u64::MAX - 1, 0] {
+        let mut b = block.to_vec();
+        b[16..24].copy_from_slice(&before.to_le_bytes());
+        let crc = crc32(&b[..36]);
+        b[36..40].copy_from_slice(&crc.to_le_bytes());
+        crafted.extend_from_slice(&b);
+    }
+    let log = read_log_from(&crafted[..]).unwrap();
+    assert_eq!(log.ticks.len(), 4);
+    assert_eq!(log.damage.len(), 1, "{:?}", log.damage);
+    assert_eq!(log.damage[0].ticks_missing, Some(u64::MAX - 1));
     // A version-1 header map with a text claiming 2^62 bytes: an error.
     let mut v1 = vec![0xa1, 0x66];
     v1.extend_from_slice(b"format");
