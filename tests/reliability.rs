@@ -332,6 +332,33 @@ fn a_frozen_loop_is_a_stall_failsafe_with_its_own_cause() {
     );
     let last = read.ticks.last().unwrap();
     assert_eq!((last.v_f, last.v_b), (0.0, 0.0));
+    // The log says so too: its summary shows the longest stall.
+    let summary = heli(&["log", "summary", log.to_str().unwrap(), "--json"]);
+    let from_log: Value = serde_json::from_str(&stdout(&summary)).unwrap();
+    let logged = from_log["longest_stall_s"].as_f64().unwrap();
+    assert!((longest - logged).abs() < 0.002, "{logged} vs {longest}");
+}
+
+#[test]
+fn a_log_that_cannot_even_start_refuses_the_run() {
+    let _rt = exclusive();
+    for cmd in ["run", "sim"] {
+        let out = heli(&[
+            cmd,
+            "--config",
+            "configs/sim.toml",
+            "--duration",
+            "5",
+            "--log",
+            "/dev/full",
+        ]);
+        assert_eq!(out.status.code(), Some(4), "{cmd}: {}", stderr(&out));
+        let err = stderr(&out);
+        assert!(err.contains("/dev/full: cannot create the log"), "{err}");
+        // Nothing flew: no state change, no summary.
+        assert!(!err.contains("armed"), "{err}");
+        assert!(out.stdout.is_empty(), "{}", stdout(&out));
+    }
 }
 
 #[test]

@@ -52,6 +52,8 @@ pub struct LogSummary {
     /// loop time jumps by more periods than the tick numbers do (`heli run`'s
     /// `missed_periods`; dropped records leave both gaps alike and do not count).
     pub missed_periods: u64,
+    /// The longest time the loop did not run: the most periods one late wake-up skipped, s.
+    pub longest_stall_s: f64,
     /// Supervisor state changes, in order.
     pub transitions: Vec<TransitionMark>,
     /// Faults, in order.
@@ -277,16 +279,18 @@ pub fn summary(log: &Log) -> LogSummary {
             _ => {}
         }
     }
-    let missed_periods: u64 = if period > 0.0 {
-        ticks
-            .windows(2)
-            .map(|w| {
-                let periods = ((w[1].time_s - w[0].time_s) / period).round().max(0.0) as u64;
-                periods.saturating_sub(w[1].tick.saturating_sub(w[0].tick))
-            })
-            .sum()
+    // Periods the loop time jumps over beyond the tick numbers, between each two records.
+    let skipped = |w: &[TickRecord]| {
+        let periods = ((w[1].time_s - w[0].time_s) / period).round().max(0.0) as u64;
+        periods.saturating_sub(w[1].tick.saturating_sub(w[0].tick))
+    };
+    let (missed_periods, longest_stall_s) = if period > 0.0 {
+        (
+            ticks.windows(2).map(skipped).sum(),
+            ticks.windows(2).map(skipped).max().unwrap_or(0) as f64 * period,
+        )
     } else {
-        0
+        (0, 0.0)
     };
 
     let latency_us = timing_column(log, |t| u64::from(t.timing_ns[0]));
@@ -359,6 +363,7 @@ pub fn summary(log: &Log) -> LogSummary {
         tick_gaps,
         dropped_records,
         missed_periods,
+        longest_stall_s,
         transitions,
         faults,
         end_reason,
@@ -446,8 +451,12 @@ impl LogSummary {
         }
         let _ = writeln!(
             out,
-            "missed periods {} ({} deadlines missed, {} tick numbers absent), {} records dropped",
-            self.missed_periods, self.deadline_missed, self.tick_gaps, self.dropped_records
+            "missed periods {} ({} deadlines missed, {} tick numbers absent), longest stall {:.1} ms, {} records dropped",
+            self.missed_periods,
+            self.deadline_missed,
+            self.tick_gaps,
+            1e3 * self.longest_stall_s,
+            self.dropped_records
         );
         if let Some(reason) = &self.end_reason {
             let _ = writeln!(out, "ended: {reason}");

@@ -197,7 +197,7 @@ pub enum EventKind {
     Dropout,
     /// A scenario entered a phase; `detail` names it.
     Phase,
-    /// The run ended; `detail` is the reason.
+    /// The run ended; `detail` is the reason, `value` the longest stall of the loop, s.
     End,
 }
 
