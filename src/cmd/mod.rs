@@ -84,3 +84,33 @@ pub fn settle(flight: Option<Failure>, later: Vec<Failure>) -> Option<Failure> {
         exit_code: worst,
     })
 }
+
+/// The end of `heli run` and `heli sim`: the flight's own failure (a fault, exit 3), what
+/// failed after it (`later`: the log, the plot), then the summary printed (JSON or text), its
+/// `exit_code` set to the status the process exits with, by [`settle`]'s precedence.
+pub fn conclude<S: serde::Serialize>(
+    command: &str,
+    summary: &mut S,
+    ending: fn(&mut S) -> &mut heli_flight::report::Ending,
+    to_text: fn(&S) -> String,
+    json: bool,
+    mut later: Vec<Failure>,
+) -> Result<(), Failure> {
+    let own = ending(summary);
+    let flight = (own.exit_code != 0).then(|| Failure {
+        message: format!("{command}: {} (motors at 0 V)", own.exit_reason),
+        exit_code: own.exit_code,
+    });
+    own.exit_code = settle(flight.clone(), later.clone()).map_or(0, |f| f.exit_code);
+    let text = if json {
+        serde_json::to_string_pretty(summary)
+            .map(|t| t + "\n")
+            .map_err(|e| Failure::internal(format!("cannot encode the summary: {e}")))
+    } else {
+        Ok(to_text(summary))
+    };
+    if let Err(f) = text.and_then(|t| print(&t)) {
+        later.push(f);
+    }
+    settle(flight, later).map_or(Ok(()), Err)
+}

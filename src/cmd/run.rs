@@ -76,24 +76,14 @@ pub fn run(args: &RunArgs) -> Result<(), Failure> {
     if temporary {
         summary.log = None;
     }
-    let flight = (summary.ending.exit_code != 0).then(|| Failure {
-        message: format!("heli run: {} (motors at 0 V)", summary.ending.exit_reason),
-        exit_code: summary.ending.exit_code,
-    });
-    // The summary says the status the process exits with.
-    summary.ending.exit_code =
-        super::settle(flight.clone(), later.clone()).map_or(0, |f| f.exit_code);
-    let text = if args.json {
-        serde_json::to_string_pretty(&summary)
-            .map(|t| t + "\n")
-            .map_err(|e| Failure::internal(format!("cannot encode the summary: {e}")))
-    } else {
-        Ok(to_text(&summary))
-    };
-    if let Err(f) = text.and_then(|t| super::print(&t)) {
-        later.push(f);
-    }
-    super::settle(flight, later).map_or(Ok(()), Err)
+    super::conclude(
+        "heli run",
+        &mut summary,
+        |s| &mut s.ending,
+        to_text,
+        args.json,
+        later,
+    )
 }
 
 fn to_text(s: &RunSummary) -> String {

@@ -79,23 +79,14 @@ pub fn run(args: &SimArgs) -> Result<(), Failure> {
         later.push(f);
     }
     let mut summary = SimSummary::of(&summary);
-    let flight = (summary.ending.exit_code != 0).then(|| Failure {
-        message: format!("heli sim: {} (motors at 0 V)", summary.ending.exit_reason),
-        exit_code: summary.ending.exit_code,
-    });
-    summary.ending.exit_code =
-        super::settle(flight.clone(), later.clone()).map_or(0, |f| f.exit_code);
-    let text = if args.json {
-        serde_json::to_string_pretty(&summary)
-            .map(|t| t + "\n")
-            .map_err(|e| Failure::internal(format!("cannot encode the summary: {e}")))
-    } else {
-        Ok(to_text(&summary))
-    };
-    if let Err(f) = text.and_then(|t| super::print(&t)) {
-        later.push(f);
-    }
-    super::settle(flight, later).map_or(Ok(()), Err)
+    super::conclude(
+        "heli sim",
+        &mut summary,
+        |s| &mut s.ending,
+        to_text,
+        args.json,
+        later,
+    )
 }
 
 /// The summary as text.
