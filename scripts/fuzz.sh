@@ -14,7 +14,8 @@
 #   FUZZ_TOOLCHAIN, FUZZ_SANITIZER: see below
 # Each target's libFuzzer output goes to stderr and to fuzz/logs/TARGET.log; at the end one
 # line per target gives its executions, executions per second, time and result. Exits non-zero
-# if any target finds a crash, a hang or a leak (artifacts land in fuzz/artifacts/TARGET/).
+# if any target finds a crash, a hang or a leak (artifacts land in fuzz/artifacts/TARGET/), or
+# was interrupted by a signal.
 #
 # Seed corpora (fuzz/corpus/TARGET/, kept between runs): frame_decoder the wire frames of
 # docs/protocol.md's test vectors; imu_parser a line of 'A's; log_reader the logs in
@@ -106,6 +107,9 @@ for t in "${targets[@]}"; do
     [ "${rate:-0}" != 0 ] || rate="? (under 1 s)"
     if [ "$rc" -eq 0 ]; then
         result=ok
+    elif grep -q 'libFuzzer: run interrupted' "$log"; then
+        result="INTERRUPTED by a signal before the end (not a crash)"
+        status=1
     else
         result="FAILED (exit $rc; crash artifacts in fuzz/artifacts/$t/)"
         status=1
