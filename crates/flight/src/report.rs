@@ -107,11 +107,7 @@ impl FlightFigures {
             duration_s,
             ticks,
             wall_s,
-            speed: if wall_s > 0.0 {
-                duration_s / wall_s
-            } else {
-                f64::INFINITY
-            },
+            speed: heli_sim::speed(duration_s, wall_s),
             metrics,
             mode,
             estimator,

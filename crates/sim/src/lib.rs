@@ -47,6 +47,15 @@ pub struct Summary {
     pub outcome: FlightOutcome,
 }
 
+/// Loop (or simulated) seconds per wall-clock second; infinite when no wall time passed.
+pub fn speed(duration_s: f64, wall_s: f64) -> f64 {
+    if wall_s > 0.0 {
+        duration_s / wall_s
+    } else {
+        f64::INFINITY
+    }
+}
+
 /// What a run needs besides the flight and the rig.
 pub struct RunOptions<'a, W: Write> {
     /// Simulated time, s (the run ends sooner if the supervisor ends it).
@@ -134,11 +143,7 @@ pub fn run<W: Write>(
         duration_s,
         ticks: run,
         wall_s,
-        speed: if wall_s > 0.0 {
-            duration_s / wall_s
-        } else {
-            f64::INFINITY
-        },
+        speed: speed(duration_s, wall_s),
         metrics,
         mode: flight.control().controller().mode().name(),
         estimator: flight.control().estimator().name(),
