@@ -101,7 +101,9 @@ fn a_stop_request_lands_and_reports_no_result() {
 
 #[test]
 fn dead_motors_give_never_level_not_a_hang() {
-    let truth = Config::parse("[plant]\nk_f = 0.02\n", "weak.toml").unwrap();
+    // Hovers at about 20 V: a rig (two motors up to 24 V each), but out of reach of the
+    // ramp's 2 x motor_max_v = 10 V.
+    let truth = Config::parse("[plant]\nk_f = 0.05\n", "weak.toml").unwrap();
     let mut rig = SimRig::new(truth.plant().unwrap(), settings::sim_settings(&truth, None));
     let config = Config::parse("", "guess.toml").unwrap();
     let (id, _) = identify(&mut rig, &config, None);

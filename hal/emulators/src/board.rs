@@ -245,14 +245,15 @@ impl EmulatedBoard {
             f64::from(back_mv) / 1000.0,
         ));
 
-        if now_us >= self.next_sample_us.max(start) {
-            self.send_sample(link, now_us, start)?;
-            let next = self.next_sample_us.max(start) + self.period_us;
-            self.next_sample_us = if next <= now_us {
-                now_us + self.period_us
-            } else {
-                next
-            };
+        let due = self.next_sample_us.max(start);
+        if now_us >= due {
+            // Stamped on the board's own sample grid, not at this call's (jittery) time: a
+            // stamp taken late would read as a lost sample beside an on-time one. After a
+            // catch-up cut short the grid resumes at the last point before now (the board
+            // itself stalled; the host sees the gap).
+            let on_grid = due + (now_us - due) / self.period_us * self.period_us;
+            self.send_sample(link, on_grid, start)?;
+            self.next_sample_us = on_grid + self.period_us;
         }
         Ok(())
     }

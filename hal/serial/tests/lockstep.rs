@@ -507,3 +507,36 @@ fn an_emulated_board_served_late_catches_up_on_its_own_clock() {
     }
     assert_eq!(b.rig.stats().sequence_gaps, 0);
 }
+
+#[test]
+fn an_emulated_board_woken_with_jitter_stamps_its_own_grid() {
+    let mut b = bench(BoardFaults::default());
+    for _ in 0..5 {
+        b.tick().unwrap();
+    }
+    let before = b.rig.stats();
+    // The emulator (a process on a busy machine) wakes anywhere within a period late: a real
+    // board samples on its clock, so no sample may read as lost. A stamp taken at the wake
+    // time would give 1000 + 900 us beside 100 us, which reads as a lost sample.
+    let jitter_us = [900, 0, 950, 10, 500, 999, 0, 0, 700, 30];
+    let mut board_times = Vec::new();
+    for round in 0..20 {
+        let j = jitter_us[round % jitter_us.len()];
+        b.now_us += TICK_US;
+        let link = b.board_link.as_mut().unwrap();
+        b.board.serve(link, b.now_us + j).unwrap();
+        b.rig.read().unwrap();
+        board_times.push(b.board.last_sample_sent().unwrap().board_time_us);
+    }
+    let after = b.rig.stats();
+    assert_eq!(after.sequence_gaps, before.sequence_gaps, "{after:?}");
+    assert_eq!(after.samples - before.samples, 20, "{after:?}");
+    assert!(
+        board_times.iter().all(|t| u64::from(*t) % TICK_US == 0),
+        "{board_times:?}"
+    );
+    assert!(
+        board_times.windows(2).all(|w| w[1] - w[0] == 1000),
+        "{board_times:?}"
+    );
+}
