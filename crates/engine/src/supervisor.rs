@@ -416,6 +416,10 @@ pub struct Supervisor {
     rig_error_since_s: Option<f64>,
 }
 
+/// The part of the consistency threshold a late tick's jump of the residual is taken for
+/// the estimate's noise (not carried into the model).
+const CARRY_NOISE_FRACTION: f64 = 0.25;
+
 impl Supervisor {
     /// A supervisor in flight from the first tick: the rig starts in the air (a simulated
     /// rig at the equilibrium), so there is nothing to arm.
@@ -589,13 +593,19 @@ impl Supervisor {
         // it, which may read what the stall held back, step the estimator through periods it
         // did not see: a jump of the estimate then is the stall's, not evidence against the
         // encoders. It is carried into the model, so the residual goes on from where it was;
-        // the other ticks alone can break the check.
+        // the other ticks alone can break the check. Only the part of the jump beyond the
+        // estimate's tick-to-tick noise is carried: carrying the noise too would add it up
+        // into the model, one random step per late tick, and a busy machine's many late
+        // ticks would walk the residual past the threshold with nothing wrong.
         let late = i.elapsed_s > 3.5 * s.dt_s;
         if (late || self.late_before)
             && let Some(before) = self.last_residual
         {
-            self.modelled_travel_rate += residual - before;
-            residual = before;
+            let jump = residual - before;
+            let noise_band = CARRY_NOISE_FRACTION * s.consistency_threshold_rad_per_s;
+            let carried = jump.signum() * (jump.abs() - noise_band).max(0.0);
+            self.modelled_travel_rate += carried;
+            residual -= carried;
         }
         self.late_before = late;
         self.last_residual = Some(residual);
