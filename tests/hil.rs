@@ -93,17 +93,33 @@ fn the_report_scenario_flies_end_to_end_over_a_pty() {
         let t0 = step["t0"].as_f64().unwrap();
         let end = t0 + step["hold_s"].as_f64().unwrap();
         let target = step["target"].as_f64().unwrap();
-        let window: Vec<f64> = read
+        let window: Vec<(f64, f64)> = read
             .ticks
             .iter()
             .filter(|t| t.time_s >= end - 1.0 && t.time_s < end)
-            .map(|t| t.estimate[3])
+            .map(|t| (t.time_s, t.estimate[3]))
             .collect();
-        assert!(window.len() > 900, "{}", window.len());
-        let worst = window
-            .windows(100)
-            .map(|w| (w.iter().sum::<f64>() / 100.0 - target).abs())
-            .fold(0.0f64, f64::max);
+        // A busy shared machine skips periods (counted in `missed_periods`, checked below):
+        // CI saw 874 ticks in one such second. The means are over 100 ms of time, not over a
+        // count of ticks, so a skipped period does not stretch a window.
+        assert!(
+            window.len() > 500,
+            "{} ticks in the step's last second",
+            window.len()
+        );
+        let mut worst = 0.0f64;
+        let mut last = 0;
+        for first in 0..window.len() {
+            while last < window.len() && window[last].0 < window[first].0 + 0.1 {
+                last += 1;
+            }
+            if window[last - 1].0 - window[first].0 < 0.09 {
+                break; // fewer than 90 ms left: the last full window has been seen
+            }
+            let span = &window[first..last];
+            let mean = span.iter().map(|(_, r)| r).sum::<f64>() / span.len() as f64;
+            worst = worst.max((mean - target).abs());
+        }
         assert!(worst < 0.05, "elevation rate step at {t0} s: {worst}");
         eprintln!("elevation-rate step at {t0} s: worst 100 ms mean error {worst:.4} rad/s");
     }
