@@ -16,6 +16,18 @@ pub fn run(path: &Path) -> Result<(), Failure> {
         .iter()
         .map(|a| a.name())
         .collect();
+    // A config can be checked on a machine without the card: a missing HIL library is a
+    // warning here (and exit 3 for `heli run`, before anything moves).
+    if config.file.rig.backend == heli_config::RigBackend::Quanser {
+        let library = config.file.quanser.library.as_deref().map(Path::new);
+        match heli_hal_quanser::probe_library(library) {
+            Ok(found) => tracing::info!(library = found, "Quanser HIL library found"),
+            Err(e) => eprintln!(
+                "{}: warning: key `quanser.library`: {e} (`heli run` would exit 3 on this machine)",
+                path.display()
+            ),
+        }
+    }
     let fastest = p.fastest_estimator_pole_rad_per_s;
     super::print(&format!(
         "{}: ok: {} with {} (y = [{}]), {} Hz loop, fastest estimator pole {fastest:.0} rad/s (|s| T = {:.3}), scenario {}\n",

@@ -136,6 +136,9 @@ fn to_text(s: &RunSummary) -> String {
             l.samples, l.crc_errors, l.frame_errors, l.lost_samples, l.error_rate
         );
     }
+    if let Some(detail) = &s.rig_detail {
+        let _ = writeln!(out, "rig: {detail}");
+    }
     if let Some(log) = &s.log {
         let _ = writeln!(out, "log: {}", log.display());
     }

@@ -24,10 +24,37 @@ impl Emulator {
     /// With more arguments (e.g. `--imu-link PATH`).
     pub fn start_with(dir: &Path, config: &str, extra: &[&str]) -> Self {
         let link = dir.join("heli-io");
+        let mut args: Vec<&std::ffi::OsStr> =
+            vec!["--pty".as_ref(), "--link".as_ref(), link.as_os_str()];
+        args.extend(extra.iter().map(std::ffi::OsStr::new));
+        let emulator = Self::spawn(config, &args, link.clone(), "I/O board on");
+        assert!(emulator.link.exists(), "the link to the pty exists");
+        emulator
+    }
+
+    /// `heli emulate-rig --quanser-card SOCKET` (the emulated Q8-USB), once its socket is
+    /// there; `link` is the socket's path.
+    pub fn start_card(dir: &Path, config: &str, extra: &[&str]) -> Self {
+        let socket = dir.join("heli-q8");
+        let mut args: Vec<&std::ffi::OsStr> = vec!["--quanser-card".as_ref(), socket.as_os_str()];
+        args.extend(extra.iter().map(std::ffi::OsStr::new));
+        let emulator = Self::spawn(config, &args, socket.clone(), "Q8-USB on");
+        let deadline = Instant::now() + Duration::from_secs(10);
+        while !emulator.link.exists() {
+            assert!(
+                Instant::now() < deadline,
+                "no socket at {:?}",
+                emulator.link
+            );
+            std::thread::sleep(Duration::from_millis(10));
+        }
+        emulator
+    }
+
+    fn spawn(config: &str, args: &[&std::ffi::OsStr], link: PathBuf, ready: &str) -> Self {
         let mut child = Command::new(env!("CARGO_BIN_EXE_heli"))
-            .args(["emulate-rig", "--config", config, "--pty", "--link"])
-            .arg(&link)
-            .args(extra)
+            .args(["emulate-rig", "--config", config])
+            .args(args)
             .current_dir(root())
             .stdout(Stdio::piped())
             .stderr(Stdio::inherit())
@@ -49,8 +76,7 @@ impl Emulator {
             seen: Vec::new(),
             link,
         };
-        emulator.wait_for("I/O board on", Duration::from_secs(10));
-        assert!(emulator.link.exists(), "the link to the pty exists");
+        emulator.wait_for(ready, Duration::from_secs(10));
         emulator
     }
 

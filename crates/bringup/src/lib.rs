@@ -30,7 +30,7 @@ use heli_engine::EncoderConversion;
 use heli_engine::supervisor::Envelope;
 use heli_hal::{HalError, MotorVolts, Rig, RigSample};
 use heli_runtime::clock::Clock;
-use heli_runtime::ticker::Ticker;
+use heli_runtime::ticker::{RigPacer, Ticker};
 
 pub use encoders::EncoderWatch;
 pub use hover::{HoverId, HoverIdError, HoverIdSettings, HoverPhase, HoverResult};
@@ -131,8 +131,16 @@ where
         let mut stopping = false;
         let mut armed = false;
         let mut last_index = None;
+        // A rig on its own hardware clock (a card's encoder task) paces the steps instead.
+        let paced = rig.paces_loop();
+        let mut pacer = RigPacer::new(period_ns);
         loop {
-            let wake = ticker.wait();
+            let wake = if paced {
+                rig.wait_for_sample();
+                pacer.wake(ticker.clock().now_ns())
+            } else {
+                ticker.wait()
+            };
             let t_s = wake.time_s(period_ns);
             let requests = stop_requests.load(Ordering::Relaxed);
             if requests >= 2 && procedure.moves_motors() {

@@ -52,6 +52,8 @@ pub struct ConfigFile {
     pub imu: ImuSection,
     /// `[emulator]`: what `heli emulate-rig` plays (line faults, IMU noise).
     pub emulator: EmulatorSection,
+    /// `[quanser]`: the Q8-USB card and Quanser's HIL library (`[rig] backend = "quanser"`).
+    pub quanser: QuanserSection,
 }
 
 /// `[plant]`. Unset numbers come from the preset; set exactly one of `k_f` and `v_s_star`
@@ -768,6 +770,9 @@ pub enum RigBackend {
     Sim,
     /// The I/O board on a serial port (`heli-protocol` frames), or `heli emulate-rig`.
     Serial,
+    /// The lab's Quanser Q8-USB through Quanser's HIL library (`[quanser]`), or the stand-in
+    /// library with `heli emulate-rig --quanser-card`.
+    Quanser,
 }
 
 impl RigBackend {
@@ -776,6 +781,7 @@ impl RigBackend {
         match self {
             RigBackend::Sim => "sim",
             RigBackend::Serial => "serial",
+            RigBackend::Quanser => "quanser",
         }
     }
 }
@@ -825,6 +831,75 @@ impl Default for RigSection {
             sample_period_us: 1000,
             max_error_rate: 0.05,
             error_window_frames: 500,
+        }
+    }
+}
+
+/// What clocks the control loop on a Quanser card.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum QuanserClock {
+    /// The daemon's own absolute-deadline clock, with immediate reads and writes (default).
+    Host,
+    /// The card's hardware clock: an encoder reader task samples at the loop rate and the
+    /// control thread wakes on the task read, as the lab's model runs.
+    Card,
+}
+
+impl QuanserClock {
+    /// The name used in configs.
+    pub fn name(self) -> &'static str {
+        match self {
+            QuanserClock::Host => "host",
+            QuanserClock::Card => "card",
+        }
+    }
+}
+
+/// `[quanser]`: the lab's Q8-USB card, through Quanser's HIL library.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct QuanserSection {
+    /// The HIL library's path (default: none, search `libhil.so.1` then `libhil.so` on the
+    /// loader's path and in `/opt/quanser/lib`).
+    pub library: Option<String>,
+    /// The card type `hil_open` is given (default `"q8_usb"`).
+    pub card_type: String,
+    /// Which card of that type (default `"0"`, the first; the stand-in library takes the
+    /// emulated card's socket path here).
+    pub card_identifier: String,
+    /// Card-specific options (default `"update_rate=normal"`, as the lab's model sets).
+    pub card_options: String,
+    /// The card's watchdog: it sets the motors to 0 V by itself when the daemon has not
+    /// reloaded it for this long, s (default 0.1).
+    pub watchdog_s: f64,
+    /// `"host"` (default) or `"card"`: what clocks the control loop.
+    pub clock: QuanserClock,
+    /// Encoder channels of travel, pitch and elevation (default `[0, 1, 2]`, the lab's
+    /// wiring).
+    pub encoder_channels: [u32; 3],
+    /// Analog output channels of the front and back motors (default `[0, 1]`).
+    pub analog_channels: [u32; 2],
+    /// The analog outputs' range, V (default `[-10, 10]`, as the lab's model sets).
+    pub analog_range_v: [f64; 2],
+    /// Samples the card's encoder task buffers with `clock = "card"` (default 100: 0.1 s at
+    /// 1 kHz; a loop that falls further behind is a rig fault).
+    pub task_buffer_samples: u32,
+}
+
+impl Default for QuanserSection {
+    fn default() -> Self {
+        Self {
+            library: None,
+            card_type: "q8_usb".to_owned(),
+            card_identifier: "0".to_owned(),
+            card_options: "update_rate=normal".to_owned(),
+            watchdog_s: 0.1,
+            clock: QuanserClock::Host,
+            encoder_channels: [0, 1, 2],
+            analog_channels: [0, 1],
+            analog_range_v: [-10.0, 10.0],
+            task_buffer_samples: 100,
         }
     }
 }
@@ -886,6 +961,14 @@ pub struct EmulatorSection {
     pub imu_accel_noise_m_per_s2: f64,
     /// Gyro noise, rad/s rms (default 0.005).
     pub imu_gyro_noise_rad_per_s: f64,
+    /// The emulated Q8-USB (`--quanser-card`) refuses to open (default false).
+    pub card_refuses_open: bool,
+    /// The emulated Q8-USB's reads, writes and watchdog reloads fail from this many seconds
+    /// after the host opened it, as with an unplugged cable (default: never).
+    pub card_reads_fail_after_s: Option<f64>,
+    /// The emulated Q8-USB's watchdog expires by itself this many seconds after the host
+    /// opened it (default: never).
+    pub card_watchdog_expires_after_s: Option<f64>,
 }
 
 impl Default for EmulatorSection {
@@ -900,6 +983,9 @@ impl Default for EmulatorSection {
             imu_rate_hz: 200.0,
             imu_accel_noise_m_per_s2: 0.05,
             imu_gyro_noise_rad_per_s: 0.005,
+            card_refuses_open: false,
+            card_reads_fail_after_s: None,
+            card_watchdog_expires_after_s: None,
         }
     }
 }

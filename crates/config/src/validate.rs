@@ -588,6 +588,95 @@ fn devices(problems: &mut Problems, file: &ConfigFile) {
         "emulator.imu_gyro_noise_rad_per_s",
         em.imu_gyro_noise_rad_per_s,
     );
+    for (key, v) in [
+        (
+            "emulator.card_reads_fail_after_s",
+            em.card_reads_fail_after_s,
+        ),
+        (
+            "emulator.card_watchdog_expires_after_s",
+            em.card_watchdog_expires_after_s,
+        ),
+    ] {
+        if let Some(v) = v {
+            non_negative(problems, key, v);
+        }
+    }
+    quanser(problems, file);
+}
+
+/// The Q8-USB has 8 encoder inputs and 8 analog outputs, channels 0 to 7.
+const Q8_CHANNELS: u32 = 8;
+
+fn quanser(problems: &mut Problems, file: &ConfigFile) {
+    let q = &file.quanser;
+    for (key, text, may_be_empty) in [
+        (
+            "quanser.library",
+            q.library.as_deref().unwrap_or("-"),
+            false,
+        ),
+        ("quanser.card_type", q.card_type.as_str(), false),
+        ("quanser.card_identifier", q.card_identifier.as_str(), false),
+        ("quanser.card_options", q.card_options.as_str(), true),
+    ] {
+        if text.contains('\0') {
+            problems.push((key.to_owned(), "must not contain a NUL byte".to_owned()));
+        } else if !may_be_empty && text.trim().is_empty() {
+            problems.push((key.to_owned(), "must not be empty".to_owned()));
+        }
+    }
+    // The watchdog must outlast a period with room for a late one, and still cut a lost
+    // daemon's motors in well under a second.
+    let period_s = 1.0 / file.control_loop.rate_hz.max(1.0);
+    within(
+        problems,
+        "quanser.watchdog_s",
+        q.watchdog_s,
+        (5.0 * period_s).max(0.005),
+        1.0,
+        "s",
+    );
+    channels(problems, "quanser.encoder_channels", &q.encoder_channels);
+    channels(problems, "quanser.analog_channels", &q.analog_channels);
+    let [lo, hi] = q.analog_range_v;
+    if !(lo.is_finite() && hi.is_finite() && -10.0 <= lo && lo < hi && hi <= 10.0) {
+        problems.push((
+            "quanser.analog_range_v".to_owned(),
+            format!("must be [min, max] with -10 <= min < max <= 10 V, got [{lo}, {hi}]"),
+        ));
+    } else if file.rig.backend == crate::RigBackend::Quanser
+        && (file.control.motor_max_v > hi || file.control.motor_min_v < lo)
+    {
+        problems.push((
+            "quanser.analog_range_v".to_owned(),
+            format!(
+                "[{lo}, {hi}] V does not hold control.motor_min_v..motor_max_v ({} to {} V)",
+                file.control.motor_min_v, file.control.motor_max_v
+            ),
+        ));
+    }
+    if !(2..=100_000).contains(&q.task_buffer_samples) {
+        problems.push((
+            "quanser.task_buffer_samples".to_owned(),
+            format!("must be within [2, 100000], got {}", q.task_buffer_samples),
+        ));
+    }
+}
+
+fn channels(problems: &mut Problems, key: &str, list: &[u32]) {
+    if let Some(c) = list.iter().find(|&&c| c >= Q8_CHANNELS) {
+        problems.push((
+            key.to_owned(),
+            format!("channel {c} does not exist: a Q8-USB has channels 0 to 7"),
+        ));
+    }
+    for (i, c) in list.iter().enumerate() {
+        if list[..i].contains(c) {
+            problems.push((key.to_owned(), format!("channel {c} is given twice")));
+            break;
+        }
+    }
 }
 
 fn weights(problems: &mut Problems, key: &str, values: &[f64], strictly_positive: bool) {

@@ -1,12 +1,13 @@
 //! `heli emulate-rig`: the rig of `[plant]` and `[sim]` played behind the I/O board's protocol
-//! (and the IMU's), with the `[emulator]` faults, on pseudo-terminals or a serial port.
+//! (and the IMU's), with the `[emulator]` faults, on pseudo-terminals or a serial port; or
+//! behind an emulated Quanser Q8-USB on a Unix socket, for the stand-in HIL library.
 
-use std::path::Path;
+use std::path::{Path, PathBuf};
 use std::sync::atomic::AtomicU32;
 
 use heli_emulators::{
-    BoardStats, EmulatedBoard, EmulatedRig, EmulatorEnd, EmulatorEvent, EmulatorStats, ImuEmulator,
-    LinkError, OwnedLink, Pty,
+    BoardStats, CardEnd, CardEvent, CardStats, EmulatedBoard, EmulatedCard, EmulatedRig,
+    EmulatorEnd, EmulatorEvent, EmulatorStats, ImuEmulator, LinkError, OwnedLink, Pty,
 };
 use heli_runtime::clock::MonotonicClock;
 use heli_runtime::realtime::{RealtimeSettings, setup_current_thread};
@@ -178,5 +179,115 @@ impl Session {
                 on_event,
             )
             .map_err(|e| Failure::internal(format!("{device}: {e}")))
+    }
+}
+
+/// The emulated Q8-USB on its socket, ready to serve, and the lab's IMU on a
+/// pseudo-terminal if asked for.
+#[derive(Debug)]
+pub struct CardSession {
+    card: EmulatedCard,
+    socket: PathBuf,
+    imu: Option<(ImuEmulator, Line)>,
+    priority: u8,
+}
+
+/// Builds the rig of `[plant]` and `[sim]` behind an emulated Q8-USB wired as `[quanser]`
+/// says, to be served on a Unix socket at `socket` (the stand-in HIL library's
+/// `card_identifier`); with `imu_link`, the lab's IMU (on its own serial line, as beside the
+/// real card) on a pseudo-terminal linked there, from the same plant.
+///
+/// # Errors
+/// Exit 2 for a link that would replace a file; exit 4 when the pseudo-terminal cannot be
+/// made.
+pub fn open_card(
+    preflight: &Preflight,
+    socket: &Path,
+    imu_link: Option<&Path>,
+) -> Result<CardSession, Failure> {
+    let config = &preflight.config;
+    let plant = heli_hal_sim::SimRig::new(
+        preflight.gains.plant,
+        settings::sim_settings(config, preflight.scenario.start),
+    );
+    let imu = match imu_link {
+        Some(link) => Some((
+            ImuEmulator::new(settings::imu_emulator_settings(config)),
+            pty_line(Some(link))?,
+        )),
+        None => None,
+    };
+    Ok(CardSession {
+        card: EmulatedCard::new(plant, settings::card_settings(config)),
+        socket: socket.to_path_buf(),
+        imu,
+        priority: config.file.realtime.priority.saturating_sub(5),
+    })
+}
+
+impl CardSession {
+    /// The socket the card is served on.
+    pub fn socket(&self) -> &Path {
+        &self.socket
+    }
+
+    /// The card's counters.
+    pub fn stats(&self) -> CardStats {
+        self.card.stats()
+    }
+
+    /// The IMU's device and link, if the IMU is played.
+    pub fn imu_device(&self) -> Option<(&str, Option<&Path>)> {
+        self.imu
+            .as_ref()
+            .map(|(_, l)| (l.device.as_str(), l.link.as_ref().map(OwnedLink::path)))
+    }
+
+    /// The IMU's counters.
+    pub fn imu_stats(&self) -> Option<EmulatorStats> {
+        self.imu.as_ref().map(|(e, _)| e.stats())
+    }
+
+    /// Serves hosts one after another until `stop` is set or `duration_s` has passed, the
+    /// plant advancing in real time whether or not a host is connected (a killed host leaves
+    /// the card running, and its watchdog acts), at real-time priority where the machine
+    /// allows it.
+    ///
+    /// # Errors
+    /// Exit 2 when the socket's path holds something else; exit 4 when it cannot be bound.
+    pub fn run(
+        &mut self,
+        duration_s: Option<f64>,
+        stop: &AtomicU32,
+        on_event: &mut dyn FnMut(CardEvent),
+    ) -> Result<CardEnd, Failure> {
+        let rt = setup_current_thread(&RealtimeSettings {
+            priority: self.priority,
+            cpu: None,
+            lock_memory: false,
+            prefault_stack_bytes: 0,
+            cpu_dma_latency_us: None,
+        });
+        for w in &rt.warnings {
+            tracing::debug!("{w}");
+        }
+        let path = self.socket.display().to_string();
+        let mut imu = self.imu.as_mut();
+        let mut on_step = |now_us: u64, state: &heli_model::State| {
+            // An IMU line whose host went away is not the card's business: it stops playing.
+            if let Some((emulator, line)) = imu.as_mut()
+                && emulator.serve(&mut line.port, now_us, state).is_err()
+            {
+                imu = None;
+            }
+        };
+        self.card
+            .serve_with(&self.socket, duration_s, stop, on_event, &mut on_step)
+            .map_err(|e| match e.kind() {
+                std::io::ErrorKind::AlreadyExists | std::io::ErrorKind::AddrInUse => {
+                    Failure::usage(format!("--quanser-card {path}: {e}"))
+                }
+                _ => Failure::internal(format!("--quanser-card {path}: {e}")),
+            })
     }
 }

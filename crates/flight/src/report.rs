@@ -201,6 +201,9 @@ pub struct RunSummary {
     pub realtime_warnings: Vec<String>,
     /// The serial line's counters (the serial backend).
     pub link: Option<LinkOut>,
+    /// The rig's own word on its last error (the Quanser card's error text).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub rig_detail: Option<String>,
     /// The log, if one was kept.
     pub log: Option<PathBuf>,
 }
@@ -244,6 +247,7 @@ impl RunSummary {
                 reconnects: l.reconnects,
                 error_rate: l.error_rate,
             }),
+            rig_detail: c.rig_detail.clone(),
             log,
         }
     }

@@ -1,6 +1,8 @@
-//! Choosing and opening the rig a config names, in one place: the simulated one, or the
-//! serial I/O board (a real one, or `heli emulate-rig` on a pseudo-terminal) with the lab's
-//! IMU. A new backend is a new [`BackendRig`] variant and a new arm of [`open`].
+//! Choosing and opening the rig a config names, in one place: the simulated one, the serial
+//! I/O board (a real one, or `heli emulate-rig` on a pseudo-terminal) with the lab's IMU, or
+//! the lab's Quanser Q8-USB through the HIL library (or the stand-in library and `heli
+//! emulate-rig --quanser-card`). A new backend is a new [`BackendRig`] variant and a new arm
+//! of [`open`].
 
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, AtomicU32, Ordering};
@@ -10,6 +12,7 @@ use std::time::{Duration, Instant};
 use heli_config::{Config, RigBackend};
 use heli_hal::{ErrorKind, HalError, LinkStats, MotorVolts, Rig, RigSample};
 use heli_hal_imu::{ImuPort, ImuStats};
+use heli_hal_quanser::{OpenError, QuanserRig};
 use heli_hal_serial::{SerialRig, SerialSettings};
 use heli_hal_sim::{SimRig, Start};
 use serialport::TTYPort;
@@ -113,9 +116,72 @@ pub struct BoardRig {
     reconnector: Reconnector,
     /// The counters while the board is away reconnecting.
     away: Option<LinkStats>,
-    imu: Option<ImuPort<TTYPort>>,
+    imu: LabImu,
+}
+
+/// The lab's IMU on its own serial port (`[imu] device`), beside any rig: polled (non-
+/// blocking) in every read; one that goes away is dropped (the estimator falls back to the
+/// encoders) rather than ending the flight.
+#[derive(Debug)]
+pub struct LabImu {
+    port: Option<ImuPort<TTYPort>>,
     origin: Instant,
-    imu_lost: Option<HalError>,
+    lost: Option<HalError>,
+}
+
+impl LabImu {
+    /// Opens `[imu] device`, if the config names one.
+    ///
+    /// # Errors
+    /// Exit 3 when the device cannot be opened, naming it.
+    pub fn open(config: &Config) -> Result<Self, Failure> {
+        let port = match &config.file.imu.device {
+            Some(device) => Some(
+                ImuPort::open(
+                    device,
+                    config.file.imu.baud,
+                    settings::imu_port_settings(config),
+                )
+                .map_err(|e| Failure {
+                    message: format!(
+                        "{device}: cannot open the IMU ([imu] device in {}): {e}",
+                        config.source
+                    ),
+                    exit_code: EXIT_RIG_FAULT,
+                })?,
+            ),
+            None => None,
+        };
+        Ok(Self {
+            port,
+            origin: Instant::now(),
+            lost: None,
+        })
+    }
+
+    /// Puts the IMU's newest reading (if any) into `sample`; drops an IMU that failed.
+    fn poll_into(&mut self, sample: &mut RigSample) {
+        if let Some(imu) = self.port.as_mut() {
+            let now_ns = u64::try_from(self.origin.elapsed().as_nanos()).unwrap_or(u64::MAX);
+            match imu.poll(now_ns) {
+                Ok(s) => sample.imu = s,
+                Err(e) => {
+                    self.lost = Some(e);
+                    self.port = None;
+                }
+            }
+        }
+    }
+
+    /// The IMU's counters, if there is one.
+    pub fn stats(&self) -> Option<ImuStats> {
+        self.port.as_ref().map(ImuPort::stats)
+    }
+
+    /// Why the IMU was dropped, if it was.
+    pub fn lost(&self) -> Option<HalError> {
+        self.lost
+    }
 }
 
 const RECONNECTING: HalError = HalError::new(
@@ -126,12 +192,12 @@ const RECONNECTING: HalError = HalError::new(
 impl BoardRig {
     /// The IMU's counters, if there is one.
     pub fn imu_stats(&self) -> Option<ImuStats> {
-        self.imu.as_ref().map(ImuPort::stats)
+        self.imu.stats()
     }
 
     /// Why the IMU was dropped, if it was.
     pub fn imu_lost(&self) -> Option<HalError> {
-        self.imu_lost
+        self.imu.lost()
     }
 
     /// The board, if connected; a lost one (while disarmed) goes to the reconnector.
@@ -160,16 +226,7 @@ impl BoardRig {
 impl Rig for BoardRig {
     fn read(&mut self) -> Result<RigSample, HalError> {
         let mut sample = self.board()?.read()?;
-        if let Some(imu) = self.imu.as_mut() {
-            let now_ns = u64::try_from(self.origin.elapsed().as_nanos()).unwrap_or(u64::MAX);
-            match imu.poll(now_ns) {
-                Ok(s) => sample.imu = s,
-                Err(e) => {
-                    self.imu_lost = Some(e);
-                    self.imu = None;
-                }
-            }
-        }
+        self.imu.poll_into(&mut sample);
         Ok(sample)
     }
 
@@ -262,23 +319,7 @@ fn connect_serial(
         firmware = %String::from_utf8_lossy(&firmware[..end]),
         "I/O board connected"
     );
-    let imu = match &config.file.imu.device {
-        Some(device) => Some(
-            ImuPort::open(
-                device,
-                config.file.imu.baud,
-                settings::imu_port_settings(config),
-            )
-            .map_err(|e| Failure {
-                message: format!(
-                    "{device}: cannot open the IMU ([imu] device in {}): {e}",
-                    config.source
-                ),
-                exit_code: EXIT_RIG_FAULT,
-            })?,
-        ),
-        None => None,
-    };
+    let imu = LabImu::open(config)?;
     let reconnector = Reconnector::start(target.clone())
         .map_err(|e| Failure::internal(format!("cannot start the reconnect thread: {e}")))?;
     Ok(BoardRig {
@@ -286,8 +327,6 @@ fn connect_serial(
         reconnector,
         away: None,
         imu,
-        origin: Instant::now(),
-        imu_lost: None,
     })
 }
 
@@ -309,6 +348,39 @@ pub enum BackendRig {
     Sim(Box<SimRig>),
     /// The I/O board on its serial port, with the lab's IMU if `[imu] device` names one.
     Serial(Box<BoardRig>),
+    /// The Q8-USB card through the HIL library, with the lab's IMU if `[imu] device` names
+    /// one.
+    Quanser(Box<CardRig>),
+}
+
+/// The Q8-USB card, and the lab's IMU on its own port.
+#[derive(Debug)]
+pub struct CardRig {
+    card: QuanserRig,
+    imu: LabImu,
+}
+
+impl Rig for CardRig {
+    fn read(&mut self) -> Result<RigSample, HalError> {
+        let mut sample = self.card.read()?;
+        self.imu.poll_into(&mut sample);
+        Ok(sample)
+    }
+    fn write_motors(&mut self, cmd: MotorVolts) -> Result<(), HalError> {
+        self.card.write_motors(cmd)
+    }
+    fn stop_motors(&mut self) -> Result<(), HalError> {
+        self.card.stop_motors()
+    }
+    fn paces_loop(&self) -> bool {
+        self.card.paces_loop()
+    }
+    fn wait_for_sample(&mut self) {
+        self.card.wait_for_sample();
+    }
+    fn write_error_detail(&self, out: &mut dyn std::fmt::Write) -> std::fmt::Result {
+        self.card.write_error_detail(out)
+    }
 }
 
 impl BackendRig {
@@ -322,7 +394,7 @@ impl BackendRig {
                 truth.copy_from_slice(rig.state().as_slice());
                 Some(truth)
             }
-            Self::Serial(_) => None,
+            Self::Serial(_) | Self::Quanser(_) => None,
         }
     }
 
@@ -337,6 +409,7 @@ impl BackendRig {
         match self {
             Self::Sim(rig) => rig.imu_settings().is_some(),
             Self::Serial(board) => board.imu_stats().is_some(),
+            Self::Quanser(card) => card.imu.stats().is_some(),
         }
     }
 
@@ -345,6 +418,7 @@ impl BackendRig {
         match self {
             Self::Sim(_) => None,
             Self::Serial(board) => Some((board.imu_stats(), board.imu_lost())),
+            Self::Quanser(card) => Some((card.imu.stats(), card.imu.lost())),
         }
     }
 
@@ -352,6 +426,7 @@ impl BackendRig {
         match self {
             Self::Sim(rig) => rig.as_mut(),
             Self::Serial(board) => board.as_mut(),
+            Self::Quanser(card) => card.as_mut(),
         }
     }
 }
@@ -373,6 +448,22 @@ impl Rig for BackendRig {
         match self {
             Self::Sim(rig) => rig.link_stats(),
             Self::Serial(board) => board.link_stats(),
+            Self::Quanser(card) => card.link_stats(),
+        }
+    }
+    fn paces_loop(&self) -> bool {
+        match self {
+            Self::Quanser(card) => card.paces_loop(),
+            _ => false,
+        }
+    }
+    fn wait_for_sample(&mut self) {
+        self.rig().wait_for_sample();
+    }
+    fn write_error_detail(&self, out: &mut dyn std::fmt::Write) -> std::fmt::Result {
+        match self {
+            Self::Quanser(card) => card.write_error_detail(out),
+            _ => Ok(()),
         }
     }
 }
@@ -412,7 +503,46 @@ pub fn open(
     Ok(match backend {
         RigBackend::Sim => BackendRig::Sim(Box::new(sim_rig(preflight, purpose))),
         RigBackend::Serial => BackendRig::Serial(Box::new(connect_serial(config, port, stop)?)),
+        RigBackend::Quanser => BackendRig::Quanser(Box::new(CardRig {
+            card: open_quanser(config)?,
+            imu: LabImu::open(config)?,
+        })),
     })
+}
+
+/// Loads the HIL library and starts the card (0 V on the motors before its watchdog).
+///
+/// # Errors
+/// Exit 3, before anything moved, naming the missing library or function (and how to
+/// install it) or the call the card refused.
+fn open_quanser(config: &Config) -> Result<QuanserRig, Failure> {
+    let settings = settings::quanser_settings(config);
+    let card = format!("{} \"{}\"", settings.card_type, settings.card_identifier);
+    match QuanserRig::open(settings) {
+        Ok(rig) => {
+            tracing::info!(
+                library = rig.library_path(),
+                card,
+                read_write = rig.has_read_write(),
+                clock = config.file.quanser.clock.name(),
+                "Q8-USB card open"
+            );
+            Ok(rig)
+        }
+        Err(e @ OpenError::Load(_)) => Err(Failure {
+            message: format!("{}: [quanser]: {e}; nothing moved", config.source),
+            exit_code: EXIT_RIG_FAULT,
+        }),
+        Err(e) => Err(Failure {
+            message: format!(
+                "{}: the Q8-USB card {card} did not start: {e} (is it plugged in, and is \
+                 [quanser] card_type/card_identifier right? `heli emulate-rig --quanser-card` \
+                 plays one for the stand-in library); nothing moved",
+                config.source
+            ),
+            exit_code: EXIT_RIG_FAULT,
+        }),
+    }
 }
 
 /// The simulated rig of `[plant]` and `[sim]`, for `purpose` (whatever `[rig] backend` says:

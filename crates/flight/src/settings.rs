@@ -14,12 +14,13 @@ use heli_control::{
     AntiWindup, Controller, ControllerConfig, DerivativeFilter, ElevationHoldConfig, Estimator,
     ImuKalman, JoystickShaping, LinearObserver, Mixer, Mode, PdGains, SettingsError,
 };
-use heli_emulators::{BoardFaults, EmulatedRigSettings};
+use heli_emulators::{BoardFaults, CardFaults, CardSettings, CardWiring, EmulatedRigSettings};
 use heli_engine::supervisor::SupervisorSettings;
 use heli_engine::{ControlLoop, EncoderConversion, ReferenceSource};
 use heli_gains::Gains;
 use heli_hal_evdev::{EvdevMapping, MappingField};
 use heli_hal_imu::ImuSettings;
+use heli_hal_quanser::{CardClock, QuanserSettings};
 use heli_hal_serial::SerialSettings;
 use heli_hal_sim::{Axis, Fault, FaultKind, Motor, SimImuSettings, SimSettings, Start};
 use heli_runtime::realtime::RealtimeSettings;
@@ -351,6 +352,45 @@ pub fn serial_settings(config: &Config) -> SerialSettings {
         sample_period_us: r.sample_period_us,
         error_window_frames: r.error_window_frames,
         ..SerialSettings::default()
+    }
+}
+
+/// The Q8-USB card and its library, from `[quanser]` (and the loop's rate).
+pub fn quanser_settings(config: &Config) -> QuanserSettings {
+    let q = &config.file.quanser;
+    QuanserSettings {
+        library: q.library.as_ref().map(std::path::PathBuf::from),
+        card_type: q.card_type.clone(),
+        card_identifier: q.card_identifier.clone(),
+        card_options: q.card_options.clone(),
+        watchdog_s: q.watchdog_s,
+        clock: match q.clock {
+            heli_config::QuanserClock::Host => CardClock::Host,
+            heli_config::QuanserClock::Card => CardClock::Card,
+        },
+        rate_hz: config.file.control_loop.rate_hz,
+        encoder_channels: q.encoder_channels,
+        analog_channels: q.analog_channels,
+        analog_range_v: q.analog_range_v,
+        task_buffer_samples: q.task_buffer_samples,
+    }
+}
+
+/// The emulated Q8-USB (`heli emulate-rig --quanser-card`): wired as `[quanser]` says, with
+/// the `[emulator]` card faults, stepping at `[emulator] sample_period_us`.
+pub fn card_settings(config: &Config) -> CardSettings {
+    let (q, em) = (&config.file.quanser, &config.file.emulator);
+    CardSettings {
+        wiring: CardWiring {
+            encoder_channels: q.encoder_channels,
+            analog_channels: q.analog_channels,
+        },
+        faults: CardFaults {
+            refuse_open: em.card_refuses_open,
+            reads_fail_after_s: em.card_reads_fail_after_s,
+            watchdog_expires_after_s: em.card_watchdog_expires_after_s,
+        },
+        step_period_us: em.sample_period_us,
     }
 }
 

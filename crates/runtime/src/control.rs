@@ -18,7 +18,7 @@ use heli_telemetry::{Entry, Event, EventKind};
 use crate::clock::Clock;
 use crate::histogram::Histogram;
 use crate::slot::{JoystickSlot, StatusBoard};
-use crate::ticker::Ticker;
+use crate::ticker::{RigPacer, Ticker};
 
 /// Per-stage compute-time histograms.
 #[derive(Debug, Clone, Default)]
@@ -54,6 +54,8 @@ pub struct ControlReport {
     pub stop_failed: bool,
     /// The rig's line counters at the end (a backend with a line).
     pub link: Option<heli_hal::LinkStats>,
+    /// What the rig said of its last error beyond the fault's detail (a card's error text).
+    pub rig_detail: Option<String>,
     /// When the loop ended (wall clock; for tests that check it never waited).
     pub ended_at: std::time::Instant,
 }
@@ -176,7 +178,11 @@ impl<R: Rig, C: Clock> ControlThread<R, C> {
         } = self;
         // The simulated rig moves by the engine's own period, as in lockstep simulation.
         let dt_s = flight.period_s();
-        let mut ticker = Ticker::new(&*clock, (dt_s * 1e9).round().max(1.0) as u64);
+        let period_ns = (dt_s * 1e9).round().max(1.0) as u64;
+        let mut ticker = Ticker::new(&*clock, period_ns);
+        // A rig on its own hardware clock (a card's encoder task) paces the loop instead.
+        let paced = rig.paces_loop();
+        let mut pacer = RigPacer::new(period_ns);
         let mut timer = StageTimer(&*clock);
         let LoopBuffers {
             mut wake_latency,
@@ -186,7 +192,12 @@ impl<R: Rig, C: Clock> ControlThread<R, C> {
         let (mut dropped, mut pending, mut missed, mut streak) = (0u64, 0u64, 0u64, 0u32);
         let mut ticks = 0u64;
         loop {
-            let wake = ticker.wait();
+            let wake = if paced {
+                rig.wait_for_sample();
+                pacer.wake(clock.now_ns())
+            } else {
+                ticker.wait()
+            };
             // Consecutive late wake-ups, counted in the periods they skipped: one long stall
             // weighs as much as many short ones.
             if wake.skipped > 0 {
@@ -278,6 +289,9 @@ impl<R: Rig, C: Clock> ControlThread<R, C> {
         let ended_at = std::time::Instant::now();
         let stop_failed = rig.stop_motors().is_err();
         let link = rig.link_stats();
+        let mut rig_detail = String::new();
+        let _ = rig.write_error_detail(&mut rig_detail);
+        let rig_detail = (!rig_detail.is_empty()).then_some(rig_detail);
         let end = flight.end_event("stopped");
         // The ring may be full: wait for the logger rather than lose the last dropout marker
         // and the end marker (the loop is over; nothing is late any more).
@@ -302,6 +316,7 @@ impl<R: Rig, C: Clock> ControlThread<R, C> {
             outcome: flight.into_outcome(),
             stop_failed,
             link,
+            rig_detail,
             ended_at,
         }
     }

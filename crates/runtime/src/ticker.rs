@@ -115,6 +115,57 @@ impl<C: Clock> Ticker<C> {
     }
 }
 
+/// The wake-ups of a loop paced by the rig's own hardware clock (a card's encoder task): the
+/// loop does not sleep, it waits for the rig's next sample and this says how late on the
+/// rig's grid that sample reached the loop.
+///
+/// The rig's grid on the loop's clock is not known exactly (two oscillators): it is estimated
+/// as the earliest arrival seen, `min(arrival_k - k period)`, let rise by a thousandth of a
+/// period per sample so that a card whose clock runs slower than the loop's (up to 1000 ppm)
+/// is followed rather than read as ever later. A sample is never skipped (each is read once;
+/// a loop that falls behind reads the card's buffer, and an overflowing buffer is the rig's
+/// fault), so every wake-up serves one period.
+#[derive(Debug, Clone)]
+pub struct RigPacer {
+    period_ns: u64,
+    next_index: u64,
+    /// The grid's origin on the loop's clock, ns (none before the first sample).
+    origin_ns: Option<u64>,
+}
+
+impl RigPacer {
+    /// A pacer for a rig sampling every `period_ns` (at least 1).
+    pub fn new(period_ns: u64) -> Self {
+        Self {
+            period_ns: period_ns.max(1),
+            next_index: 0,
+            origin_ns: None,
+        }
+    }
+
+    /// The rig's next sample reached the loop at `now_ns`.
+    pub fn wake(&mut self, now_ns: u64) -> Wake {
+        let index = self.next_index;
+        self.next_index += 1;
+        let grid = index.saturating_mul(self.period_ns);
+        let candidate = now_ns.saturating_sub(grid);
+        let origin = match self.origin_ns {
+            None => candidate,
+            Some(o) => (o + self.period_ns / 1000).min(candidate),
+        };
+        self.origin_ns = Some(origin);
+        let deadline_ns = origin.saturating_add(grid);
+        Wake {
+            index,
+            deadline_ns,
+            wake_ns: now_ns,
+            late_ns: now_ns.saturating_sub(deadline_ns),
+            skipped: 0,
+            periods: 1,
+        }
+    }
+}
+
 /// The period of `rate_hz`, rounded to whole nanoseconds, at least 1 ns.
 pub fn period_ns_of(rate_hz: f64) -> u64 {
     (1e9 / rate_hz).round().max(1.0) as u64
@@ -152,6 +203,32 @@ mod tests {
         let w = t.wait();
         assert_eq!((w.index, w.skipped, w.periods), (5, 0, 1));
         assert_eq!(clock.now_ns(), 5_000);
+    }
+
+    #[test]
+    fn a_rig_paced_loop_measures_lateness_on_the_rigs_grid_and_follows_a_slow_card() {
+        let mut p = RigPacer::new(1_000_000);
+        // Samples on a 1 ms grid from 5 ms, the third one reaching the loop 300 us late.
+        assert_eq!(p.wake(5_000_000).late_ns, 0);
+        assert_eq!(p.wake(6_000_000).late_ns, 0);
+        let w = p.wake(7_300_000);
+        assert_eq!(
+            (w.index, w.late_ns, w.skipped, w.periods),
+            (2, 300_000, 0, 1)
+        );
+        // A stall of 20 ms: the buffered samples come back to back, ever less late.
+        let late: Vec<u64> = (3..8)
+            .map(|k| p.wake(28_000_000 + k * 10).late_ns)
+            .collect();
+        assert!(late.windows(2).all(|w| w[1] < w[0]), "{late:?}");
+        // A card 500 ppm slow: after 10 s its samples are 5 ms behind the loop's grid, and
+        // the pacer has followed it (lateness stays well under a period).
+        let mut p = RigPacer::new(1_000_000);
+        let mut worst = 0;
+        for k in 0..10_000u64 {
+            worst = worst.max(p.wake(k * 1_000_500).late_ns);
+        }
+        assert!(worst < 100_000, "{worst}");
     }
 
     #[test]

@@ -252,6 +252,29 @@ pub trait Rig {
     fn link_stats(&self) -> Option<LinkStats> {
         None
     }
+
+    /// Whether the rig's own hardware clock paces the loop (a card's encoder task sampling
+    /// at the loop rate): the loop then does not sleep to its own deadlines but waits in
+    /// [`Rig::wait_for_sample`]. `false` (the default) for a rig read on the loop's clock.
+    fn paces_loop(&self) -> bool {
+        false
+    }
+
+    /// For a rig that [paces the loop](Rig::paces_loop): blocks until the rig's next sample
+    /// is there (no longer than the backend's timeout), for the next [`Rig::read`] to
+    /// return. A failure is reported by that read. The default does nothing.
+    fn wait_for_sample(&mut self) {}
+
+    /// Writes what the backend knows of its last error beyond [`HalError::detail`] (a
+    /// card's own error text), for the end of a run; writes nothing by default. Not for the
+    /// tick path: the caller may allocate.
+    ///
+    /// # Errors
+    /// Only those of `out`.
+    fn write_error_detail(&self, out: &mut dyn fmt::Write) -> fmt::Result {
+        let _ = out;
+        Ok(())
+    }
 }
 
 /// What a backend with a line (the serial I/O board) saw on it.
@@ -288,6 +311,15 @@ impl<R: Rig + ?Sized> Rig for &mut R {
     fn link_stats(&self) -> Option<LinkStats> {
         (**self).link_stats()
     }
+    fn paces_loop(&self) -> bool {
+        (**self).paces_loop()
+    }
+    fn wait_for_sample(&mut self) {
+        (**self).wait_for_sample()
+    }
+    fn write_error_detail(&self, out: &mut dyn fmt::Write) -> fmt::Result {
+        (**self).write_error_detail(out)
+    }
 }
 
 #[cfg(feature = "alloc")]
@@ -306,6 +338,15 @@ impl<R: Rig + ?Sized> Rig for alloc::boxed::Box<R> {
     }
     fn link_stats(&self) -> Option<LinkStats> {
         (**self).link_stats()
+    }
+    fn paces_loop(&self) -> bool {
+        (**self).paces_loop()
+    }
+    fn wait_for_sample(&mut self) {
+        (**self).wait_for_sample()
+    }
+    fn write_error_detail(&self, out: &mut dyn fmt::Write) -> fmt::Result {
+        (**self).write_error_detail(out)
     }
 }
 

@@ -10,6 +10,9 @@
 //!   rate, with seeded noise and optional faults ([`ImuFaults`]).
 //! - [`EmulatedRig`] runs the two on the program's ticker, with the faults that start after
 //!   the host connects (stall, hang-up), reporting what happens as [`EmulatorEvent`]s.
+//! - [`EmulatedCard`] plays a Quanser Q8-USB on a Unix socket for the stand-in HIL library
+//!   (`heli-hil-standin`): the simulated plant behind its encoders and analog outputs, with
+//!   the card's watchdog, its encoder reader task and faults ([`CardFaults`]).
 //! - [`Pty`] and [`OwnedLink`]: the pseudo-terminal and the symbolic link an emulator is
 //!   found by.
 //!
@@ -20,11 +23,16 @@
 #![deny(unsafe_code)]
 
 mod board;
+mod card;
 mod imu;
 mod pty;
 mod rig;
 
 pub use board::{BoardFaults, BoardStats, DEFAULT_SAMPLE_PERIOD_US, EmulatedBoard};
+pub use card::{
+    CARD_CHANNELS, CARD_TYPE, CardEnd, CardEvent, CardFaults, CardSettings, CardStats, CardWiring,
+    DEFAULT_RANGE_V, EmulatedCard, MAX_TASK_BUFFER,
+};
 pub use heli_hal_sim::SimImuSettings;
 pub use imu::{EmulatorStats, ImuEmulator, ImuFaults};
 pub use pty::{LinkError, OwnedLink, Pty};
