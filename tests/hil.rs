@@ -129,9 +129,16 @@ fn the_report_scenario_flies_end_to_end_over_a_pty() {
             step["t0"], step["final_error"]
         );
     }
-    // Every period ran (or was skipped and counted), nothing was dropped.
+    // Every period ran (or was skipped and counted): the periods cover the loop's wall time
+    // (the daemon's, less its start-up), at least the 45 s asked for (a landing that takes
+    // longer than its reserve runs on: CI's busy machine flew 48.2 s). Nothing was dropped.
     let periods = s["ticks"].as_u64().unwrap() + s["missed_periods"].as_u64().unwrap();
-    assert!((44_500..=45_500).contains(&periods), "{periods}");
+    let wall_s = s["wall_s"].as_f64().unwrap();
+    assert!(periods >= 44_900, "{periods}");
+    assert!(
+        (periods as f64 * 1e-3 - wall_s).abs() < 1.0,
+        "{periods} periods in {wall_s} s"
+    );
     assert_eq!(s["dropped_records"], 0);
     // The emulator followed the arming and never tripped its watchdog in flight.
     assert!(
