@@ -41,6 +41,11 @@ fn toml_string(p: &Path) -> String {
 /// ms now and then, which the lab's own thresholds would land: the test uses the rehearsal
 /// config's (`hil-emulated.toml`), and a card watchdog between the two stall thresholds.
 fn lab_with(dir: &Path, edits: &[(&str, &str, Option<&str>)]) -> String {
+    lab_config(dir, "lab.toml", edits)
+}
+
+/// [`lab_with`], written to `dir/name`.
+fn lab_config(dir: &Path, name: &str, edits: &[(&str, &str, Option<&str>)]) -> String {
     let lib = toml_string(&library("hil_standin"));
     let socket = toml_string(&dir.join("heli-q8"));
     let mut all: Vec<(&str, &str, Option<&str>)> = vec![
@@ -55,7 +60,7 @@ fn lab_with(dir: &Path, edits: &[(&str, &str, Option<&str>)]) -> String {
         ("realtime", "log_dir", None),
     ];
     all.extend_from_slice(edits);
-    let path = dir.join("lab.toml");
+    let path = dir.join(name);
     std::fs::write(&path, edited("heli-lab-q8.toml", &all)).unwrap();
     path.to_str().unwrap().to_owned()
 }
@@ -321,4 +326,150 @@ fn a_card_that_will_not_open_exits_3_with_the_cards_text() {
     let seen = card.stop();
     assert!(seen.iter().any(|l| l.contains("open refused")), "{seen:?}");
     assert!(seen.last().unwrap().contains("0 writes"), "{seen:?}");
+}
+
+/// The emulated rig of the bring-up test: k_f 0.15 N/V (not the 7.3 V hover the lab config
+/// assumes), resting at pitch +0.05 rad and elevation -0.52 rad (not 0 and -0.5), equal
+/// motors; the serial path's bring-up test (`tests/bringup.rs`) plays the same rig.
+const TRUE_K_F: f64 = 0.15;
+const TRUE_PITCH_OFFSET: f64 = 0.05;
+const TRUE_ELEVATION_OFFSET: f64 = -0.52;
+
+fn bringup(args: &[&str], config: &str) -> std::process::Output {
+    Command::new(env!("CARGO_BIN_EXE_heli"))
+        .arg("bringup")
+        .args(args)
+        .args(["--config", config])
+        .current_dir(root())
+        .stdin(Stdio::null())
+        .output()
+        .unwrap()
+}
+
+fn key(path: &Path, section: &str, key: &str) -> f64 {
+    let v: toml::Value = toml::from_str(&std::fs::read_to_string(path).unwrap()).unwrap();
+    v[section][key]
+        .as_float()
+        .unwrap_or_else(|| panic!("{section}.{key}"))
+}
+
+#[test]
+fn offsets_then_hover_over_the_card_recover_the_emulated_rig_within_2_percent() {
+    let _rt = exclusive();
+    let dir = scratch("q8-bringup");
+    let (k_f, rest_e, rest_p) = (
+        TRUE_K_F.to_string(),
+        TRUE_ELEVATION_OFFSET.to_string(),
+        TRUE_PITCH_OFFSET.to_string(),
+    );
+    let truth = lab_config(
+        &dir,
+        "emulated-rig.toml",
+        &[
+            ("plant", "v_s_star", None),
+            ("plant", "k_f", Some(&k_f)),
+            ("sim", "rest_elevation_rad", Some(&rest_e)),
+            ("sim", "rest_pitch_rad", Some(&rest_p)),
+            ("sim", "thrust_front", Some("1.0")),
+            ("sim", "thrust_back", Some("1.0")),
+        ],
+    );
+    // The lab's IMU on its own serial line beside the card, as on the rig.
+    let imu_link = dir.join("heli-imu");
+    let imu = toml_string(&imu_link);
+    let host = lab_config(&dir, "new-rig.toml", &[("imu", "device", Some(&imu))]);
+    let mut card = Emulator::start_card(&dir, &truth, &["--imu-link", imu_link.to_str().unwrap()]);
+
+    let with_offsets = dir.join("with-offsets.toml");
+    let out = bringup(&["offsets", "--out", with_offsets.to_str().unwrap()], &host);
+    let err = String::from_utf8_lossy(&out.stderr).into_owned();
+    assert_eq!(out.status.code(), Some(0), "{err}");
+    let p = key(&with_offsets, "encoders", "pitch_offset_rad");
+    let e = key(&with_offsets, "encoders", "elevation_offset_rad");
+    assert!(
+        (p - TRUE_PITCH_OFFSET).abs() <= 0.02 * TRUE_PITCH_OFFSET.abs(),
+        "pitch offset {p}"
+    );
+    assert!(
+        (e - TRUE_ELEVATION_OFFSET).abs() <= 0.02 * TRUE_ELEVATION_OFFSET.abs(),
+        "elevation offset {e}"
+    );
+
+    let with_k_f = dir.join("with-k_f.toml");
+    let out = bringup(
+        &["hover", "--yes", "--out", with_k_f.to_str().unwrap()],
+        with_offsets.to_str().unwrap(),
+    );
+    let (stdout, err) = (
+        String::from_utf8_lossy(&out.stdout).into_owned(),
+        String::from_utf8_lossy(&out.stderr).into_owned(),
+    );
+    assert_eq!(out.status.code(), Some(0), "{stdout}\n{err}");
+    let found = key(&with_k_f, "plant", "k_f");
+    assert!(
+        (found - TRUE_K_F).abs() <= 0.02 * TRUE_K_F,
+        "K_f {found}\n{stdout}"
+    );
+    let seen = card.stop();
+    // Two hosts (offsets, then hover), each opening the card and closing it at 0 V; the
+    // watchdog never had to act.
+    assert_eq!(
+        seen.iter().filter(|l| l.contains("card opened")).count(),
+        2,
+        "{seen:?}"
+    );
+    assert!(
+        !seen.iter().any(|l| l.contains("watchdog expired")),
+        "{seen:?}"
+    );
+    assert_eq!(final_outputs(&seen), [0.0, 0.0], "{seen:?}");
+    eprintln!(
+        "over the card: offsets p {p} (true {TRUE_PITCH_OFFSET}), e {e} (true {TRUE_ELEVATION_OFFSET}); K_f {found} (true {TRUE_K_F})"
+    );
+}
+
+#[test]
+fn on_the_cards_clock_every_tick_is_a_card_sample() {
+    let _rt = exclusive();
+    let dir = scratch("q8-card-clock");
+    // A task buffer of a second: the emulated card is a process on a shared machine, and the
+    // loop (three socket round trips a tick) falls tens of ms behind it now and then.
+    let config = lab_with(
+        &dir,
+        &[
+            ("quanser", "clock", Some("\"card\"")),
+            ("quanser", "task_buffer_samples", Some("1000")),
+        ],
+    );
+    let mut card = Emulator::start_card(&dir, &config, &[]);
+    let log = dir.join("card-clock.cbor");
+    let run = daemon(&config, &log, &["--scenario", "hover", "--duration", "10"]);
+    card.wait_for("card opened", Duration::from_secs(15));
+    let (code, s, stderr) = finish(run);
+    let seen = card.stop();
+    assert_eq!(code, Some(0), "{stderr}\n{s}\n{seen:?}");
+    let states: Vec<String> = transitions(&s).into_iter().map(|(to, _)| to).collect();
+    assert_eq!(states, ["armed", "flying", "landing", "disarmed"], "{s}");
+    // The loop woke on the card's samples, never on its own timer: no period was skipped,
+    // and the card's encoder task sampled once per tick (a few more while the daemon
+    // started and closed), never overflowing its buffer.
+    assert_eq!(s["missed_periods"], 0, "{s}");
+    let ticks = s["ticks"].as_u64().unwrap();
+    assert!((9_900..=10_100).contains(&ticks), "{ticks}");
+    let summary = seen.last().unwrap();
+    let samples: u64 = summary
+        .split(" task samples")
+        .next()
+        .and_then(|head| head.rsplit(' ').next())
+        .and_then(|n| n.parse().ok())
+        .unwrap_or_else(|| panic!("{summary}"));
+    assert!(
+        (ticks..=ticks + 50).contains(&samples),
+        "{samples} samples for {ticks} ticks: {summary}"
+    );
+    assert!(summary.contains("(0 overflows)"), "{summary}");
+    assert!(
+        summary.contains(" 0 reads"),
+        "encoders read through the task only: {summary}"
+    );
 }

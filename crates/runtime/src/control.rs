@@ -203,6 +203,10 @@ impl<R: Rig, C: Clock> ControlThread<R, C> {
             if wake.skipped > 0 {
                 missed += wake.skipped;
                 streak = streak.saturating_add(u32::try_from(wake.skipped).unwrap_or(u32::MAX));
+            } else if paced && wake.late_ns >= period_ns {
+                // On the card's clock nothing is skipped (the card buffers its samples), but
+                // a loop a period or more behind them is as late: the same streak lands it.
+                streak = streak.saturating_add(1);
             } else {
                 streak = 0;
             }

@@ -150,6 +150,9 @@ pub struct QuanserRig {
     /// The last command written, V.
     commanded: MotorVolts,
     paced: bool,
+    /// The encoder task was restarted when the loop began (card clock): what it buffered
+    /// between the open and the loop's first wait is not read as if it were fresh.
+    task_restarted: bool,
     /// Stopped and zeroed already (the watchdog is off).
     shut: bool,
 }
@@ -287,6 +290,7 @@ impl QuanserRig {
             last_error: None,
             commanded: MotorVolts::ZERO,
             paced,
+            task_restarted: false,
             shut: false,
         })
     }
@@ -360,7 +364,12 @@ impl QuanserRig {
         if let Err(code) = r {
             self.remember(code);
             self.prefetched = None;
-            return Err(WRITE_FAILED);
+            // An expired watchdog blocks the outputs: say so rather than "write failed".
+            return Err(if self.card.watchdog_is_expired() == Ok(1) {
+                WATCHDOG_EXPIRED
+            } else {
+                WRITE_FAILED
+            });
         }
         self.commanded = cmd;
         if !self.paced {
@@ -465,6 +474,18 @@ impl Rig for QuanserRig {
     fn wait_for_sample(&mut self) {
         if !self.paced || self.pending.is_some() {
             return;
+        }
+        if !self.task_restarted {
+            // The loop begins: the samples the task took since the open (while the daemon
+            // started its threads and its log) are stale; start it again, empty.
+            self.task_restarted = true;
+            let enc = self.settings.encoder_channels;
+            let (buffer, rate) = (self.settings.task_buffer_samples, self.settings.rate_hz);
+            if let Err(code) = self.card.start_encoder_task(&enc, buffer, rate) {
+                self.remember(code.unwrap_or(-1));
+                self.pending = Some(TASK_FAILED);
+                return;
+            }
         }
         let mut counts = [0i32; 3];
         match self.card.read_task_sample(&mut counts) {

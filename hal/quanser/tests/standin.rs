@@ -233,10 +233,7 @@ fn an_expired_watchdog_and_an_unplugged_cable_are_rig_errors_with_the_cards_text
             Err(e) => break e,
         }
     };
-    assert!(
-        matches!(error.kind, ErrorKind::WatchdogTripped | ErrorKind::LinkLost),
-        "{error}"
-    );
+    assert_eq!(error.kind, ErrorKind::WatchdogTripped, "{error}");
     drop(rig);
     drop(card);
 
