@@ -378,7 +378,7 @@ fn offsets_then_hover_over_the_card_recover_the_emulated_rig_within_2_percent() 
     let imu_link = dir.join("heli-imu");
     let imu = toml_string(&imu_link);
     let host = lab_config(&dir, "new-rig.toml", &[("imu", "device", Some(&imu))]);
-    let mut card = Emulator::start_card(&dir, &truth, &["--imu-link", imu_link.to_str().unwrap()]);
+    let card = Emulator::start_card(&dir, &truth, &["--imu-link", imu_link.to_str().unwrap()]);
 
     let with_offsets = dir.join("with-offsets.toml");
     let out = bringup(&["offsets", "--out", with_offsets.to_str().unwrap()], &host);
