@@ -625,8 +625,16 @@ impl Supervisor {
         );
         let mut failsafe = failsafe;
         let mut trigger = trigger;
+        // The check runs while flying and while a landing descends, until the touchdown
+        // margin above the table (a frozen pitch encoder does not stop mattering when the
+        // run's time is up: CI once landed one uncut, the pitch running into its stop); the
+        // table's contact, not the pitch, then decides travel.
+        let airborne_landing = self.state == SupervisorState::Landing
+            && matches!(self.landing, LandingPhase::Descend { .. })
+            && i.measured.e_rad - self.settings.table_elevation_rad
+                > self.settings.touchdown_margin_rad;
         if flying
-            && self.state == SupervisorState::Flying
+            && (self.state == SupervisorState::Flying || airborne_landing)
             && failsafe < Failsafe::Cut
             && !self.consistent(i)
         {

@@ -152,11 +152,16 @@ fn leaving_the_envelope_lands_and_the_landing_ends_disarmed() {
     let mut e = 0.0;
     let mut targets = Vec::new();
     let mut ramp = Vec::new();
+    // Travel accelerates as the tilted pitch makes it (the pitch-travel check runs while
+    // the landing descends).
+    let mut travel_rate = 0.0;
     loop {
         t += DT;
         e = (e - 0.15 * DT).max(-0.5);
         let mut i = still(t, e);
         i.measured.p_rad = p;
+        travel_rate += -0.0838 * i.applied_v_s * e.cos() * p.sin() * DT;
+        i.estimate[5] = travel_rate;
         let d = s.step(&i);
         match (d.drive, d.references.map(|r| r.elevation)) {
             (Drive::Fly, Some(ElevationRef::Angle(target))) => targets.push(target),

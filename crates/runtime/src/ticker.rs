@@ -208,13 +208,14 @@ mod tests {
     #[test]
     fn a_rig_paced_loop_measures_lateness_on_the_rigs_grid_and_follows_a_slow_card() {
         let mut p = RigPacer::new(1_000_000);
-        // Samples on a 1 ms grid from 5 ms, the third one reaching the loop 300 us late.
+        // Samples on a 1 ms grid from 5 ms, the third one reaching the loop 300 us late: its
+        // lateness less the 1 us the grid estimate may rise per sample.
         assert_eq!(p.wake(5_000_000).late_ns, 0);
         assert_eq!(p.wake(6_000_000).late_ns, 0);
         let w = p.wake(7_300_000);
         assert_eq!(
             (w.index, w.late_ns, w.skipped, w.periods),
-            (2, 300_000, 0, 1)
+            (2, 299_000, 0, 1)
         );
         // A stall of 20 ms: the buffered samples come back to back, ever less late.
         let late: Vec<u64> = (3..8)

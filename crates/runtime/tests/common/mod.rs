@@ -28,6 +28,11 @@ pub struct Parts {
 /// The rig (starting at the equilibrium) and the flight of the `steps` scenario for
 /// `duration_s`, the supervisor disarmed.
 pub fn parts(duration_s: f64) -> Parts {
+    parts_flying(duration_s, Scenario::steps())
+}
+
+/// [`parts`] flying `scenario`.
+pub fn parts_flying(duration_s: f64, scenario: Scenario) -> Parts {
     let config = config();
     let gains = heli_gains::design(&config).expect("designs");
     let (control, _) = heli_flight::settings::control_loop(&config, &gains).expect("builds");
@@ -42,7 +47,7 @@ pub fn parts(duration_s: f64) -> Parts {
             control,
             supervisor,
             ReferenceSource {
-                scenario: Scenario::steps(),
+                scenario,
                 joystick_scale: [0.5, 0.3],
             },
             Some(duration_s),
