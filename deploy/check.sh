@@ -119,6 +119,22 @@ if command -v systemd-analyze >/dev/null; then
         fail "could not point ExecStart= of the copy at $exe"
     fi
 
+    # The Q8-USB drop-in (deploy/heli-q8-usb.conf), read beside the unit as systemd reads
+    # /etc/systemd/system/heli.service.d/.
+    mkdir -p "$TMP/unit/heli.service.d"
+    cp deploy/heli-q8-usb.conf "$TMP/unit/heli.service.d/q8-usb.conf"
+    if out=$(systemd-analyze verify "$TMP/unit/heli.service" 2>&1) && ! echo "$out" | grep -q 'q8-usb\.conf'; then
+        ok "systemd-analyze verify $UNIT with deploy/heli-q8-usb.conf: clean"
+    else
+        fail "systemd-analyze verify $UNIT with deploy/heli-q8-usb.conf:"
+        echo "$out" | indent
+    fi
+    if grep -qxF "DeviceAllow=char-usb_device rw" deploy/heli-q8-usb.conf; then
+        ok "deploy/heli-q8-usb.conf admits the USB device nodes (char-usb_device)"
+    else
+        fail "deploy/heli-q8-usb.conf lacks DeviceAllow=char-usb_device rw"
+    fi
+
     if out=$(systemd-analyze security --offline=true "$UNIT" 2>&1); then
         level=$(echo "$out" | sed -n 's/.*Overall exposure level for [^:]*: \([0-9][0-9.]*\).*/\1/p' | head -n 1)
         if [[ -z $level ]]; then
