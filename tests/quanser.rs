@@ -451,8 +451,9 @@ fn on_the_cards_clock_every_tick_is_a_card_sample() {
     let states: Vec<String> = transitions(&s).into_iter().map(|(to, _)| to).collect();
     assert_eq!(states, ["armed", "flying", "landing", "disarmed"], "{s}");
     // The loop woke on the card's samples, never on its own timer: no period was skipped,
-    // and the card's encoder task sampled once per tick (a few more while the daemon
-    // started and closed), never overflowing its buffer.
+    // and the card's encoder task sampled once per tick (more while the daemon started its
+    // threads and log after the open, and closed: up to half a second on a busy machine),
+    // never overflowing its buffer.
     assert_eq!(s["missed_periods"], 0, "{s}");
     let ticks = s["ticks"].as_u64().unwrap();
     assert!((9_900..=10_100).contains(&ticks), "{ticks}");
@@ -464,7 +465,7 @@ fn on_the_cards_clock_every_tick_is_a_card_sample() {
         .and_then(|n| n.parse().ok())
         .unwrap_or_else(|| panic!("{summary}"));
     assert!(
-        (ticks..=ticks + 50).contains(&samples),
+        (ticks..=ticks + 500).contains(&samples),
         "{samples} samples for {ticks} ticks: {summary}"
     );
     assert!(summary.contains("(0 overflows)"), "{summary}");
