@@ -1,4 +1,4 @@
-//! `heli log`: read a flight log back: a summary, CSV export, the report figure.
+//! `heli log`: read a flight log back: a summary, CSV and MATLAB export, the report figure.
 
 use std::fs::File;
 use std::io;
@@ -31,6 +31,16 @@ pub enum LogCommand {
         /// Also write the events (transitions, faults, dropouts...) to this CSV file.
         #[arg(long)]
         events: Option<PathBuf>,
+    },
+    /// Write a MATLAB file (MAT version 4, as the lab's "To File" blocks write): one N x 1
+    /// variable per signal, `t`, `p`, `p_ref`, `e_dot`, `e_dot_ref`, `lambda`, `V_f`, `V_b`,
+    /// ... (`load('F.mat'); plot(t, p, t, p_ref)`).
+    Mat {
+        /// The CBOR log.
+        file: PathBuf,
+        /// The .mat file to write.
+        #[arg(long)]
+        out: PathBuf,
     },
     /// Draw the report figure: pitch, elevation rate, elevation, travel, motor voltages and
     /// the estimates, stacked on one time axis, with state and fault markers, as a PNG.
@@ -79,6 +89,10 @@ pub fn run(cmd: &LogCommand) -> Result<(), Failure> {
                     .map_err(|e| write_failure(path, &e))?;
             }
             Ok(())
+        }
+        LogCommand::Mat { file, out } => {
+            let log = read(file)?;
+            heli_logtools::write_mat(&log, create(out)?).map_err(|e| write_failure(out, &e))
         }
         LogCommand::Plot {
             file,

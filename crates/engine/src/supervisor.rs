@@ -411,6 +411,9 @@ pub struct Supervisor {
     /// The consistency residual of the previous tick, and whether that tick was late.
     last_residual: Option<f64>,
     late_before: bool,
+    /// The landing in progress keeps the pitch-travel check (its trigger was not a
+    /// failsafe's).
+    landing_checked: bool,
     stop_requests_seen: u32,
     /// Since when a rig error has been waited out while disarmed.
     rig_error_since_s: Option<f64>,
@@ -447,6 +450,7 @@ impl Supervisor {
             modelled_travel_rate: 0.0,
             last_residual: None,
             late_before: false,
+            landing_checked: false,
             stop_requests_seen: 0,
             rig_error_since_s: None,
         }
@@ -625,11 +629,12 @@ impl Supervisor {
         );
         let mut failsafe = failsafe;
         let mut trigger = trigger;
-        // The check runs while flying and while a landing descends, until the touchdown
-        // margin above the table (a frozen pitch encoder does not stop mattering when the
-        // run's time is up: CI once landed one uncut, the pitch running into its stop); the
-        // table's contact, not the pitch, then decides travel.
+        // The check runs while flying and while a sound rig's landing descends, until the
+        // touchdown margin above the table (a frozen pitch encoder does not stop mattering
+        // when the run's time is up: CI once landed one uncut, the pitch running into its
+        // stop); the table's contact, not the pitch, then decides travel.
         let airborne_landing = self.state == SupervisorState::Landing
+            && self.landing_checked
             && matches!(self.landing, LandingPhase::Descend { .. })
             && i.measured.e_rad - self.settings.table_elevation_rad
                 > self.settings.touchdown_margin_rad;
@@ -711,6 +716,18 @@ impl Supervisor {
                 {
                     self.note_cause(t);
                     self.landing = self.landing_start(i);
+                    // A landing of a sound rig (time up, a signal, the operator) keeps the
+                    // pitch-travel check; one from a failsafe does not: after a thrust loss
+                    // or on a noisy line its model no longer holds, and a false "frozen
+                    // encoder" would cut the motors in the air instead of landing.
+                    self.landing_checked = matches!(
+                        t,
+                        Trigger::TimeUp
+                            | Trigger::StopRequested
+                            | Trigger::LandButton
+                            | Trigger::JoystickLost
+                            | Trigger::LogFailed
+                    );
                     transition = Some(self.go(SupervisorState::Landing, t, i.time_s));
                 }
             }
