@@ -224,16 +224,18 @@ mod tests {
     fn log_of(n: usize) -> Vec<TickRecord> {
         let mut log = Vec::new();
         for k in 0..n {
-            let mut t = TickRecord::default();
-            t.tick = k as u64;
-            t.time_s = k as f64 * 1e-3;
-            t.measured = [0.1 * k as f64, -0.5, 1e-7];
+            let mut t = TickRecord {
+                tick: k as u64,
+                time_s: k as f64 * 1e-3,
+                measured: [0.1 * k as f64, -0.5, 1e-7],
+                v_f: 3.5,
+                v_b: f64::NAN,
+                state: 2,
+                ..TickRecord::default()
+            };
             t.estimate[3] = -(k as f64);
             t.reference[0] = 0.3;
-            t.v_f = 3.5;
-            t.v_b = f64::NAN;
             t.counts[0] = -17;
-            t.state = 2;
             log.push(t);
         }
         log
