@@ -6,12 +6,11 @@
 mod common;
 
 use std::path::Path;
-use std::process::{Child, Command, Stdio};
+use std::process::Child;
 use std::time::{Duration, Instant};
 
 use common::emulator::Emulator;
-use common::{edited, root, scratch, transitions};
-use serde_json::Value;
+use common::{edited, scratch, transitions};
 
 /// One rehearsal at a time: two 1 kHz loops per test already share two CPUs.
 static ONE_AT_A_TIME: std::sync::Mutex<()> = std::sync::Mutex::new(());
@@ -25,25 +24,9 @@ fn exclusive() -> std::sync::MutexGuard<'static, ()> {
 const CONFIG: &str = "configs/hil-emulated.toml";
 
 fn daemon(config: &str, port: &Path, log: &Path, extra: &[&str]) -> Child {
-    Command::new(env!("CARGO_BIN_EXE_heli"))
-        .args(["run", "--config", config, "--json", "--port"])
-        .arg(port)
-        .arg("--log")
-        .arg(log)
-        .args(extra)
-        .current_dir(root())
-        .stdout(Stdio::piped())
-        .stderr(Stdio::piped())
-        .spawn()
-        .expect("heli run starts")
-}
-
-fn finish(child: Child) -> (Option<i32>, Value, String) {
-    let out = child.wait_with_output().unwrap();
-    let stdout = String::from_utf8_lossy(&out.stdout).into_owned();
-    let stderr = String::from_utf8_lossy(&out.stderr).into_owned();
-    let json = serde_json::from_str(&stdout).unwrap_or_else(|e| panic!("{e}: {stdout}\n{stderr}"));
-    (out.status.code(), json, stderr)
+    let mut args = vec!["--port".as_ref(), port.as_os_str()];
+    args.extend(extra.iter().map(std::ffi::OsStr::new));
+    common::spawn_run(config, log, &args)
 }
 
 /// The shipped hil-emulated.toml with `edits`, written into `dir`.
@@ -66,7 +49,7 @@ fn the_report_scenario_flies_end_to_end_over_a_pty() {
         &["--scenario", "report", "--duration", "45"],
     );
     emulator.wait_for("armed at", Duration::from_secs(15));
-    let (code, s, stderr) = finish(run);
+    let (code, s, stderr) = common::finish_run(run);
     let seen = emulator.stop();
     assert_eq!(code, Some(0), "{stderr}\n{s}");
     assert_eq!(s["exit_reason"], "duration reached");
@@ -171,7 +154,7 @@ fn killing_the_emulator_in_flight_cuts_within_20_ms_and_exits_3() {
     emulator.child.kill().unwrap();
     let killed = Instant::now();
     let _ = emulator.child.wait();
-    let (code, s, stderr) = finish(run);
+    let (code, s, stderr) = common::finish_run(run);
     let exited = killed.elapsed();
     assert_eq!(code, Some(3), "{stderr}\n{s}");
     assert_eq!(s["exit_reason"], "link lost", "{s}");
@@ -250,7 +233,7 @@ fn corrupted_bytes_below_the_limit_fly_on_above_it_the_rig_lands() {
         &["--scenario", "hover", "--duration", "12"],
     );
     emulator.wait_for("armed at", Duration::from_secs(15));
-    let (code, s, stderr) = finish(run);
+    let (code, s, stderr) = common::finish_run(run);
     let seen = emulator.stop();
     assert_eq!(code, Some(0), "{stderr}\n{s}");
     assert_eq!(s["exit_reason"], "duration reached", "{s}");
@@ -285,7 +268,7 @@ fn corrupted_bytes_below_the_limit_fly_on_above_it_the_rig_lands() {
     let log = dir.join("high.cbor");
     let run = daemon(&config, &emulator.link, &log, &["--scenario", "hover"]);
     emulator.wait_for("armed at", Duration::from_secs(15));
-    let (code, s, stderr) = finish(run);
+    let (code, s, stderr) = common::finish_run(run);
     emulator.stop();
     assert_eq!(code, Some(3), "{stderr}\n{s}");
     assert_eq!(s["exit_reason"], "link error rate", "{s}");
@@ -324,7 +307,7 @@ fn a_board_lost_while_disarmed_is_reconnected() {
         nix::unistd::Pid::from_raw(run.id() as i32),
         nix::sys::signal::Signal::SIGTERM,
     );
-    let (code, s, stderr) = finish(run);
+    let (code, s, stderr) = common::finish_run(run);
     let seen = second.stop();
     assert_eq!(code, Some(0), "{stderr}\n{s}");
     assert_eq!(s["exit_reason"], "stop requested", "{s}");
@@ -359,7 +342,7 @@ fn the_kalman_filter_flies_with_the_imu_over_its_own_pty() {
         &["--scenario", "hover", "--duration", "12"],
     );
     emulator.wait_for("armed at", Duration::from_secs(15));
-    let (code, s, stderr) = finish(run);
+    let (code, s, stderr) = common::finish_run(run);
     let seen = emulator.stop();
     assert_eq!(code, Some(0), "{stderr}\n{s}");
     assert_eq!(s["estimator"], "kalman-imu");

@@ -12,7 +12,6 @@ use std::time::{Duration, Instant};
 
 use common::emulator::Emulator;
 use common::{edited, root, scratch, transitions};
-use serde_json::Value;
 
 /// One rehearsal at a time: two 1 kHz loops per test already share two CPUs.
 static ONE_AT_A_TIME: std::sync::Mutex<()> = std::sync::Mutex::new(());
@@ -66,23 +65,8 @@ fn lab_config(dir: &Path, name: &str, edits: &[(&str, &str, Option<&str>)]) -> S
 }
 
 fn daemon(config: &str, log: &Path, extra: &[&str]) -> Child {
-    Command::new(env!("CARGO_BIN_EXE_heli"))
-        .args(["run", "--config", config, "--json", "--log"])
-        .arg(log)
-        .args(extra)
-        .current_dir(root())
-        .stdout(Stdio::piped())
-        .stderr(Stdio::piped())
-        .spawn()
-        .expect("heli run starts")
-}
-
-fn finish(child: Child) -> (Option<i32>, Value, String) {
-    let out = child.wait_with_output().unwrap();
-    let stdout = String::from_utf8_lossy(&out.stdout).into_owned();
-    let stderr = String::from_utf8_lossy(&out.stderr).into_owned();
-    let json = serde_json::from_str(&stdout).unwrap_or_else(|e| panic!("{e}: {stdout}\n{stderr}"));
-    (out.status.code(), json, stderr)
+    let args: Vec<&std::ffi::OsStr> = extra.iter().map(std::ffi::OsStr::new).collect();
+    common::spawn_run(config, log, &args)
 }
 
 /// The emulator's last line, "... outputs F V, B V": the card's outputs when it stopped.
@@ -112,7 +96,7 @@ fn the_lab_config_flies_the_report_scenario_through_the_stand_in_library() {
     // the landing.
     let run = daemon(&config, &log, &["--scenario", "report", "--duration", "27"]);
     card.wait_for("card opened", Duration::from_secs(15));
-    let (code, s, stderr) = finish(run);
+    let (code, s, stderr) = common::finish_run(run);
     let seen = card.stop();
     assert_eq!(code, Some(0), "{stderr}\n{s}\n{seen:?}");
     assert_eq!(s["exit_reason"], "duration reached", "{s}");
@@ -201,7 +185,7 @@ fn an_unplugged_cable_cuts_within_20_ms_and_exits_3_with_the_log_complete() {
     let run = daemon(&config, &log, &["--scenario", "hover"]);
     card.wait_for("reads failing", Duration::from_secs(20));
     let failed = Instant::now();
-    let (code, s, stderr) = finish(run);
+    let (code, s, stderr) = common::finish_run(run);
     let exited = failed.elapsed();
     assert_eq!(code, Some(3), "{stderr}\n{s}");
     assert_eq!(s["supervisor_state"], "fault", "{s}");
@@ -445,7 +429,7 @@ fn on_the_cards_clock_every_tick_is_a_card_sample() {
     let log = dir.join("card-clock.cbor");
     let run = daemon(&config, &log, &["--scenario", "hover", "--duration", "10"]);
     card.wait_for("card opened", Duration::from_secs(15));
-    let (code, s, stderr) = finish(run);
+    let (code, s, stderr) = common::finish_run(run);
     let seen = card.stop();
     assert_eq!(code, Some(0), "{stderr}\n{s}\n{seen:?}");
     let states: Vec<String> = transitions(&s).into_iter().map(|(to, _)| to).collect();

@@ -3,7 +3,29 @@
 #![allow(dead_code)]
 
 use std::path::{Path, PathBuf};
-use std::process::{Command, Output};
+use std::process::{Child, Command, Output, Stdio};
+
+/// `heli run --config CONFIG --json --log LOG EXTRA...` started, its output piped.
+pub fn spawn_run(config: &str, log: &Path, extra: &[&std::ffi::OsStr]) -> Child {
+    Command::new(env!("CARGO_BIN_EXE_heli"))
+        .args(["run", "--config", config, "--json", "--log"])
+        .arg(log)
+        .args(extra)
+        .current_dir(root())
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .expect("heli run starts")
+}
+
+/// Waits for a `--json` run: its exit code, its summary, its standard error.
+pub fn finish_run(child: Child) -> (Option<i32>, serde_json::Value, String) {
+    let out = child.wait_with_output().unwrap();
+    let stdout = String::from_utf8_lossy(&out.stdout).into_owned();
+    let stderr = String::from_utf8_lossy(&out.stderr).into_owned();
+    let json = serde_json::from_str(&stdout).unwrap_or_else(|e| panic!("{e}: {stdout}\n{stderr}"));
+    (out.status.code(), json, stderr)
+}
 
 /// The repository root (configs live under it).
 pub fn root() -> PathBuf {

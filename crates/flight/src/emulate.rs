@@ -70,6 +70,21 @@ fn pty_line(link: Option<&Path>) -> Result<Line, Failure> {
     })
 }
 
+/// Real-time priority for an emulator's thread where the machine allows it (an emulator is
+/// not the rig: refusals are fine, said at debug level).
+fn emulator_realtime(priority: u8) {
+    let rt = setup_current_thread(&RealtimeSettings {
+        priority,
+        cpu: None,
+        lock_memory: false,
+        prefault_stack_bytes: 0,
+        cpu_dma_latency_us: None,
+    });
+    for w in &rt.warnings {
+        tracing::debug!("{w}");
+    }
+}
+
 /// Builds the emulated rig and opens its lines.
 ///
 /// # Errors
@@ -156,16 +171,7 @@ impl Session {
         stop: &AtomicU32,
         on_event: &mut dyn FnMut(EmulatorEvent),
     ) -> Result<EmulatorEnd, Failure> {
-        let rt = setup_current_thread(&RealtimeSettings {
-            priority: self.priority,
-            cpu: None,
-            lock_memory: false,
-            prefault_stack_bytes: 0,
-            cpu_dma_latency_us: None,
-        });
-        for w in &rt.warnings {
-            tracing::debug!("{w}");
-        }
+        emulator_realtime(self.priority);
         let period_ns = u64::from(self.rig.board().sample_period_us()) * 1000;
         let mut ticker = Ticker::new(MonotonicClock, period_ns);
         let device = self.board.device.clone();
@@ -261,16 +267,7 @@ impl CardSession {
         stop: &AtomicU32,
         on_event: &mut dyn FnMut(CardEvent),
     ) -> Result<CardEnd, Failure> {
-        let rt = setup_current_thread(&RealtimeSettings {
-            priority: self.priority,
-            cpu: None,
-            lock_memory: false,
-            prefault_stack_bytes: 0,
-            cpu_dma_latency_us: None,
-        });
-        for w in &rt.warnings {
-            tracing::debug!("{w}");
-        }
+        emulator_realtime(self.priority);
         let path = self.socket.display().to_string();
         let mut imu = self.imu.as_mut();
         let mut on_step = |now_us: u64, state: &heli_model::State| {

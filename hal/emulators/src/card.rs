@@ -547,15 +547,7 @@ impl EmulatedCard {
         stop: &AtomicU32,
         on_event: &mut dyn FnMut(CardEvent),
     ) -> io::Result<CardEnd> {
-        if self.serving.swap(true, Ordering::AcqRel) {
-            return Err(io::Error::new(
-                io::ErrorKind::ResourceBusy,
-                "this emulated card is already serving",
-            ));
-        }
-        let end = self.serve_once(socket_path, duration_s, stop, on_event, &mut |_, _| {});
-        self.serving.store(false, Ordering::Release);
-        end
+        self.serve_with(socket_path, duration_s, stop, on_event, &mut |_, _| {})
     }
 
     /// [`EmulatedCard::serve`], calling `on_step` after every wake-up of the step thread with

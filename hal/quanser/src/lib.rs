@@ -33,7 +33,9 @@ pub enum CardClock {
     Card,
 }
 
-/// How to open and drive the card.
+/// How to open and drive the card. The lab's values (card `q8_usb` "0", options
+/// `update_rate=normal`, watchdog 0.1 s, channels 0-2 and 0-1) are `[quanser]`'s defaults in
+/// `heli-config`, their one place.
 #[derive(Debug, Clone, PartialEq)]
 pub struct QuanserSettings {
     /// The library's path; `None` searches [`LIBRARY_NAMES`] (loader path, then
@@ -61,24 +63,6 @@ pub struct QuanserSettings {
     pub task_buffer_samples: u32,
 }
 
-impl Default for QuanserSettings {
-    /// The lab's card as its model sets it up.
-    fn default() -> Self {
-        Self {
-            library: None,
-            card_type: "q8_usb".to_owned(),
-            card_identifier: "0".to_owned(),
-            card_options: "update_rate=normal".to_owned(),
-            watchdog_s: 0.1,
-            clock: CardClock::Host,
-            rate_hz: 1000.0,
-            encoder_channels: [0, 1, 2],
-            analog_channels: [0, 1],
-            analog_range_v: [-10.0, 10.0],
-            task_buffer_samples: 100,
-        }
-    }
-}
 
 /// Why the card could not be started: the message says what is missing and what to do.
 #[derive(Debug, Clone, PartialEq, Eq)]
@@ -147,8 +131,6 @@ pub struct QuanserRig {
     /// An error the last write or wait met while getting the next sample.
     pending: Option<HalError>,
     last_error: Option<LastError>,
-    /// The last command written, V.
-    commanded: MotorVolts,
     paced: bool,
     /// The encoder task was restarted when the loop began (card clock): what it buffered
     /// between the open and the loop's first wait is not read as if it were fresh.
@@ -288,7 +270,6 @@ impl QuanserRig {
             max_prefetch_age,
             pending: None,
             last_error: None,
-            commanded: MotorVolts::ZERO,
             paced,
             task_restarted: false,
             shut: false,
@@ -371,7 +352,6 @@ impl QuanserRig {
                 WRITE_FAILED
             });
         }
-        self.commanded = cmd;
         if !self.paced {
             self.prefetched = Some((counts, Instant::now()));
         }
@@ -389,7 +369,6 @@ impl QuanserRig {
     fn shut_down(&mut self) -> Result<(), HalError> {
         let ao = self.settings.analog_channels;
         let r = self.card.write_analog(&ao, &[0.0, 0.0]);
-        self.commanded = MotorVolts::ZERO;
         if !self.shut {
             self.card.stop_task();
             let _ = self.card.watchdog_stop();
@@ -445,7 +424,6 @@ impl Rig for QuanserRig {
 
     fn stop_motors(&mut self) -> Result<(), HalError> {
         let ao = self.settings.analog_channels;
-        self.commanded = MotorVolts::ZERO;
         match self.card.write_analog(&ao, &[0.0, 0.0]) {
             Ok(_) => {
                 // Keep the watchdog fed while the loop still runs (disarmed, landing).

@@ -36,6 +36,23 @@ fn library(name: &str) -> PathBuf {
     lib
 }
 
+/// The lab's card as `configs/heli-lab-q8.toml` sets it up, through `library`.
+fn lab_card(library: PathBuf) -> QuanserSettings {
+    QuanserSettings {
+        library: Some(library),
+        card_type: "q8_usb".to_owned(),
+        card_identifier: "0".to_owned(),
+        card_options: "update_rate=normal".to_owned(),
+        watchdog_s: 0.1,
+        clock: CardClock::Host,
+        rate_hz: 1000.0,
+        encoder_channels: [0, 1, 2],
+        analog_channels: [0, 1],
+        analog_range_v: [-10.0, 10.0],
+        task_buffer_samples: 100,
+    }
+}
+
 fn hovering_rig() -> SimRig {
     let plant =
         Plant::new(Params::new(Preset::Heli3To10.geometry(), Thrust::HoverVoltage(7.3)).unwrap());
@@ -91,10 +108,9 @@ impl Card {
 
     fn settings(&self, clock: CardClock) -> QuanserSettings {
         QuanserSettings {
-            library: Some(library("hil_standin")),
             card_identifier: self.socket.display().to_string(),
             clock,
-            ..QuanserSettings::default()
+            ..lab_card(library("hil_standin"))
         }
     }
 
@@ -269,11 +285,7 @@ fn an_expired_watchdog_and_an_unplugged_cable_are_rig_errors_with_the_cards_text
 #[test]
 fn a_missing_library_a_missing_function_and_a_refused_open_are_named() {
     let _one = exclusive();
-    let missing = QuanserRig::open(QuanserSettings {
-        library: Some("/nonexistent/libhil.so.1".into()),
-        ..QuanserSettings::default()
-    })
-    .unwrap_err();
+    let missing = QuanserRig::open(lab_card("/nonexistent/libhil.so.1".into())).unwrap_err();
     match &missing {
         OpenError::Load(LoadError::NotFound { tried, .. }) => {
             assert_eq!(tried, &["/nonexistent/libhil.so.1".to_owned()]);
@@ -285,11 +297,7 @@ fn a_missing_library_a_missing_function_and_a_refused_open_are_named() {
         "{missing}"
     );
 
-    let partial = QuanserRig::open(QuanserSettings {
-        library: Some(library("hil_standin_partial")),
-        ..QuanserSettings::default()
-    })
-    .unwrap_err();
+    let partial = QuanserRig::open(lab_card(library("hil_standin_partial"))).unwrap_err();
     match &partial {
         OpenError::Load(LoadError::MissingSymbol { symbol, .. }) => {
             assert_eq!(*symbol, "hil_watchdog_reload");
