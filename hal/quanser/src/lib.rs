@@ -63,7 +63,6 @@ pub struct QuanserSettings {
     pub task_buffer_samples: u32,
 }
 
-
 /// Why the card could not be started: the message says what is missing and what to do.
 #[derive(Debug, Clone, PartialEq, Eq)]
 pub enum OpenError {
