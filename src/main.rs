@@ -43,6 +43,11 @@ enum Command {
         #[command(subcommand)]
         command: cmd::log::LogCommand,
     },
+    /// Feed a log's recorded inputs through the engine and supervisor again, tick by tick:
+    /// with the log's own configuration every output must come out bit for bit as logged
+    /// (exit 0, or 1 naming the first tick and field that differs); with --config another
+    /// configuration's what-if, open loop. Exit 2 when the log cannot be replayed.
+    Replay(cmd::replay::ReplayArgs),
     /// The daemon: the 1 kHz control loop with real-time priority, the supervisor, telemetry
     /// to a log. Runs until SIGTERM or SIGINT (then lands and exits), or for --duration.
     /// Exit status: 0 clean stop, 2 config error (nothing moved), 3 rig fault (motors cut or
@@ -66,6 +71,7 @@ fn main() -> ExitCode {
         Command::CheckConfig { file } => cmd::check::run(file),
         Command::Latency(args) => cmd::latency::run(args),
         Command::Run(args) => cmd::run::run(args),
+        Command::Replay(args) => cmd::replay::run(args),
         Command::EmulateRig(args) => cmd::emulate::run(args),
         Command::Bringup(args) => cmd::bringup::run(args),
     };

@@ -228,6 +228,7 @@ fn fly_logged(
         loop_rate_hz: 1000.0,
         estimator: None,
         realtime: None,
+        flight: None,
     };
     let mut log = heli_telemetry::LogWriter::new(Vec::new(), &info, config).unwrap();
     let s = heli_flight::sim::run(

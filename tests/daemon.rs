@@ -269,6 +269,8 @@ fn fault_run(name: &str, fault: &str) -> (Value, Option<i32>, heli_telemetry::Lo
         log.to_str().unwrap(),
     ]);
     let read = heli_telemetry::read_log(&log).unwrap();
+    // A fault's flight replays as it happened, the fault and its detail included.
+    common::assert_replays(&log);
     (json(&out), out.status.code(), read)
 }
 

@@ -358,4 +358,16 @@ fn the_kalman_filter_flies_with_the_imu_over_its_own_pty() {
         .find_map(|p| p.strip_suffix(" replies").and_then(|n| n.parse().ok()))
         .unwrap_or_else(|| panic!("{line}"));
     assert!(replies > 1000, "{line}");
+    // The flight over the board and the IMU replays bit for bit: the board's sample times
+    // and the IMU's readings are in the log, as the engine had them.
+    let read = heli_telemetry::read_log(&log).unwrap();
+    let has = |bit: u32| {
+        read.ticks
+            .iter()
+            .filter(|t| t.inputs.flags & bit != 0)
+            .count()
+    };
+    assert!(has(heli_telemetry::input_flags::IMU_FRESH) > 1000);
+    assert!(has(heli_telemetry::input_flags::BOARD_TIME) > 1000);
+    common::assert_replays(&log);
 }

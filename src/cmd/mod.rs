@@ -6,6 +6,7 @@ pub mod design;
 pub mod emulate;
 pub mod latency;
 pub mod log;
+pub mod replay;
 pub mod run;
 pub mod sim;
 

@@ -52,7 +52,16 @@ pub fn run(args: &SimArgs) -> Result<(), Failure> {
         heli_flight::log_path(args.log.as_deref(), None, args.plot.is_some(), "sim");
     let mut log = match &log_path {
         Some(path) => Some(
-            LogWriter::create(path, &preflight.run_info("sim"), &config).map_err(|e| {
+            LogWriter::create(
+                path,
+                &preflight.run_info(
+                    "sim",
+                    args.land.then_some(duration_s),
+                    heli_flight::rig::sim_starts_in_flight(&preflight),
+                ),
+                &config,
+            )
+            .map_err(|e| {
                 Failure::internal(format!("{}: cannot create the log: {e}", path.display()))
             })?,
         ),

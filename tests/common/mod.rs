@@ -177,3 +177,17 @@ pub fn edited(name: &str, edits: &[(&str, &str, Option<&str>)]) -> String {
     }
     doc.to_string()
 }
+
+/// `heli replay LOG --json` through the log's own configuration: asserts that every logged
+/// field and event came out bit for bit, and returns the summary.
+pub fn assert_replays(log: &Path) -> serde_json::Value {
+    let out = heli(&["replay", log.to_str().unwrap(), "--json"]);
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(0), "{stderr}\n{stdout}");
+    let s: serde_json::Value =
+        serde_json::from_str(&stdout).unwrap_or_else(|e| panic!("{e}: {stdout}\n{stderr}"));
+    assert_eq!(s["identical"], true, "{s}");
+    assert_eq!(s["ticks_replayed"], s["ticks_logged"], "{s}");
+    s
+}

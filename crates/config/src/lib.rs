@@ -146,6 +146,32 @@ impl Config {
         })
     }
 
+    /// A configuration from its sections as they were deserialised from elsewhere (a log's
+    /// header, which holds every section with its defaults filled in), checked as a file is;
+    /// `source` names it in messages.
+    ///
+    /// # Errors
+    /// Every value out of its range, each naming the key.
+    pub fn from_sections(file: ConfigFile, source: &str) -> Result<Self, ConfigErrors> {
+        let problems = validate::check(&file);
+        if !problems.is_empty() {
+            return Err(ConfigErrors(
+                problems
+                    .into_iter()
+                    .map(|(key, message)| ConfigError {
+                        file: source.to_owned(),
+                        key,
+                        message,
+                    })
+                    .collect(),
+            ));
+        }
+        Ok(Self {
+            source: source.to_owned(),
+            file,
+        })
+    }
+
     /// A [`ConfigError`] for this configuration's file.
     pub fn error(&self, key: &str, message: impl Into<String>) -> ConfigError {
         ConfigError {

@@ -92,6 +92,9 @@ pub struct Sensed {
     pub estimate: State,
     /// The rig's error, if the read failed.
     pub hal_error: Option<HalError>,
+    /// The read's IMU reading and the rig's own sample time (µs), as the rig gave them (for
+    /// the record; `None` when the read failed).
+    pub rig_extras: (Option<ImuSample>, Option<u32>),
     /// `[read, estimate]` compute times, ns.
     pub stage_ns: [u32; 2],
     /// Clock reading when sensing ended, ns.
@@ -268,6 +271,7 @@ impl ControlLoop {
                     measured,
                     estimate,
                     hal_error: None,
+                    rig_extras: (sample.imu, sample.board_elapsed_us),
                     stage_ns: [elapsed(t0, t1), elapsed(t1, t2)],
                     started_ns: t2,
                 }
@@ -281,6 +285,7 @@ impl ControlLoop {
                 },
                 estimate: self.estimator.estimate(),
                 hal_error: Some(e),
+                rig_extras: (None, None),
                 stage_ns: [elapsed(t0, t1), 0],
                 started_ns: t1,
             },

@@ -13,10 +13,10 @@
 use heli_control::{ElevationRef, References};
 use heli_hal::{JoystickSample, Rig};
 use heli_scenario::Scenario;
-use heli_telemetry::{Event, EventKind, TickRecord, flags};
+use heli_telemetry::{Event, EventKind, TickInputs, TickRecord, flags, input_flags};
 
 use crate::supervisor::{Supervisor, SupervisorInputs, SupervisorState, Transition, Trigger};
-use crate::{ControlLoop, StageClock};
+use crate::{ControlLoop, Sensed, StageClock};
 
 /// Most transitions a run keeps for its summary (a run has a handful); the log has them all.
 pub const MAX_TRANSITIONS: usize = 64;
@@ -127,6 +127,44 @@ pub struct SupervisedLoop {
     transitions: Vec<TimedTransition>,
 }
 
+/// What a step was told and what the rig said, as the record keeps it for a replay.
+fn recorded_inputs(inputs: &StepInputs, sensed: &Sensed, link_error_rate: f64) -> TickInputs {
+    let mut r = TickInputs {
+        periods: inputs.periods,
+        overrun_streak: inputs.overrun_streak,
+        stop_requests: inputs.stop_requests,
+        link_error_rate,
+        read_error: sensed.hal_error.map_or(0, |e| e.kind.code()),
+        ..TickInputs::default()
+    };
+    if inputs.log_failed {
+        r.flags |= input_flags::LOG_FAILED;
+    }
+    if let Some(j) = inputs.joystick {
+        r.flags |= input_flags::JOYSTICK;
+        r.joystick_silence_s = j.silence_s;
+        if let Some(s) = j.sample {
+            r.flags |= input_flags::JOYSTICK_SAMPLE;
+            r.joystick_xy = [s.x, s.y];
+            r.joystick_buttons = s.buttons;
+        }
+    }
+    let (imu, board_elapsed_us) = sensed.rig_extras;
+    if let Some(imu) = imu {
+        r.flags |= input_flags::IMU;
+        if imu.fresh {
+            r.flags |= input_flags::IMU_FRESH;
+        }
+        r.imu_accel_m_per_s2 = imu.accel_m_per_s2;
+        r.imu_gyro_rad_per_s = imu.gyro_rad_per_s;
+    }
+    if let Some(us) = board_elapsed_us {
+        r.flags |= input_flags::BOARD_TIME;
+        r.board_elapsed_us = us;
+    }
+    r
+}
+
 impl SupervisedLoop {
     /// A flight of `control` under `supervisor` with `references`. A bounded run
     /// (`duration_s`) lands so that it is on the table when the time is up, and ends then.
@@ -208,6 +246,7 @@ impl SupervisedLoop {
         self.longest_stall_s = self.longest_stall_s.max(f64::from(periods - 1) * dt_s);
         let sensed = self.control.sense_over(rig, clock, periods);
         let joystick_sample = inputs.joystick.and_then(|j| j.sample);
+        let link_error_rate = rig.link_stats().map_or(0.0, |l| l.error_rate);
         let decision = self.supervisor.step(&SupervisorInputs {
             time_s,
             elapsed_s: f64::from(periods) * dt_s,
@@ -221,7 +260,7 @@ impl SupervisedLoop {
             stop_requests: inputs.stop_requests,
             joystick_silence_s: inputs.joystick.map(|j| j.silence_s),
             buttons: joystick_sample.map_or(0, |j| j.buttons),
-            link_error_rate: rig.link_stats().map_or(0.0, |l| l.error_rate),
+            link_error_rate,
             remaining_s: self.duration_s.map(|d| d - time_s),
         });
         let armed = matches!(
@@ -288,6 +327,12 @@ impl SupervisedLoop {
         }
         if let Some(truth) = inputs.truth {
             outcome.record.truth = truth;
+        }
+        outcome.record.inputs = recorded_inputs(inputs, &sensed, link_error_rate);
+        if sensed.hal_error.is_none()
+            && let Some(e) = outcome.hal_error
+        {
+            outcome.record.inputs.write_error = e.kind.code();
         }
         self.steps += 1;
         StepOutcome {

@@ -55,8 +55,9 @@ pub fn fly(preflight: &Preflight, options: &RunOptions<'_>) -> Result<Flown, Fai
     // The joystick flies when [joystick] names a device; else the scenario gives the
     // references. Its reader stops when this goes out of scope, after the flight.
     let joystick = joystick::start(config)?;
-    let flight = preflight.flight(options.duration_s, rig.starts_in_flight());
-    let info = preflight.run_info("run");
+    let in_flight = rig.starts_in_flight();
+    let flight = preflight.flight(options.duration_s, in_flight);
+    let info = preflight.run_info("run", options.duration_s, in_flight);
     let opener: Option<LogOpener<std::fs::File>> = options.log.clone().map(|path| {
         let config = config.clone();
         Box::new(move |rt: &RealtimeReport| {

@@ -20,6 +20,7 @@ pub mod daemon;
 pub mod emulate;
 pub mod joystick;
 mod preflight;
+pub mod replay;
 pub mod report;
 pub mod rig;
 pub mod settings;

@@ -6,7 +6,7 @@ use heli_engine::supervisor::{Supervisor, SupervisorSettings};
 use heli_engine::{ControlLoop, SupervisedLoop};
 use heli_gains::Gains;
 use heli_scenario::Scenario;
-use heli_telemetry::RunInfo;
+use heli_telemetry::{FlightInfo, RunInfo};
 
 use crate::{EXIT_CONFIG, Failure, settings};
 
@@ -199,15 +199,28 @@ impl Preflight {
         self.control.controller().mode().name()
     }
 
-    /// The header facts of a log this program writes of this flight (`source`: `"sim"` or
-    /// `"run"`).
-    pub fn run_info(&self, source: &'static str) -> RunInfo {
+    /// The header facts of a log this program writes of this flight (`source`: `"sim"`,
+    /// `"run"` or `"replay"`), with what [`Preflight::flight`] is given (`duration_s`,
+    /// `in_flight`), so that `heli replay` can build the same flight.
+    pub fn run_info(
+        &self,
+        source: &'static str,
+        duration_s: Option<f64>,
+        in_flight: bool,
+    ) -> RunInfo {
         RunInfo {
             source,
             program: format!("heli {}", env!("CARGO_PKG_VERSION")),
             loop_rate_hz: self.config.file.control_loop.rate_hz,
             estimator: Some(self.estimator_name().to_owned()),
             realtime: None,
+            flight: Some(FlightInfo {
+                scenario_name: self.scenario.name.clone(),
+                // A scenario always serialises (strings, numbers, options, a list).
+                scenario_toml: toml::to_string(&self.scenario).unwrap_or_default(),
+                duration_s,
+                in_flight,
+            }),
         }
     }
 }

@@ -566,6 +566,12 @@ pub fn starts_in_flight(rig: &SimRig) -> bool {
     rig.settings().start == Start::Hover
 }
 
+/// Whether `heli sim` of `preflight` starts in the air: [`starts_in_flight`] of the rig
+/// [`sim_rig`] would build, without building it.
+pub fn sim_starts_in_flight(preflight: &Preflight) -> bool {
+    settings::sim_settings(&preflight.config, preflight.scenario.start).start == Start::Hover
+}
+
 /// Which processes hold `device` open, where the OS tells (Linux: `/proc/PID/fd`), as
 /// "; held open by PID 123 (name)" for a message, or "" when none is found.
 pub fn holders(device: &str) -> String {

@@ -28,7 +28,12 @@ fn read(bytes: &[u8]) -> Log {
 
 /// `heli sim --land`'s log of the flight.
 fn lockstep(p: &Preflight, duration_s: f64) -> Log {
-    let mut log = LogWriter::new(Vec::new(), &p.run_info("sim"), &p.config).unwrap();
+    let info = p.run_info(
+        "sim",
+        Some(duration_s),
+        heli_flight::rig::sim_starts_in_flight(p),
+    );
+    let mut log = LogWriter::new(Vec::new(), &info, &p.config).unwrap();
     heli_flight::sim::simulate(
         p,
         SimOptions {
@@ -65,9 +70,10 @@ impl Drop for Sink {
 /// a clock that wakes exactly on every deadline (no real-time setup, no signals).
 fn daemon_on_a_manual_clock(p: &Preflight, duration_s: f64) -> Log {
     let rig = sim_rig(p, Purpose::Flight);
-    let flight = p.flight(Some(duration_s), starts_in_flight(&rig));
+    let in_flight = starts_in_flight(&rig);
+    let flight = p.flight(Some(duration_s), in_flight);
     let (tx, rx) = std::sync::mpsc::channel();
-    let info = p.run_info("run");
+    let info = p.run_info("run", Some(duration_s), in_flight);
     let config = p.config.clone();
     let opener: LogOpener<Sink> =
         Box::new(move |_| LogWriter::new(Sink(tx, Vec::new()), &info, &config));
@@ -114,6 +120,21 @@ fn same(a: &TickRecord, b: &TickRecord) -> bool {
     strip(a).values().map(f64::to_bits) == strip(b).values().map(f64::to_bits)
 }
 
+/// `heli replay` of `log` through its own configuration reproduces every record and event.
+fn assert_replays(what: &str, log: &Log, config: &Config) {
+    let prepared = heli_flight::replay::prepare(log, what, None).unwrap();
+    assert_eq!(
+        prepared.preflight.config.file, config.file,
+        "{what}: config"
+    );
+    let r = prepared.replay(log);
+    if let Some(m) = &r.first_mismatch {
+        panic!("{what}: not reproduced: {m}");
+    }
+    assert_eq!(r.ticks.len(), log.ticks.len(), "{what}: ticks replayed");
+    assert!(r.compared_fields > 40 * log.ticks.len() as u64);
+}
+
 fn assert_same_flight(what: &str, sim: &Log, run: &Log) {
     assert_eq!(sim.ticks.len(), run.ticks.len(), "{what}: tick count");
     if let Some(k) = (0..sim.ticks.len()).find(|&k| !same(&sim.ticks[k], &run.ticks[k])) {
@@ -147,6 +168,8 @@ fn the_simulator_and_the_daemon_fly_the_same_ticks() {
         let sim = lockstep(&p, duration_s);
         let run = daemon_on_a_manual_clock(&p, duration_s);
         assert_same_flight(scenario, &sim, &run);
+        assert_replays(scenario, &sim, &p.config);
+        assert_replays(scenario, &run, &p.config);
         let states: Vec<&str> = sim
             .events
             .iter()
@@ -207,6 +230,8 @@ fn injected_faults_end_the_same_in_lockstep_and_in_the_daemon() {
         let sim = lockstep(&p, 15.0);
         let run = daemon_on_a_manual_clock(&p, 15.0);
         assert_same_flight(fault, &sim, &run);
+        assert_replays(fault, &sim, &p.config);
+        assert_replays(fault, &run, &p.config);
         let last = run.ticks.last().unwrap();
         assert_eq!((last.v_f, last.v_b), (0.0, 0.0), "{fault}: motors at 0 V");
     }

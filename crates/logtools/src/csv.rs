@@ -118,7 +118,7 @@ fn parse_row(line: &str) -> Result<TickRecord, String> {
     }
     // Integer columns read as integers; every other column as a float (`NaN`, `inf` too).
     let mut bad = None;
-    let record = TickRecord::from_fields(|i| {
+    let record = TickRecord::from_fields(heli_telemetry::DATA_COLUMNS, |i| {
         let text = fields[i].trim();
         let value = text
             .parse::<i128>()

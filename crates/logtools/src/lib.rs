@@ -15,5 +15,5 @@ mod summary;
 pub use csv::{CsvError, EVENT_COLUMNS, read_csv, write_csv, write_events_csv};
 pub use heli_telemetry::Percentiles;
 pub use mat::{MAT_VARIABLES, MatError, MatVariable, read_mat, write_mat, write_mat_ticks};
-pub use plot::{MAX_POINTS_PER_SERIES, PlotError, plot};
+pub use plot::{MAX_POINTS_PER_SERIES, PlotError, plot, plot_replay};
 pub use summary::{DamageMark, FaultMark, LogSummary, StageTimes, TransitionMark, summary};

@@ -152,6 +152,18 @@ fn draw<DB: DrawingBackend>(
         .titled(&title, (FAMILY, f64::from(px(22.0))))
         .map_err(err)?;
 
+    draw_panels(log, &body, &panels(ticks), scale)
+}
+
+/// The panels on `body`, stacked, over the time of `log`'s ticks, with its transitions and
+/// faults marked.
+fn draw_panels<DB: DrawingBackend>(
+    log: &Log,
+    body: &DrawingArea<DB, Shift>,
+    panels: &[Panel],
+    scale: f64,
+) -> Result<(), PlotError> {
+    let ticks = &log.ticks;
     let x_range = match (ticks.first(), ticks.last()) {
         (Some(a), Some(b)) if b.time_s > a.time_s => a.time_s..b.time_s,
         (Some(a), _) if a.time_s.is_finite() => a.time_s..a.time_s + 1.0,
@@ -178,7 +190,6 @@ fn draw<DB: DrawingBackend>(
     // Faults over transitions at the same time.
     markers.sort_by_key(|m| m.color == FAULT);
 
-    let panels = panels(ticks);
     let areas = body.split_evenly((panels.len(), 1));
     for (k, (panel, area)) in panels.iter().zip(&areas).enumerate() {
         draw_panel(
@@ -192,6 +203,110 @@ fn draw<DB: DrawingBackend>(
         )?;
     }
     Ok(())
+}
+
+/// Draws a what-if replay of `log` (`heli replay --config`): the logged estimates and motor
+/// commands against the replayed ones (`replayed`, one record per logged tick from the
+/// first), with the measurements both had, as a PNG of `width` x `height` pixels. `what`
+/// names the replay in the title (the configuration, the estimator).
+///
+/// Panels: (a) pitch, (b) elevation rate, (c) travel rate, (d) front and (e) back motor.
+///
+/// # Errors
+/// As [`plot`].
+pub fn plot_replay(
+    log: &Log,
+    replayed: &[TickRecord],
+    what: &str,
+    out_png: &Path,
+    width: u32,
+    height: u32,
+) -> Result<(), PlotError> {
+    if !(400..=16384).contains(&width) || !(600..=16384).contains(&height) {
+        return Err(PlotError(format!(
+            "a figure must be 400 to 16384 pixels wide and 600 to 16384 high, not {width} x {height}"
+        )));
+    }
+    register_fonts()?;
+    let root = BitMapBackend::new(out_png, (width, height)).into_drawing_area();
+    let drawn = (|| {
+        let scale = (f64::from(width) / 1400.0).clamp(0.7, 3.0);
+        root.fill(&WHITE).map_err(err)?;
+        let title = format!(
+            "heli replay, open loop (the measurements are the logged flight's): logged ({}) against {what}",
+            log.header.estimator.as_deref().unwrap_or("?")
+        );
+        let body = root
+            .titled(&title, (FAMILY, (20.0 * scale).round()))
+            .map_err(err)?;
+        draw_panels(log, &body, &replay_panels(&log.ticks, replayed), scale)
+    })();
+    drawn.map_err(|e| PlotError(format!("{}: {}", out_png.display(), e.0)))?;
+    root.present()
+        .map_err(|e| PlotError(format!("{}: cannot write the PNG: {e}", out_png.display())))
+}
+
+fn replay_panels(logged: &[TickRecord], replayed: &[TickRecord]) -> Vec<Panel> {
+    let replay_line = |label: &str, f: fn(&TickRecord) -> f64| {
+        let mut l = line(label, ESTIMATE, series(replayed, f));
+        l.width = 1;
+        l
+    };
+    let logged_line = |label: &str, color: RGBColor, f: fn(&TickRecord) -> f64| {
+        let mut l = line(label, color, series(logged, f));
+        l.width = 1;
+        l
+    };
+    let panel = |title: &str, y_desc: &str, lines: Vec<Line>| Panel {
+        title: title.into(),
+        y_desc: y_desc.into(),
+        y2_desc: None,
+        lines,
+    };
+    vec![
+        panel(
+            "(a) Pitch: measured, logged estimate, replayed estimate",
+            "pitch p (rad)",
+            vec![
+                logged_line("measured", MEASURED, |t| t.measured[0]),
+                logged_line("logged estimate", RESPONSE, |t| t.estimate[0]),
+                replay_line("replayed estimate", |t| t.estimate[0]),
+            ],
+        ),
+        panel(
+            "(b) Elevation rate: logged and replayed estimates, reference",
+            "elevation rate (rad/s)",
+            vec![
+                logged_line("logged estimate", RESPONSE, |t| t.estimate[3]),
+                replay_line("replayed estimate", |t| t.estimate[3]),
+                logged_line("reference", REFERENCE, |t| t.reference[1]),
+            ],
+        ),
+        panel(
+            "(c) Travel rate: logged and replayed estimates",
+            "travel rate (rad/s)",
+            vec![
+                logged_line("logged estimate", RESPONSE, |t| t.estimate[5]),
+                replay_line("replayed estimate", |t| t.estimate[5]),
+            ],
+        ),
+        panel(
+            "(d) Front motor V_f: logged and replayed commands",
+            "voltage (V)",
+            vec![
+                logged_line("logged", FRONT, |t| t.v_f),
+                replay_line("replayed", |t| t.v_f),
+            ],
+        ),
+        panel(
+            "(e) Back motor V_b: logged and replayed commands",
+            "voltage (V)",
+            vec![
+                logged_line("logged", RESPONSE, |t| t.v_b),
+                replay_line("replayed", |t| t.v_b),
+            ],
+        ),
+    ]
 }
 
 /// `f` of every tick as `(time, value)`, decimated.

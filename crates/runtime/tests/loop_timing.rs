@@ -235,6 +235,7 @@ fn spec<W: std::io::Write + Send + 'static>(
         loop_rate_hz: 1000.0,
         estimator: None,
         realtime: None,
+        flight: None,
     };
     let config = common::config();
     let opener: daemon::LogOpener<W> = Box::new(move |_| LogWriter::new(writer, &info, &config));

@@ -45,6 +45,7 @@ fn main() {
         loop_rate_hz: config.file.control_loop.rate_hz,
         estimator: None,
         realtime: None,
+        flight: None,
     };
     let mut speeds = Vec::new();
     let mut bytes = 0;

@@ -1,5 +1,12 @@
 //! Telemetry records and the CBOR flight-log format.
 //!
+//! # Format version 3
+//! Version 3 is version 2's framing and header with wider tick records: the 37 columns of
+//! version 2 are followed by what the step was told and what the rig said ([`TickInputs`]:
+//! periods, the overrun streak, stop requests, the joystick, the board's sample time, the
+//! IMU sample, rig errors, the line's error rate), so that `heli replay` can feed a flight
+//! back through the engine. Versions 2 and 1 are still read (their records without inputs).
+//!
 //! # Format version 2
 //! A log is a sequence of frames. Every frame is a 40-byte frame header, then its payload:
 //!
@@ -21,10 +28,11 @@
 //! checks out.
 //!
 //! 1. The first frame is the header (`H`): its payload is one CBOR map (RFC 8949):
-//!    `format = "heli-log"`, `version` (2), `program`, `source` (`"sim"` or `"run"`),
+//!    `format = "heli-log"`, `version` (3; 2 in version 2), `program`, `source` (`"sim"` or `"run"`),
 //!    `loop_rate_hz`, `estimator`, `realtime` (the daemon's), `columns` (the names of a tick
-//!    record's fields, in order) and `config` (the whole configuration used, every default
-//!    filled in). [`LogWriter::new`] writes and flushes it before anything else.
+//!    record's fields, in order), `config` (the whole configuration used, every default
+//!    filled in) and, from version 3, `flight` (what the run was asked besides the config:
+//!    the scenario, the duration, whether it started in the air; see [`FlightInfo`]). [`LogWriter::new`] writes and flushes it before anything else.
 //! 2. Then blocks (`B`), each the CBOR items of up to 64 entries in the order they were
 //!    written: per control period a tick record (a CBOR array of numbers in `columns` order)
 //!    and, interleaved, events (CBOR maps with `event`, `tick`, `time_s`, `detail`, `value`:
@@ -62,7 +70,7 @@ use serde::Serialize;
 /// The `format` field of every header.
 pub const FORMAT: &str = "heli-log";
 /// The format version this crate writes (it reads this one and version 1).
-pub const VERSION: u32 = 2;
+pub const VERSION: u32 = 3;
 
 /// Bits of [`TickRecord::flags`].
 pub mod flags {
@@ -78,6 +86,55 @@ pub mod flags {
     pub const ELEVATION_HOLD: u32 = 1 << 4;
     /// The deadline of this tick was missed (real-time runs).
     pub const DEADLINE_MISSED: u32 = 1 << 5;
+}
+
+/// Bits of [`TickInputs::flags`].
+pub mod input_flags {
+    /// The log could not be written (the step was told so).
+    pub const LOG_FAILED: u32 = 1 << 0;
+    /// A joystick was in use (its silence and sample follow).
+    pub const JOYSTICK: u32 = 1 << 1;
+    /// The joystick had given a sample (`joystick_x`, `joystick_y`, `joystick_buttons`).
+    pub const JOYSTICK_SAMPLE: u32 = 1 << 2;
+    /// The rig's sample carried an IMU reading.
+    pub const IMU: u32 = 1 << 3;
+    /// That IMU reading was new since the previous read.
+    pub const IMU_FRESH: u32 = 1 << 4;
+    /// The rig stamped its sample with its own clock (`board_elapsed_us`).
+    pub const BOARD_TIME: u32 = 1 << 5;
+}
+
+/// What one supervised step was told and what the rig said to it: with the configuration,
+/// everything that decides the step's outputs. Recorded from format version 3, fed back by
+/// `heli replay`. Floats are kept as they were (the IMU's `f32`s widen exactly).
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct TickInputs {
+    /// Loop periods since the previous step (1 on schedule).
+    pub periods: u32,
+    /// Missed periods in a row, as the step was told.
+    pub overrun_streak: u32,
+    /// Stop requests (signals) so far.
+    pub stop_requests: u32,
+    /// [`input_flags`] bits.
+    pub flags: u32,
+    /// The joystick's shaped axes `[x, y]`, dimensionless (with [`input_flags::JOYSTICK_SAMPLE`]).
+    pub joystick_xy: [f64; 2],
+    /// The joystick's logical buttons.
+    pub joystick_buttons: u32,
+    /// Time since the joystick's sample (or since the start), s.
+    pub joystick_silence_s: f64,
+    /// The rig's own time since its previous sample, µs (with [`input_flags::BOARD_TIME`]).
+    pub board_elapsed_us: u32,
+    /// The IMU's accelerometer, m/s^2 (with [`input_flags::IMU`]).
+    pub imu_accel_m_per_s2: [f32; 3],
+    /// The IMU's gyroscope, rad/s.
+    pub imu_gyro_rad_per_s: [f32; 3],
+    /// The rig's read error, by its kind's code (0: the read succeeded).
+    pub read_error: u8,
+    /// The rig's motor-write error, by its kind's code (0: none, or not written).
+    pub write_error: u8,
+    /// The line's bad-frame rate the supervisor was given, 0..1 (0 for a rig without a line).
+    pub link_error_rate: f64,
 }
 
 /// One control period, fixed-size and `Copy` so that it can cross a lock-free ring.
@@ -113,6 +170,8 @@ pub struct TickRecord {
     pub state: u8,
     /// `[wake-up latency, read, estimate, control, write]`, ns; 0 in lockstep simulation.
     pub timing_ns: [u32; 5],
+    /// What the step was told and what the rig said (version 3; zeros in older logs).
+    pub inputs: TickInputs,
 }
 
 impl Default for TickRecord {
@@ -133,12 +192,78 @@ impl Default for TickRecord {
             flags: 0,
             state: 0,
             timing_ns: [0; 5],
+            inputs: TickInputs::default(),
         }
     }
 }
 
 /// Names of a tick record's fields, in the order they are written.
-pub const COLUMNS: [&str; 44] = [
+pub const COLUMNS: [&str; 59] = [
+    "tick",
+    "time_s",
+    "counts_travel",
+    "counts_pitch",
+    "counts_elevation",
+    "p",
+    "e",
+    "lambda",
+    "est_p",
+    "est_p_dot",
+    "est_e",
+    "est_e_dot",
+    "est_lambda",
+    "est_lambda_dot",
+    "true_p",
+    "true_p_dot",
+    "true_e",
+    "true_e_dot",
+    "true_lambda",
+    "true_lambda_dot",
+    "ref_p",
+    "ref_e_dot",
+    "ref_e",
+    "ref_lambda_dot",
+    "gamma",
+    "zeta",
+    "v_s",
+    "v_d",
+    "v_f",
+    "v_b",
+    "flags",
+    "state",
+    "wake_latency_ns",
+    "read_ns",
+    "estimate_ns",
+    "control_ns",
+    "write_ns",
+    // Version 3: what the step was told and what the rig said (TickInputs).
+    "periods",
+    "overrun_streak",
+    "stop_requests",
+    "input_flags",
+    "joystick_x",
+    "joystick_y",
+    "joystick_buttons",
+    "joystick_silence_s",
+    "board_elapsed_us",
+    "imu_accel_x",
+    "imu_accel_y",
+    "imu_accel_z",
+    "imu_gyro_x",
+    "imu_gyro_y",
+    "imu_gyro_z",
+    "read_error",
+    "write_error",
+    "link_error_rate",
+    // Reserved so the record keeps its width as fields are added; written as 0.
+    "reserved_0",
+    "reserved_1",
+    "reserved_2",
+    "reserved_3",
+];
+
+/// Version 2's columns (the first 37 are version 3's too; the rest were reserved zeros).
+pub const COLUMNS_V2: [&str; 44] = [
     "tick",
     "time_s",
     "counts_travel",
@@ -256,6 +381,22 @@ pub struct RunInfo {
     /// The daemon's real-time setup (`realtime: ok` or `realtime: degraded (...)`); `None`
     /// for lockstep simulation.
     pub realtime: Option<String>,
+    /// What the run was asked besides the configuration (for `heli replay`).
+    pub flight: Option<FlightInfo>,
+}
+
+/// What a run was asked besides its configuration, in the header (format version 3): with
+/// the configuration and the records' inputs, a replay rebuilds the same flight.
+#[derive(Debug, Clone, PartialEq, Serialize, serde::Deserialize)]
+pub struct FlightInfo {
+    /// The scenario's name (a built-in's, or the file it was read from).
+    pub scenario_name: String,
+    /// The scenario flown, as scenario-file TOML (a file need not be at hand to replay).
+    pub scenario_toml: String,
+    /// The run's length when bounded (it lands to be on the table then), s.
+    pub duration_s: Option<f64>,
+    /// The supervisor started in flight (a simulated rig at the equilibrium), not disarmed.
+    pub in_flight: bool,
 }
 
 /// Writes a log. Entries are gathered into a block in memory and each block is written to
@@ -293,6 +434,8 @@ struct HeaderOut<'a, C: Serialize> {
     realtime: Option<&'a str>,
     columns: &'a [&'a str],
     config: &'a C,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    flight: Option<&'a FlightInfo>,
 }
 
 impl LogWriter<std::fs::File> {
@@ -326,6 +469,7 @@ impl<W: Write> LogWriter<W> {
             realtime: info.realtime.as_deref(),
             columns: &COLUMNS,
             config,
+            flight: info.flight.as_ref(),
         };
         let mut bytes = vec![0u8; FRAME_LEN];
         ciborium::into_writer(&header, &mut bytes).map_err(|e| io::Error::other(e.to_string()))?;
@@ -592,7 +736,7 @@ pub mod stats;
 pub mod tracking;
 
 pub use block::{BLOCK_ENTRIES, FRAME_LEN, MAX_PAYLOAD, SYNC};
-pub use fields::{DATA_COLUMNS, FieldValue};
+pub use fields::{DATA_COLUMNS, DATA_COLUMNS_V2, FieldValue};
 pub use read::{
     Damage, EventRecord, Log, LogError, LogHeader, LogReader, ReadEntry, TickMark, read_log,
     read_log_from,

@@ -9,7 +9,7 @@ use std::path::Path;
 use ciborium::Value;
 
 use crate::block::{BLOCK_ENTRIES, FRAME_LEN, Frame, FrameFault, KIND_BLOCK, KIND_HEADER, SYNC};
-use crate::{COLUMNS, FORMAT, FieldValue, TickRecord, VERSION};
+use crate::{COLUMNS, FORMAT, FieldValue, FlightInfo, TickRecord, VERSION};
 
 /// Why a log could not be read.
 #[derive(Debug)]
@@ -58,6 +58,19 @@ pub struct LogHeader {
     pub columns: Vec<String>,
     /// The configuration used, as written.
     pub config: Value,
+    /// What the run was asked besides the configuration (version 3; `None` before).
+    pub flight: Option<FlightInfo>,
+}
+
+impl LogHeader {
+    /// How many columns of a tick record carry data in this log's version.
+    pub fn data_columns(&self) -> usize {
+        if self.version >= 3 {
+            crate::DATA_COLUMNS
+        } else {
+            crate::fields::DATA_COLUMNS_V2
+        }
+    }
 }
 
 /// An event as read.
@@ -124,6 +137,8 @@ pub struct Log {
 }
 
 /// An entry as read.
+// Ticks are nearly every entry: boxing them would allocate once per tick read.
+#[allow(clippy::large_enum_variant)]
 #[derive(Debug, Clone, PartialEq)]
 pub enum ReadEntry {
     /// A tick record.
@@ -296,7 +311,7 @@ impl<R: BufRead> LogReader<R> {
             }
             Err(e) => return Err(LogError::Format(format!("entry {}: {e}", self.index))),
         };
-        let entry = entry_from(value)
+        let entry = entry_from(value, self.header.data_columns())
             .map_err(|m| LogError::Format(format!("entry {}: {m}", self.index)))?;
         self.index += 1;
         Ok(Some(entry))
@@ -366,7 +381,7 @@ impl<R: BufRead> LogReader<R> {
                 self.skip_frame(at, total);
                 continue;
             }
-            let Some(entries) = entries_of(payload, &frame) else {
+            let Some(entries) = entries_of(payload, &frame, self.header.data_columns()) else {
                 // It checks out but does not hold what it says: not written by a writer of
                 // this format; skipped as damage.
                 self.skip_frame(at, total);
@@ -546,11 +561,23 @@ fn header_from(value: &Value) -> Result<LogHeader, LogError> {
                 .collect()
         })
         .unwrap_or_default();
-    if columns.len() != COLUMNS.len() || columns.iter().zip(COLUMNS).any(|(a, b)| a != b) {
-        return Err(LogError::Format(
-            "the header's columns are not this version's".into(),
-        ));
+    let expected: &[&str] = if version >= 3 {
+        &COLUMNS
+    } else {
+        &crate::COLUMNS_V2
+    };
+    if columns.len() != expected.len() || columns.iter().zip(expected).any(|(a, b)| a != b) {
+        return Err(LogError::Format(format!(
+            "the header's columns are not version {version}'s"
+        )));
     }
+    let flight = match get("flight") {
+        None | Some(Value::Null) => None,
+        Some(v) => Some(
+            v.deserialized::<FlightInfo>()
+                .map_err(|e| LogError::Format(format!("the header's `flight`: {e}")))?,
+        ),
+    };
     Ok(LogHeader {
         version,
         program: text("program").unwrap_or_default(),
@@ -562,12 +589,13 @@ fn header_from(value: &Value) -> Result<LogHeader, LogError> {
         estimator: text("estimator"),
         columns,
         config: get("config").cloned().unwrap_or(Value::Null),
+        flight,
     })
 }
 
 /// A block's entries, if its payload holds exactly as many ticks and events as its frame
 /// says, each well formed.
-fn entries_of(payload: &[u8], frame: &Frame) -> Option<VecDeque<ReadEntry>> {
+fn entries_of(payload: &[u8], frame: &Frame, data_columns: usize) -> Option<VecDeque<ReadEntry>> {
     let n = usize::from(frame.ticks) + usize::from(frame.events);
     let mut entries = VecDeque::with_capacity(n.min(BLOCK_ENTRIES));
     let mut rest = payload;
@@ -576,8 +604,16 @@ fn entries_of(payload: &[u8], frame: &Frame) -> Option<VecDeque<ReadEntry>> {
         if entries.len() == n {
             return None;
         }
-        let value: Value = ciborium::from_reader(&mut rest).ok()?;
-        let entry = entry_from(value).ok()?;
+        let entry = match fast_tick(rest, data_columns) {
+            Some((tick, used)) => {
+                rest = &rest[used..];
+                ReadEntry::Tick(tick.ok()?)
+            }
+            None => {
+                let value: Value = ciborium::from_reader(&mut rest).ok()?;
+                entry_from(value, data_columns).ok()?
+            }
+        };
         match entry {
             ReadEntry::Tick(_) => ticks = ticks.checked_add(1)?,
             ReadEntry::Event(_) => events = events.checked_add(1)?,
@@ -587,10 +623,69 @@ fn entries_of(payload: &[u8], frame: &Frame) -> Option<VecDeque<ReadEntry>> {
     (ticks == frame.ticks && events == frame.events).then_some(entries)
 }
 
+/// The most items a tick record is read with by [`fast_tick`] (a writer writes
+/// [`COLUMNS`]`.len()`).
+const FAST_ITEMS: usize = 64;
+
+/// A tick record decoded straight from its bytes, without building a CBOR value tree: a
+/// definite-length array of integers and floats, as the writer writes it. `None` when the
+/// item is anything else (an event, or a form this fast path does not take: the general
+/// decoder then reads it); else the record (or why its fields are wrong) and the bytes used.
+fn fast_tick(bytes: &[u8], data_columns: usize) -> Option<(Result<TickRecord, String>, usize)> {
+    /// A head's major type and argument, and its length.
+    fn head(b: &[u8]) -> Option<(u8, u64, usize)> {
+        let first = *b.first()?;
+        let (major, info) = (first >> 5, first & 0x1f);
+        let (arg, len) = match info {
+            0..=23 => (u64::from(info), 1),
+            24 => (u64::from(*b.get(1)?), 2),
+            25 => (
+                u64::from(u16::from_be_bytes(b.get(1..3)?.try_into().ok()?)),
+                3,
+            ),
+            26 => (
+                u64::from(u32::from_be_bytes(b.get(1..5)?.try_into().ok()?)),
+                5,
+            ),
+            27 => (u64::from_be_bytes(b.get(1..9)?.try_into().ok()?), 9),
+            _ => return None,
+        };
+        Some((major, arg, len))
+    }
+    let (major, n, mut at) = head(bytes)?;
+    let n = usize::try_from(n).ok()?;
+    if major != 4 || n > FAST_ITEMS {
+        return None;
+    }
+    let mut items = [FieldValue::Int(0); FAST_ITEMS];
+    for item in items.iter_mut().take(n) {
+        let b = bytes.get(at..)?;
+        let (major, arg, len) = head(b)?;
+        *item = match (major, len) {
+            (0, _) => FieldValue::Int(i128::from(arg)),
+            (1, _) => FieldValue::Int(-1 - i128::from(arg)),
+            // Floats: the argument is the value's bits in its width.
+            (7, 3) => FieldValue::Float(f64::from(half::f16::from_bits(arg as u16))),
+            (7, 5) => FieldValue::Float(f64::from(f32::from_bits(arg as u32))),
+            (7, 9) => FieldValue::Float(f64::from_bits(arg)),
+            _ => return None,
+        };
+        at += len;
+    }
+    let record = if n < data_columns {
+        Err(format!(
+            "a tick record has {n} fields, expected at least {data_columns}"
+        ))
+    } else {
+        TickRecord::from_fields(data_columns, |i| items[..n].get(i).copied())
+    };
+    Some((record, at))
+}
+
 /// An entry from its CBOR item: an array is a tick, a map an event.
-fn entry_from(value: Value) -> Result<ReadEntry, String> {
+fn entry_from(value: Value, data_columns: usize) -> Result<ReadEntry, String> {
     match value {
-        Value::Array(items) => tick_from(&items).map(ReadEntry::Tick),
+        Value::Array(items) => tick_from(&items, data_columns).map(ReadEntry::Tick),
         Value::Map(pairs) => event_from(&pairs).map(ReadEntry::Event),
         _ => Err("it is neither a tick nor an event".into()),
     }
@@ -608,15 +703,14 @@ fn integer(v: &Value) -> Option<i128> {
     v.as_integer().map(i128::from)
 }
 
-fn tick_from(items: &[Value]) -> Result<TickRecord, String> {
-    if items.len() < crate::DATA_COLUMNS {
+fn tick_from(items: &[Value], data_columns: usize) -> Result<TickRecord, String> {
+    if items.len() < data_columns {
         return Err(format!(
-            "a tick record has {} fields, expected {}",
+            "a tick record has {} fields, expected at least {data_columns}",
             items.len(),
-            COLUMNS.len()
         ));
     }
-    TickRecord::from_fields(|i| {
+    TickRecord::from_fields(data_columns, |i| {
         let v = items.get(i)?;
         match v {
             Value::Integer(n) => Some(FieldValue::Int(i128::from(*n))),

@@ -161,7 +161,7 @@ fn the_log_is_in_blocks_of_at_most_64_entries_and_reads_back_bit_for_bit() {
     assert!(blocks.iter().all(|b| b.entries.len() <= BLOCK_ENTRIES));
     assert_eq!(blocks.len(), all.len().div_ceil(BLOCK_ENTRIES));
     let log = read_log_from(&bytes[..]).unwrap();
-    assert_eq!(log.header.version, 2);
+    assert_eq!(log.header.version, heli_telemetry::VERSION);
     assert_eq!(log.header.source, "sim");
     assert!(!log.truncated);
     assert!(log.damage.is_empty());
@@ -490,6 +490,42 @@ fn a_block_the_writer_could_not_write_is_reported_missing() {
     assert_eq!(d.first_tick_after.map(|t| t.tick), Some(128));
 }
 
+/// Tick `i`'s record as a log older than version 3 holds it: without the replay's inputs.
+fn without_inputs(i: u64) -> heli_telemetry::TickRecord {
+    heli_telemetry::TickRecord {
+        inputs: heli_telemetry::TickInputs::default(),
+        ..record(i)
+    }
+}
+
+#[test]
+fn the_version_2_fixture_reads_as_before_without_inputs() {
+    let bytes = include_bytes!("fixtures/v2-300.cbor");
+    let log = read_log_from(&bytes[..]).unwrap();
+    assert_eq!(log.header.version, 2);
+    assert_eq!(log.header.columns.len(), 44);
+    assert_eq!(log.header.flight, None);
+    assert_eq!(log.header.program, "heli test");
+    assert!(log.header.config.as_map().is_some());
+    assert!(!log.truncated);
+    assert!(log.damage.is_empty());
+    assert_eq!(log.ticks.len() as u64, V1_FIXTURE_TICKS);
+    for (i, t) in log.ticks.iter().enumerate() {
+        assert!(same(t, &without_inputs(i as u64)), "tick {i}");
+    }
+    let events: Vec<Event> = (0..V1_FIXTURE_TICKS).flat_map(v1_fixture_events).collect();
+    assert_eq!(log.events.len(), events.len());
+    for (a, b) in log.events.iter().zip(&events) {
+        assert!(same_event(a, b), "{a:?} != {b:?}");
+    }
+    // Version 3 is what is written now, with every input back bit for bit.
+    let now = write(&[Entry::Tick(record(7))]);
+    let read = read_log_from(&now[..]).unwrap();
+    assert_eq!(read.header.version, 3);
+    assert!(same(&read.ticks[0], &record(7)));
+    assert_eq!(read.ticks[0].inputs, record(7).inputs);
+}
+
 #[test]
 fn the_version_1_fixture_reads_as_before() {
     let bytes = include_bytes!("fixtures/v1-300.cbor");
@@ -504,7 +540,7 @@ fn the_version_1_fixture_reads_as_before() {
     assert!(log.damage.is_empty());
     assert_eq!(log.ticks.len() as u64, V1_FIXTURE_TICKS);
     for (i, t) in log.ticks.iter().enumerate() {
-        assert!(same(t, &record(i as u64)), "tick {i}");
+        assert!(same(t, &without_inputs(i as u64)), "tick {i}");
     }
     let events: Vec<Event> = (0..V1_FIXTURE_TICKS).flat_map(v1_fixture_events).collect();
     assert_eq!(log.events.len(), events.len());
@@ -519,7 +555,7 @@ fn the_version_1_fixture_reads_as_before() {
         cut.ticks
             .iter()
             .enumerate()
-            .all(|(i, t)| same(t, &record(i as u64)))
+            .all(|(i, t)| same(t, &without_inputs(i as u64)))
     );
 }
 

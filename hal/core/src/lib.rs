@@ -70,6 +70,35 @@ impl ErrorKind {
     }
 }
 
+impl ErrorKind {
+    /// Every kind, in the order of their codes (1..).
+    pub const ALL: [ErrorKind; 10] = [
+        ErrorKind::LinkLost,
+        ErrorKind::Stale,
+        ErrorKind::OutOfRange,
+        ErrorKind::Io,
+        ErrorKind::Timeout,
+        ErrorKind::Protocol,
+        ErrorKind::WatchdogTripped,
+        ErrorKind::DeviceFault,
+        ErrorKind::EncoderFault,
+        ErrorKind::Other,
+    ];
+
+    /// A stable code for logs, 1..=10 (0 is left for "no error").
+    pub fn code(self) -> u8 {
+        Self::ALL
+            .iter()
+            .position(|k| *k == self)
+            .map_or(0, |i| i as u8 + 1)
+    }
+
+    /// The kind of a [`ErrorKind::code`]; `None` for 0 or an unknown code.
+    pub fn from_code(code: u8) -> Option<Self> {
+        Self::ALL.get(usize::from(code).checked_sub(1)?).copied()
+    }
+}
+
 impl fmt::Display for ErrorKind {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
         f.write_str(self.as_str())
@@ -443,6 +472,16 @@ mod tests {
         let mut boxed: Box<dyn Rig> = Box::new(Recorder::default());
         assert_eq!(drive(&mut boxed).counts.travel, 1);
         assert_eq!(drive(boxed).counts.travel, 2);
+    }
+
+    #[test]
+    fn error_codes_round_trip_and_are_distinct() {
+        for (i, k) in ErrorKind::ALL.iter().enumerate() {
+            assert_eq!(usize::from(k.code()), i + 1);
+            assert_eq!(ErrorKind::from_code(k.code()), Some(*k));
+        }
+        assert_eq!(ErrorKind::from_code(0), None);
+        assert_eq!(ErrorKind::from_code(11), None);
     }
 
     #[test]

@@ -19,7 +19,11 @@ pub fn sim_config() -> Config {
 /// Flies `scenario` for `duration_s` and returns the summary and the log's bytes.
 pub fn fly_bytes(config: &Config, scenario: &Scenario, duration_s: f64) -> (Summary, Vec<u8>) {
     let preflight = heli_flight::preflight_with(config, scenario.clone()).expect("flyable");
-    let info = preflight.run_info("sim");
+    let info = preflight.run_info(
+        "sim",
+        None,
+        heli_flight::rig::sim_starts_in_flight(&preflight),
+    );
     let mut log = LogWriter::new(Vec::new(), &info, config).expect("header");
     let summary = heli_flight::sim::simulate(
         &preflight,
@@ -121,6 +125,7 @@ pub fn run_like_log() -> Log {
             estimator: Some("luenberger".into()),
             columns: COLUMNS.iter().map(|c| (*c).to_owned()).collect(),
             config: ciborium::Value::Null,
+            flight: None,
         },
         ticks,
         events: vec![

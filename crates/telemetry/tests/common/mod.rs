@@ -3,7 +3,7 @@
 
 #![allow(dead_code)]
 
-use heli_telemetry::{Event, EventKind, RunInfo, TickRecord, flags};
+use heli_telemetry::{Event, EventKind, RunInfo, TickInputs, TickRecord, flags};
 use serde::Serialize;
 
 #[derive(Serialize)]
@@ -28,6 +28,7 @@ pub fn info() -> RunInfo {
         loop_rate_hz: 1000.0,
         estimator: Some("luenberger".into()),
         realtime: None,
+        flight: None,
     }
 }
 
@@ -54,6 +55,21 @@ pub fn record(i: u64) -> TickRecord {
         flags: flags::SATURATED | flags::ELEVATION_HOLD,
         state: 3,
         timing_ns: [1, 2, 3, 4, u32::MAX],
+        inputs: TickInputs {
+            periods: 1 + (i % 3) as u32,
+            overrun_streak: (i % 5) as u32,
+            stop_requests: (i / 100) as u32,
+            flags: (i % 64) as u32,
+            joystick_xy: [0.1 * x.sin(), -1.0],
+            joystick_buttons: (i % 8) as u32,
+            joystick_silence_s: 1e-3 * x,
+            board_elapsed_us: 1000 + (i % 7) as u32,
+            imu_accel_m_per_s2: [0.1 * x as f32, -9.81, f32::MIN_POSITIVE],
+            imu_gyro_rad_per_s: [(x as f32).sin(), 1e-7, -3.5],
+            read_error: (i % 11) as u8,
+            write_error: (i % 3) as u8,
+            link_error_rate: 1.0 / (x + 3.0),
+        },
     }
 }
 
