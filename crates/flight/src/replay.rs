@@ -754,6 +754,88 @@ mod tests {
         );
     }
 
+    /// A flight stepped as the daemon steps it, with what only a daemon sees: a scripted
+    /// joystick (axes and the land button), late wake-ups skipping periods, a stop request.
+    #[test]
+    fn a_joystick_flight_with_late_wake_ups_and_a_signal_replays_bit_for_bit() {
+        use heli_engine::{JoystickInput, NoClock, StepInputs};
+        use heli_telemetry::{Entry, read_log_from};
+        let config = sim_config("");
+        let p = crate::preflight(&config, Some("hover")).unwrap();
+        let mut rig = crate::rig::sim_rig(&p, crate::rig::Purpose::Flight);
+        let in_flight = crate::rig::starts_in_flight(&rig);
+        let mut flight = p.flight(Some(12.0), in_flight);
+        let info = p.run_info("run", Some(12.0), in_flight);
+        let mut w = LogWriter::new(Vec::new(), &info, &p.config).unwrap();
+        let dt = flight.period_s();
+        let mut streak = 0;
+        for k in 0u64..20_000 {
+            // Every 997th wake-up is 3 periods late.
+            let periods = if k > 0 && k % 997 == 0 { 3 } else { 1 };
+            streak = if periods > 1 { streak + periods - 1 } else { 0 };
+            if k > 0 {
+                rig.advance(f64::from(periods) * dt);
+            }
+            let t = flight.time_s() + if k > 0 { f64::from(periods) * dt } else { 0.0 };
+            // The stick moves from 2 s; the pilot lets go of it at 7 s (silence grows).
+            let joystick = JoystickInput {
+                sample: (t >= 2.0).then(|| JoystickSample {
+                    x: 0.5 * (t - 2.0).sin(),
+                    y: if t < 4.0 { 0.3 } else { -0.2 },
+                    buttons: 0,
+                }),
+                silence_s: if t < 7.0 { 0.004 } else { t - 7.0 },
+            };
+            let mut truth = [0.0; 6];
+            truth.copy_from_slice(rig.state().as_slice());
+            let out = flight.step(
+                &mut rig,
+                &StepInputs {
+                    periods,
+                    overrun_streak: streak,
+                    log_failed: false,
+                    stop_requests: u32::from(t >= 9.0),
+                    joystick: Some(joystick),
+                    truth: Some(truth),
+                },
+                &mut NoClock,
+            );
+            if let Some(e) = out.event {
+                w.write(&Entry::Event(e)).unwrap();
+            }
+            w.write(&Entry::Tick(out.record)).unwrap();
+            if out.done {
+                break;
+            }
+        }
+        w.write(&Entry::Event(flight.end_event("stopped"))).unwrap();
+        let log = read_log_from(&w.finish().unwrap()[..]).unwrap();
+        // The joystick flew (its references reached the controller), late wake-ups were
+        // recorded, and something ended the flight.
+        assert!(log.ticks.iter().any(|t| t.reference[0].abs() > 0.1));
+        assert!(log.ticks.iter().any(|t| t.inputs.periods == 3));
+        assert!(
+            log.ticks
+                .iter()
+                .all(|t| t.inputs.flags & input_flags::JOYSTICK != 0)
+        );
+        assert!(log.events.iter().any(|e| e.detail == "landing"), "{:?}", log.events);
+        let r = prepare(&log, "t", None).unwrap().replay(&log);
+        assert_eq!(r.first_mismatch, None);
+        assert_eq!(r.ticks.len(), log.ticks.len());
+        // Without the joystick's inputs the replay would differ: the inputs carry it.
+        let mut no_stick = log.clone();
+        for t in &mut no_stick.ticks {
+            t.inputs.flags &= !input_flags::JOYSTICK_SAMPLE;
+        }
+        let m = prepare(&no_stick, "t", None)
+            .unwrap()
+            .replay(&no_stick)
+            .first_mismatch
+            .unwrap();
+        assert!(m.time_s >= 2.0, "{m}");
+    }
+
     #[test]
     fn the_header_keeps_the_config_and_the_scenario_exactly() {
         let mut config = sim_config("");
