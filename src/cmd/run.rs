@@ -36,6 +36,10 @@ pub struct RunArgs {
     /// The I/O board's serial device, over `[rig] device` (needs `backend = "serial"`).
     #[arg(long)]
     port: Option<String>,
+    /// Serve the flight live over the Foxglove WebSocket protocol, on ADDR (default:
+    /// `[live] address`, 127.0.0.1:8765); `[live] enabled = true` does the same.
+    #[arg(long, value_name = "ADDR", num_args = 0..=1, default_missing_value = "")]
+    live: Option<String>,
 }
 
 /// Runs `heli run`.
@@ -53,6 +57,15 @@ pub fn run(args: &RunArgs) -> Result<(), Failure> {
         args.plot.is_some(),
         "run",
     );
+    let live = match args.live.as_deref() {
+        None => None,
+        Some("") => Some(None),
+        Some(a) => Some(Some(a.parse().map_err(|_| {
+            Failure::usage(format!(
+                "--live {a:?}: not an address and port like 127.0.0.1:8765"
+            ))
+        })?)),
+    };
     let flown = heli_flight::daemon::fly(
         &preflight,
         &RunOptions {
@@ -60,6 +73,7 @@ pub fn run(args: &RunArgs) -> Result<(), Failure> {
             log: log.clone(),
             port: args.port.as_deref(),
             stall_logger: args.stall_logger_ms.map(Duration::from_millis),
+            live,
         },
     )?;
     // What went wrong after the flight, in the order it happened; the exit status is the

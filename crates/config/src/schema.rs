@@ -54,6 +54,33 @@ pub struct ConfigFile {
     pub emulator: EmulatorSection,
     /// `[quanser]`: the Q8-USB card and Quanser's HIL library (`[rig] backend = "quanser"`).
     pub quanser: QuanserSection,
+    /// `[live]`: the daemon's live view (Foxglove WebSocket).
+    pub live: LiveSection,
+}
+
+/// `[live]`: the flight served live over the Foxglove WebSocket protocol while `heli run`
+/// flies (`heli run --live [ADDR]` turns it on too).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct LiveSection {
+    /// Serve the live view (default false).
+    pub enabled: bool,
+    /// Address and port to listen on (default `"127.0.0.1:8765"`, this machine only; the
+    /// view has no authentication).
+    pub address: String,
+    /// Ticks published per second on each channel, Hz (default 100; at most the loop rate:
+    /// the log keeps every tick).
+    pub rate_hz: f64,
+}
+
+impl Default for LiveSection {
+    fn default() -> Self {
+        Self {
+            enabled: false,
+            address: "127.0.0.1:8765".to_owned(),
+            rate_hz: 100.0,
+        }
+    }
 }
 
 /// `[plant]`. Unset numbers come from the preset; set exactly one of `k_f` and `v_s_star`

@@ -437,6 +437,17 @@ fn supervisor(problems: &mut Problems, file: &ConfigFile) {
         ));
     }
     within(problems, "realtime.status_hz", r.status_hz, 0.1, 50.0, "Hz");
+    let live = &file.live;
+    if live.address.parse::<std::net::SocketAddr>().is_err() {
+        problems.push((
+            "live.address".to_owned(),
+            format!(
+                "must be an address and port like \"127.0.0.1:8765\", got {:?}",
+                live.address
+            ),
+        ));
+    }
+    within(problems, "live.rate_hz", live.rate_hz, 1.0, 1000.0, "Hz");
     devices(problems, file);
 }
 

@@ -28,6 +28,9 @@ pub struct RunOptions<'a> {
     pub port: Option<&'a str>,
     /// Test hook: the logger thread stalls this long at the start.
     pub stall_logger: Option<Duration>,
+    /// `--live [ADDR]`: serve the live view (on this address, else `[live] address`),
+    /// whatever `[live] enabled` says.
+    pub live: Option<Option<std::net::SocketAddr>>,
 }
 
 /// A daemon's run: its report and the summary `--json` prints.
@@ -51,6 +54,9 @@ pub fn fly(preflight: &Preflight, options: &RunOptions<'_>) -> Result<Flown, Fai
     // moved; in flight, the first lands and the second cuts.
     let signals = StopSignals::install()
         .map_err(|e| Failure::internal(format!("cannot watch signals: {e}")))?;
+    // The live view listens before anything moves: an address in use is refused here.
+    let live = start_live(config, options.live)?;
+    let live_url = live.as_ref().map(|v| live_url(config, options.live, v.port()));
     let rig = rig::open(preflight, options.port, Purpose::Flight, &signals.counter())?;
     // The joystick flies when [joystick] names a device; else the scenario gives the
     // references. Its reader stops when this goes out of scope, after the flight.
@@ -80,6 +86,10 @@ pub fn fly(preflight: &Preflight, options: &RunOptions<'_>) -> Result<Flown, Fai
         stop_requests: Some(signals.counter()),
         advance_rig: Box::new(|rig: &mut BackendRig, dt_s: f64| rig.advance(dt_s)),
         log: opener,
+        tap: live.map(|mut view| {
+            Box::new(move |entry: &heli_telemetry::Entry| view.publish(entry))
+                as heli_runtime::daemon::TelemetryTap
+        }),
         settings: DaemonSettings {
             realtime: settings::realtime_settings(config),
             ring_capacity: r.ring_capacity,
@@ -99,6 +109,59 @@ pub fn fly(preflight: &Preflight, options: &RunOptions<'_>) -> Result<Flown, Fai
         other => Failure::internal(other.to_string()),
     })?;
     drop(joystick);
-    let summary = RunSummary::of(&report, preflight, options.log.clone());
+    let mut summary = RunSummary::of(&report, preflight, options.log.clone());
+    summary.live = live_url;
     Ok(Flown { report, summary })
+}
+
+/// The live view `[live]` and `--live` ask for, started; `None` when neither does.
+///
+/// # Errors
+/// Exit 2: the address cannot be listened on (nothing has moved).
+fn start_live(
+    config: &heli_config::Config,
+    arg: Option<Option<std::net::SocketAddr>>,
+) -> Result<Option<heli_live::LiveView>, Failure> {
+    let live = &config.file.live;
+    let configured = || {
+        live.address.parse().map_err(|_| {
+            Failure::config(&heli_config::ConfigErrors(vec![config.error(
+                "live.address",
+                format!("is not an address and port: {:?}", live.address),
+            )]))
+        })
+    };
+    let address = match arg {
+        Some(Some(address)) => address,
+        Some(None) => configured()?,
+        None if live.enabled => configured()?,
+        None => return Ok(None),
+    };
+    let view = heli_live::LiveView::start(&heli_live::LiveSettings {
+        address,
+        rate_hz: live.rate_hz,
+    })
+    .map_err(|e| Failure::usage(format!("{e} (give another --live address or [live] address)")))?;
+    tracing::info!(
+        url = %format!("ws://{}:{}", address.ip(), view.port()),
+        "live view: open it in Foxglove (Open connection, Foxglove WebSocket)"
+    );
+    Ok(Some(view))
+}
+
+fn live_url(
+    config: &heli_config::Config,
+    arg: Option<Option<std::net::SocketAddr>>,
+    port: u16,
+) -> String {
+    let ip = match arg {
+        Some(Some(a)) => a.ip().to_string(),
+        _ => config
+            .file
+            .live
+            .address
+            .parse::<std::net::SocketAddr>()
+            .map_or_else(|_| "127.0.0.1".into(), |a| a.ip().to_string()),
+    };
+    format!("ws://{ip}:{port}")
 }

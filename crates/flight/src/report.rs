@@ -206,6 +206,9 @@ pub struct RunSummary {
     pub rig_detail: Option<String>,
     /// The log, if one was kept.
     pub log: Option<PathBuf>,
+    /// The live view's address, when one was served.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub live: Option<String>,
 }
 
 impl RunSummary {
@@ -249,6 +252,7 @@ impl RunSummary {
             }),
             rig_detail: c.rig_detail.clone(),
             log,
+            live: None,
         }
     }
 }

@@ -90,6 +90,7 @@ fn daemon_on_a_manual_clock(p: &Preflight, duration_s: f64) -> Log {
             Some(x)
         }),
         log: Some(opener),
+        tap: None,
         settings: DaemonSettings {
             realtime: RealtimeSettings {
                 priority: 0,

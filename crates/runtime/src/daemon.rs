@@ -34,6 +34,11 @@ pub struct DaemonSettings {
     pub notify_systemd: bool,
 }
 
+/// Called by the logger thread with every entry it takes off the ring, after writing it to
+/// the log (a live view's publisher). Never called by the control thread: a slow tap costs
+/// the ring room (and, when it is full, records), never the loop a deadline.
+pub type TelemetryTap = Box<dyn FnMut(&Entry) + Send>;
+
 /// Opens the log given the real-time setup's report.
 pub type LogOpener<W> = Box<dyn FnOnce(&RealtimeReport) -> std::io::Result<LogWriter<W>> + Send>;
 
@@ -55,6 +60,8 @@ pub struct DaemonSpec<R: Rig, C: Clock, W: Write> {
     /// Opens the log, if one is written, once the real-time setup is known (its header says
     /// how it went).
     pub log: Option<LogOpener<W>>,
+    /// Sees every entry on the logger thread (a live view), if any.
+    pub tap: Option<TelemetryTap>,
     /// Settings.
     pub settings: DaemonSettings,
 }
@@ -123,6 +130,7 @@ impl std::error::Error for DaemonError {}
 fn logger<W: Write>(
     mut ring: rtrb::Consumer<Entry>,
     mut log: Option<LogWriter<W>>,
+    mut tap: Option<TelemetryTap>,
     stall: Option<Duration>,
     failed: &AtomicBool,
 ) -> LoggerReport {
@@ -211,6 +219,9 @@ fn logger<W: Write>(
                 );
                 failed.store(true, Ordering::Relaxed);
                 report.error = Some(e);
+            }
+            if let Some(tap) = tap.as_mut() {
+                tap(&entry);
             }
         }
         if !drained {
@@ -404,9 +415,10 @@ where
     };
     let stall = settings.stall_logger;
     let failed = Arc::clone(&log_failed);
+    let tap = spec.tap;
     let logger_thread = thread::Builder::new()
         .name("heli-logger".into())
-        .spawn(move || logger(consumer, log, stall, &failed))
+        .spawn(move || logger(consumer, log, tap, stall, &failed))
         .map_err(DaemonError::Spawn)?;
     let _ = go_tx.send(true);
 

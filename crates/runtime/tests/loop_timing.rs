@@ -247,6 +247,7 @@ fn spec<W: std::io::Write + Send + 'static>(
         stop_requests: None,
         advance_rig: common::advance_rig(),
         log: Some(opener),
+        tap: None,
         settings: DaemonSettings {
             realtime: RealtimeSettings {
                 priority: 0,

@@ -730,6 +730,7 @@ impl TickBuf {
 }
 
 pub mod block;
+pub mod channels;
 mod fields;
 mod read;
 pub mod stats;

@@ -1,0 +1,181 @@
+//! The daemon's live view: the flight served over the Foxglove WebSocket protocol
+//! (subprotocol `foxglove.sdk.v1`, the `foxglove` crate's server) while `heli run` flies, for
+//! the Foxglove app (and anything else that speaks the protocol).
+//!
+//! The channels are the log's, defined once in [`heli_telemetry::channels`]: the same
+//! topics, JSON schemas and message JSON as `heli log mcap` writes. [`LiveView::publish`] is
+//! called by the daemon's logger thread with every entry it takes off the telemetry ring
+//! (never by the control thread): ticks are published at the configured rate (by loop time,
+//! so skipped periods do not bunch them), events all. Each client has a queue of its own in
+//! the server; a client that reads too slowly loses the oldest messages of its queue, so a
+//! stuck client costs itself messages, and the logger nothing but the JSON it formats.
+//! Nothing is formatted for a channel that no client subscribes to.
+
+#![deny(unsafe_code)]
+
+use std::net::SocketAddr;
+use std::sync::Arc;
+
+use foxglove::{Context, PartialMetadata, RawChannel, Schema, WebSocketServerHandle};
+use heli_telemetry::channels::{self, Channel, MESSAGE_ENCODING, SCHEMA_ENCODING};
+use heli_telemetry::{Entry, EventRecord, TickRecord};
+
+/// Messages a client's queue holds before the oldest are dropped (about 2 s of every channel
+/// at 100 Hz).
+pub const CLIENT_BACKLOG: usize = 2048;
+
+/// How the live view is served.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct LiveSettings {
+    /// Where to listen (port 0: any free port; [`LiveView::port`] says which).
+    pub address: SocketAddr,
+    /// Ticks published per second on each tick channel, Hz.
+    pub rate_hz: f64,
+}
+
+/// A running live view.
+pub struct LiveView {
+    server: Option<WebSocketServerHandle>,
+    ticks: Vec<(Channel<TickRecord>, Arc<RawChannel>)>,
+    events: Arc<RawChannel>,
+    period_s: f64,
+    next_s: f64,
+    published_ticks: u64,
+    port: u16,
+}
+
+impl std::fmt::Debug for LiveView {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("LiveView")
+            .field("port", &self.port)
+            .field("period_s", &self.period_s)
+            .finish_non_exhaustive()
+    }
+}
+
+fn raw_channel<T: channels::Stamped>(
+    context: &Arc<Context>,
+    channel: &Channel<T>,
+) -> Result<Arc<RawChannel>, String> {
+    context
+        .channel_builder(channel.topic)
+        .message_encoding(MESSAGE_ENCODING)
+        .schema(Schema::new(
+            channel.schema_name,
+            SCHEMA_ENCODING,
+            channel.schema().into_bytes(),
+        ))
+        .build_raw()
+        .map_err(|e| format!("cannot make the channel {}: {e}", channel.topic))
+}
+
+impl LiveView {
+    /// Advertises the channels and starts the server (its own threads).
+    ///
+    /// # Errors
+    /// The address cannot be listened on (in use, not this machine's), said with the address.
+    pub fn start(settings: &LiveSettings) -> Result<Self, String> {
+        let context = Context::new();
+        let ticks = channels::TICK_CHANNELS
+            .iter()
+            .map(|c| raw_channel(&context, c).map(|raw| (*c, raw)))
+            .collect::<Result<Vec<_>, _>>()?;
+        let events = raw_channel(&context, &channels::EVENTS)?;
+        let server = context
+            .websocket_server()
+            .name("heli")
+            .bind(settings.address.ip().to_string(), settings.address.port())
+            .message_backlog_size(CLIENT_BACKLOG)
+            .start_blocking()
+            .map_err(|e| format!("cannot serve the live view on {}: {e}", settings.address))?;
+        let port = server.port();
+        Ok(Self {
+            server: Some(server),
+            ticks,
+            events,
+            period_s: 1.0 / settings.rate_hz.max(1e-3),
+            next_s: f64::NEG_INFINITY,
+            published_ticks: 0,
+            port,
+        })
+    }
+
+    /// The port it listens on.
+    pub fn port(&self) -> u16 {
+        self.port
+    }
+
+    /// Clients connected now.
+    pub fn clients(&self) -> usize {
+        self.server.as_ref().map_or(0, WebSocketServerHandle::client_count)
+    }
+
+    /// Ticks published so far (on the channels a client subscribed to).
+    pub fn published_ticks(&self) -> u64 {
+        self.published_ticks
+    }
+
+    /// Publishes an entry: an event always, a tick when the rate's next time has come.
+    pub fn publish(&mut self, entry: &Entry) {
+        match entry {
+            Entry::Tick(t) => {
+                if !(t.time_s >= self.next_s) {
+                    return;
+                }
+                self.next_s = ((t.time_s / self.period_s).floor() + 1.0) * self.period_s;
+                let meta = PartialMetadata {
+                    log_time: Some(channels::log_time_ns(t.time_s)),
+                };
+                let mut any = false;
+                for (channel, raw) in &self.ticks {
+                    if raw.has_sinks()
+                        && let Some(json) = channel.message(t)
+                    {
+                        raw.log_with_meta(json.as_bytes(), meta);
+                        any = true;
+                    }
+                }
+                if any {
+                    self.published_ticks += 1;
+                }
+            }
+            Entry::Event(e) => {
+                if !self.events.has_sinks() {
+                    return;
+                }
+                let record = EventRecord {
+                    tick: e.tick,
+                    time_s: e.time_s,
+                    kind: e.kind.name().to_owned(),
+                    detail: e.detail.to_owned(),
+                    value: e.value,
+                };
+                if let Some(json) = channels::EVENTS.message(&record) {
+                    self.events.log_with_meta(
+                        json.as_bytes(),
+                        PartialMetadata {
+                            log_time: Some(channels::log_time_ns(e.time_s)),
+                        },
+                    );
+                }
+            }
+        }
+    }
+
+    /// Stops the server and waits for its tasks (clients are disconnected).
+    pub fn stop(mut self) {
+        self.shutdown();
+    }
+
+    fn shutdown(&mut self) {
+        if let Some(server) = self.server.take() {
+            server.stop().wait_blocking();
+        }
+    }
+}
+
+impl Drop for LiveView {
+    fn drop(&mut self) {
+        self.shutdown();
+    }
+}
