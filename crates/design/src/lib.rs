@@ -31,7 +31,7 @@ pub use nalgebra::Complex;
 pub use discrete::{Discrete, c2d_zoh};
 pub use error::DesignError;
 pub use linalg::{eigenvalues, rank};
-pub use place::{place, place_observer};
+pub use place::{ObserverPlacement, place, place_observer};
 pub use pole::{Pole, expand_poles};
 pub use riccati::{
     Care, Dare, Kalman, Lqr, care, dare, dlqr, feedforward, kalman_gain_discrete, lqr,

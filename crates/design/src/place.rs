@@ -61,7 +61,7 @@ pub fn place(
         return Err(DesignError::NotControllable { rank, n });
     }
     let eigs = expand_exact(poles, n)?;
-    place_core(a, b, &eigs)
+    Assignment::new(a.clone(), b.clone()).place(&eigs)
 }
 
 /// Observer gain `L` (n×p) with `eig(A − LC)` equal to the requested poles (dual of
@@ -76,14 +76,50 @@ pub fn place_observer(
     c: &DMatrix<f64>,
     poles: &[Pole],
 ) -> Result<DMatrix<f64>, DesignError> {
-    let n = check_square(a, "a")?;
-    check_cols(c, "c", n)?;
-    let rank = observability_rank(a, c)?;
-    if rank < n {
-        return Err(DesignError::NotObservable { rank, n });
+    ObserverPlacement::new(a, c)?.place(poles)
+}
+
+/// [`place_observer`] for one pair `(A, C)` and several pole lists (orderings of the same poles,
+/// say): the pair is checked once, and what depends on it alone (the SVD of `Cᵀ`, the
+/// admissible eigenvector space of each distinct pole) is computed once and shared.
+///
+/// `ObserverPlacement::new(a, c)?.place(poles)` is `place_observer(a, c, poles)`, with the same
+/// gain and the same errors.
+#[derive(Debug, Clone)]
+pub struct ObserverPlacement {
+    n: usize,
+    /// The dual problem `(Aᵀ, Cᵀ)`.
+    dual: Assignment,
+}
+
+impl ObserverPlacement {
+    /// Checks `(A, C)` as [`place_observer`] does.
+    ///
+    /// # Errors
+    /// `DimensionMismatch`, `NonFinite`; `NotObservable { rank, n }`; `NoConvergence` if the
+    /// observability rank's SVD hits its cap.
+    pub fn new(a: &DMatrix<f64>, c: &DMatrix<f64>) -> Result<Self, DesignError> {
+        let n = check_square(a, "a")?;
+        check_cols(c, "c", n)?;
+        let rank = observability_rank(a, c)?;
+        if rank < n {
+            return Err(DesignError::NotObservable { rank, n });
+        }
+        Ok(Self {
+            n,
+            dual: Assignment::new(a.transpose(), c.transpose()),
+        })
     }
-    let eigs = expand_exact(poles, n)?;
-    Ok(place_core(&a.transpose(), &c.transpose(), &eigs)?.transpose())
+
+    /// The gain `L` of [`place_observer`] for these poles.
+    ///
+    /// # Errors
+    /// Those of [`place_observer`] after the pair's checks (`BadPole`, `NoConvergence`;
+    /// `NonFinite` for a gain or closed loop that overflows).
+    pub fn place(&mut self, poles: &[Pole]) -> Result<DMatrix<f64>, DesignError> {
+        let eigs = expand_exact(poles, self.n)?;
+        Ok(self.dual.place(&eigs)?.transpose())
+    }
 }
 
 /// Picks the real unit vector in span{Re p, Im p} of largest norm.
@@ -146,70 +182,192 @@ fn update_column(v: &CMat, s: &CMat, i: usize, skip: usize) -> Option<DVector<Co
     best.map(|(_, w)| w)
 }
 
-fn place_core(
-    a: &DMatrix<f64>,
-    b: &DMatrix<f64>,
-    eigs: &[(Complex<f64>, usize)],
-) -> Result<DMatrix<f64>, DesignError> {
-    let n = a.nrows();
-    let m = b.ncols();
-    let svd_fail = DesignError::NoConvergence {
+/// The range of `B` from its SVD: `B = U₁Σ₁V₁ᵀ` (rank r), `U₂ ⟂ U₁`.
+#[derive(Debug, Clone)]
+struct Range {
+    r: usize,
+    u1: DMatrix<f64>,
+    v1: DMatrix<f64>,
+    s1_inv: DMatrix<f64>,
+    u2: DMatrix<f64>,
+}
+
+/// An admissible eigenvector space `S(λ)`, n×r with orthonormal columns.
+#[derive(Debug, Clone)]
+enum Space {
+    /// Of a real `λ`.
+    Real(DMatrix<f64>),
+    /// Of a complex `λ`.
+    Complex(CMat),
+}
+
+impl Space {
+    fn complex(&self) -> CMat {
+        match self {
+            Self::Real(s) => to_complex(s),
+            Self::Complex(s) => s.clone(),
+        }
+    }
+}
+
+/// Eigenvector assignment for one `(A, B)`, whose inputs are already checked: the range of `B`
+/// and the admissible spaces are computed once for every pole list placed with it.
+#[derive(Debug, Clone)]
+struct Assignment {
+    a: DMatrix<f64>,
+    b: DMatrix<f64>,
+    /// The range of `B`, or the error its SVD gave (reported for each pole list once its count
+    /// and values are checked, as when everything was computed per call).
+    range: Result<Range, DesignError>,
+    /// The spaces computed so far, by the exact bits of `λ`.
+    spaces: Vec<((u64, u64), Space)>,
+}
+
+fn svd_fail() -> DesignError {
+    DesignError::NoConvergence {
         what: "place (SVD)",
         iterations: 0,
         residual: f64::INFINITY,
-    };
-
-    // Orthonormal range of B and its complement.
-    let svd = SVD::try_new(b.clone(), true, true, EPS, 1000 + 100 * n.max(m))
-        .ok_or_else(|| svd_fail.clone())?;
-    let (Some(u), Some(vt)) = (svd.u.as_ref(), svd.v_t.as_ref()) else {
-        return Err(svd_fail);
-    };
-    let sv = &svd.singular_values;
-    let tol = n.max(m) as f64 * EPS * sv.max();
-    let r = sv.iter().filter(|&&s| s > tol).count();
-    if r == 0 {
-        return Err(DesignError::NotControllable { rank: 0, n });
     }
-    let u1 = u.columns(0, r).into_owned();
-    let v1 = vt.rows(0, r).transpose();
-    let s1_inv = DMatrix::from_diagonal(&DVector::from_iterator(r, (0..r).map(|i| 1.0 / sv[i])));
-    let u2 = orth_complement(&u1);
+}
 
-    // Multiplicity check (exact repeats) and occurrence index per column.
-    let mut occ = vec![0usize; n];
-    for i in 0..n {
-        let k = (0..i).filter(|&j| eigs[j].0 == eigs[i].0).count();
-        if k >= r {
-            return Err(DesignError::BadPole {
-                index: eigs[i].1,
-                reason: "pole multiplicity exceeds rank(B) (the number of independent inputs)",
-            });
+fn key(lam: Complex<f64>) -> (u64, u64) {
+    (lam.re.to_bits(), lam.im.to_bits())
+}
+
+impl Assignment {
+    fn new(a: DMatrix<f64>, b: DMatrix<f64>) -> Self {
+        let range = Self::range(&b, a.nrows());
+        Self {
+            a,
+            b,
+            range,
+            spaces: Vec::new(),
         }
-        occ[i] = k;
     }
 
-    // Admissible eigenvector spaces S(λ) (n×r, orthonormal), for master columns.
-    // A column with im < 0 is the conjugate of the previous one.
+    /// Orthonormal range of B and its complement.
+    fn range(b: &DMatrix<f64>, n: usize) -> Result<Range, DesignError> {
+        let m = b.ncols();
+        let svd =
+            SVD::try_new(b.clone(), true, true, EPS, 1000 + 100 * n.max(m)).ok_or_else(svd_fail)?;
+        let (Some(u), Some(vt)) = (svd.u.as_ref(), svd.v_t.as_ref()) else {
+            return Err(svd_fail());
+        };
+        let sv = &svd.singular_values;
+        let tol = n.max(m) as f64 * EPS * sv.max();
+        let r = sv.iter().filter(|&&s| s > tol).count();
+        if r == 0 {
+            return Err(DesignError::NotControllable { rank: 0, n });
+        }
+        let u1 = u.columns(0, r).into_owned();
+        let v1 = vt.rows(0, r).transpose();
+        let s1_inv =
+            DMatrix::from_diagonal(&DVector::from_iterator(r, (0..r).map(|i| 1.0 / sv[i])));
+        let u2 = orth_complement(&u1);
+        Ok(Range {
+            r,
+            u1,
+            v1,
+            s1_inv,
+            u2,
+        })
+    }
+
+    /// `S(λ) = null(U₂ᵀ(A − λI))` (complex for complex `λ`, SVD).
+    fn space(a: &DMatrix<f64>, range: &Range, lam: Complex<f64>) -> Result<Space, DesignError> {
+        let (n, r) = (a.nrows(), range.r);
+        Ok(if lam.im == 0.0 {
+            Space::Real(if r == n {
+                DMatrix::identity(n, n)
+            } else {
+                let mm = range.u2.transpose() * (a - DMatrix::<f64>::identity(n, n) * lam.re);
+                null_space(&mm, r).ok_or_else(svd_fail)?.0
+            })
+        } else {
+            Space::Complex(if r == n {
+                CMat::identity(n, n)
+            } else {
+                let mm = to_complex(&range.u2.transpose())
+                    * (to_complex(a) - CMat::identity(n, n) * lam);
+                null_space(&mm, r).ok_or_else(svd_fail)?.0
+            })
+        })
+    }
+
+    fn place(&mut self, eigs: &[(Complex<f64>, usize)]) -> Result<DMatrix<f64>, DesignError> {
+        let Self {
+            a,
+            b,
+            range,
+            spaces,
+        } = self;
+        let range = range.as_ref().map_err(Clone::clone)?;
+        let n = a.nrows();
+        let r = range.r;
+
+        // Multiplicity check (exact repeats) and occurrence index per column.
+        let mut occ = vec![0usize; n];
+        for i in 0..n {
+            let k = (0..i).filter(|&j| eigs[j].0 == eigs[i].0).count();
+            if k >= r {
+                return Err(DesignError::BadPole {
+                    index: eigs[i].1,
+                    reason: "pole multiplicity exceeds rank(B) (the number of independent inputs)",
+                });
+            }
+            occ[i] = k;
+        }
+
+        // Admissible eigenvector spaces S(λ) for master columns: spaces[slot[i]].
+        // A column with im < 0 is the conjugate of the previous one.
+        let is_conj = |i: usize| eigs[i].0.im < 0.0;
+        let mut slot = vec![usize::MAX; n];
+        for i in 0..n {
+            if is_conj(i) {
+                continue;
+            }
+            let lam = eigs[i].0;
+            slot[i] = match spaces.iter().position(|(k, _)| *k == key(lam)) {
+                Some(j) => j,
+                None => {
+                    spaces.push((key(lam), Self::space(a, range, lam)?));
+                    spaces.len() - 1
+                }
+            };
+        }
+
+        let s: Vec<Option<CMat>> = slot
+            .iter()
+            .map(|&j| (j != usize::MAX).then(|| spaces[j].1.complex()))
+            .collect();
+        let form = complex_sweeps(a, range, eigs, &occ, &s);
+        finish(a, b, range, eigs, &form)
+    }
+}
+
+/// The real form `K̃ V_r = M_r` of the assignment (`[Re v, Im v]` for pairs), with the number of
+/// sweeps made and the condition number of the `V` kept.
+#[derive(Debug)]
+struct RealForm {
+    vr: DMatrix<f64>,
+    mr: DMatrix<f64>,
+    sweeps: usize,
+    best_cond: f64,
+}
+
+/// The conditioning sweeps, from the initial eigenvector matrix to the real form.
+fn complex_sweeps(
+    a: &DMatrix<f64>,
+    range: &Range,
+    eigs: &[(Complex<f64>, usize)],
+    occ: &[usize],
+    spaces: &[Option<CMat>],
+) -> RealForm {
+    let n = a.nrows();
+    let r = range.r;
     let is_conj = |i: usize| eigs[i].0.im < 0.0;
     let is_conj_next = |i: usize| eigs[i].0.im > 0.0 && i + 1 < n && is_conj(i + 1);
-    let mut spaces: Vec<Option<CMat>> = vec![None; n];
-    for i in 0..n {
-        if is_conj(i) {
-            continue;
-        }
-        let lam = eigs[i].0;
-        let s = if r == n {
-            CMat::identity(n, n)
-        } else if lam.im == 0.0 {
-            let mm = u2.transpose() * (a - DMatrix::<f64>::identity(n, n) * lam.re);
-            to_complex(&null_space(&mm, r).ok_or_else(|| svd_fail.clone())?.0)
-        } else {
-            let mm = to_complex(&u2.transpose()) * (to_complex(a) - CMat::identity(n, n) * lam);
-            null_space(&mm, r).ok_or_else(|| svd_fail.clone())?.0
-        };
-        spaces[i] = Some(s);
-    }
 
     // Initial eigenvector matrix: distinct basis vectors of S(λ) for repeated poles, and a
     // genuinely complex combination for pairs (so that v and v̄ are independent).
@@ -263,7 +421,7 @@ fn place_core(
 
     // Real form: K̃ V_r = M_r.
     let ac = to_complex(a);
-    let u1t = to_complex(&u1.transpose());
+    let u1t = to_complex(&range.u1.transpose());
     let mut vr = DMatrix::<f64>::zeros(n, n);
     let mut mr = DMatrix::<f64>::zeros(r, n);
     for (i, &(lam, _)) in eigs.iter().enumerate() {
@@ -282,12 +440,36 @@ fn place_core(
             mr.set_column(i + 1, &mi.map(|z| z.im));
         }
     }
+    RealForm {
+        vr,
+        mr,
+        sweeps,
+        best_cond,
+    }
+}
+
+/// Solves `K̃ V_r = M_r`, forms `K = V₁Σ₁⁻¹K̃` and verifies the achieved poles.
+fn finish(
+    a: &DMatrix<f64>,
+    b: &DMatrix<f64>,
+    range: &Range,
+    eigs: &[(Complex<f64>, usize)],
+    form: &RealForm,
+) -> Result<DMatrix<f64>, DesignError> {
+    let RealForm {
+        vr,
+        mr,
+        sweeps,
+        best_cond,
+    } = form;
+    let (sweeps, best_cond) = (*sweeps, *best_cond);
+    let n = a.nrows();
     let singular = DesignError::NoConvergence {
         what: "place (closed-loop eigenvector matrix is singular)",
         iterations: sweeps,
         residual: best_cond,
     };
-    let svr = singular_values(&vr).ok_or_else(|| singular.clone())?;
+    let svr = singular_values(vr).ok_or_else(|| singular.clone())?;
     if !gt(svr.min(), n as f64 * EPS * svr.max()) {
         return Err(singular);
     }
@@ -296,7 +478,7 @@ fn place_core(
         .lu()
         .solve(&mr.transpose())
         .ok_or_else(|| singular.clone())?;
-    let k = v1 * s1_inv * kt.transpose();
+    let k = &range.v1 * &range.s1_inv * kt.transpose();
     if !k.iter().all(|x| x.is_finite()) {
         return Err(DesignError::NonFinite { what: "place gain" });
     }

@@ -544,7 +544,13 @@ pub fn kalman_imu_discrete(config: &Config, gains: &Gains) -> Result<KalmanImuGa
 /// that couples them (and amplifies encoder noise by as much). So the requested order, the
 /// poles sorted by speed both ways, and every rotation of those three are tried (18 orderings
 /// for six poles; a complex pair moves as one), and the gain with the smallest Frobenius norm
-/// is kept. (All 720 orderings would cost 40 times the placements, at every start.)
+/// is kept, the first tried among equal norms. (All 720 orderings would cost 40 times the
+/// placements, at every start.)
+///
+/// The pair `(A, C)` is checked and prepared once for all orderings
+/// ([`heli_design::ObserverPlacement`]), and an ordering already tried (the rotations of the
+/// requested order are often those of a sorted one) is not placed again: the placement is a
+/// function of the ordering, so the gain kept is the same.
 ///
 /// # Errors
 /// As [`heli_design::place_observer`], when no ordering can be placed.
@@ -557,18 +563,23 @@ pub fn place_observer_min_gain(
         Pole::Real(re) => re.abs(),
         Pole::Pair { re, im } => re.hypot(im),
     };
+    let mut placement = heli_design::ObserverPlacement::new(a, c)?;
     let given: Vec<Pole> = poles.to_vec();
     let mut ascending = given.clone();
     ascending.sort_by(|x, y| speed(x).total_cmp(&speed(y)));
     let mut descending = ascending.clone();
     descending.reverse();
+    let mut tried: Vec<Vec<Pole>> = Vec::new();
     let mut best: Option<(f64, DMatrix<f64>)> = None;
     let mut first_error = None;
     for base in [given, ascending, descending] {
         for shift in 0..base.len().max(1) {
             let mut candidate = base.clone();
             candidate.rotate_left(shift);
-            match heli_design::place_observer(a, c, &candidate) {
+            if tried.iter().any(|t| same_ordering(t, &candidate)) {
+                continue;
+            }
+            match placement.place(&candidate) {
                 Ok(l) => {
                     let norm = l.norm();
                     if best.as_ref().is_none_or(|(b, _)| norm < *b) {
@@ -586,6 +597,7 @@ pub fn place_observer_min_gain(
                     first_error.get_or_insert(e);
                 }
             }
+            tried.push(candidate);
         }
     }
     match (best, first_error) {
@@ -593,4 +605,14 @@ pub fn place_observer_min_gain(
         (None, Some(e)) => Err(e),
         (None, None) => heli_design::place_observer(a, c, poles),
     }
+}
+
+/// The same poles in the same order, bit for bit (so that a placement of one is that of the
+/// other).
+fn same_ordering(x: &[Pole], y: &[Pole]) -> bool {
+    let bits = |p: &Pole| match *p {
+        Pole::Real(re) => (0, re.to_bits(), 0),
+        Pole::Pair { re, im } => (1, re.to_bits(), im.to_bits()),
+    };
+    x.len() == y.len() && x.iter().zip(y).all(|(p, q)| bits(p) == bits(q))
 }
