@@ -25,6 +25,7 @@ mod place;
 mod pole;
 mod riccati;
 mod structure;
+mod sweep;
 
 pub use nalgebra::Complex;
 

@@ -6,11 +6,9 @@ use crate::linalg::{
 };
 use crate::pole::expand_exact;
 use crate::structure::{controllability_rank, observability_rank};
+use crate::sweep::{MAX_SWEEPS, real_sweeps};
 use crate::{DesignError, Pole};
 use nalgebra::{Complex, DMatrix, DVector, QR, SVD};
-
-/// Maximum number of conditioning sweeps over the eigenvector matrix.
-const MAX_SWEEPS: usize = 30;
 
 type CMat = DMatrix<Complex<f64>>;
 
@@ -36,7 +34,9 @@ fn cond(v: &CMat) -> f64 {
 /// r-dimensional space `S(λ) = null(U₂ᵀ(A − λI))` (complex for complex `λ`, SVD). One vector
 /// `vᵢ ∈ S(λᵢ)` is chosen per eigenvalue (conjugate pairs use `v, v̄`) and improved by up to 30
 /// sweeps that replace each `vᵢ` by the projection onto `S(λᵢ)` of the direction orthogonal to
-/// all other columns (keeping the best-conditioned `V`). Then `K̃ V = M` with
+/// all other columns (keeping the best-conditioned `V`; when every pole is real, `S(λ)` and `V`
+/// are real and, for up to 6 states, the sweeps run in real arithmetic: the same steps without
+/// the zero imaginary parts). Then `K̃ V = M` with
 /// `mᵢ = U₁ᵀ(A − λᵢI)vᵢ` is solved in real arithmetic (`[Re v, Im v]` for pairs) and
 /// `K = V₁Σ₁⁻¹K̃`. Finally `eig(A − BK)` is matched against the request with tolerance
 /// `1e-6 · max(|λ|, 1e-3 (max|λ| + ‖A‖_F))` per pole. Problems whose closed-loop eigenvectors
@@ -296,6 +296,16 @@ impl Assignment {
     }
 
     fn place(&mut self, eigs: &[(Complex<f64>, usize)]) -> Result<DMatrix<f64>, DesignError> {
+        self.place_with(eigs, true)
+    }
+
+    /// [`Self::place`], with the real sweeps for real poles only if `real_sweeps_allowed`
+    /// (the tests compare them with the general ones).
+    fn place_with(
+        &mut self,
+        eigs: &[(Complex<f64>, usize)],
+        real_sweeps_allowed: bool,
+    ) -> Result<DMatrix<f64>, DesignError> {
         let Self {
             a,
             b,
@@ -337,11 +347,46 @@ impl Assignment {
             };
         }
 
-        let s: Vec<Option<CMat>> = slot
-            .iter()
-            .map(|&j| (j != usize::MAX).then(|| spaces[j].1.complex()))
-            .collect();
-        let form = complex_sweeps(a, range, eigs, &occ, &s);
+        let real = if real_sweeps_allowed && eigs.iter().all(|e| e.0.im == 0.0) {
+            let s: Vec<&DMatrix<f64>> = slot
+                .iter()
+                .map(|&j| match &spaces[j].1 {
+                    Space::Real(s) => s,
+                    Space::Complex(_) => unreachable!("a real pole has a real space"),
+                })
+                .collect();
+            let mut v = DMatrix::<f64>::zeros(n, n);
+            for i in 0..n {
+                v.set_column(i, &s[i].column(occ[i]));
+            }
+            real_sweeps(&v, &s)
+        } else {
+            None
+        };
+        let form = match real {
+            Some(swept) => {
+                // Real form: K̃ V = M.
+                let u1t = range.u1.transpose();
+                let mut mr = DMatrix::<f64>::zeros(r, n);
+                for (i, &(lam, _)) in eigs.iter().enumerate() {
+                    let vi = swept.v.column(i);
+                    mr.set_column(i, &(&u1t * (&*a * vi - vi * lam.re)));
+                }
+                RealForm {
+                    vr: swept.v,
+                    mr,
+                    sweeps: swept.sweeps,
+                    best_cond: swept.cond,
+                }
+            }
+            None => {
+                let s: Vec<Option<CMat>> = slot
+                    .iter()
+                    .map(|&j| (j != usize::MAX).then(|| spaces[j].1.complex()))
+                    .collect();
+                complex_sweeps(a, range, eigs, &occ, &s)
+            }
+        };
         finish(a, b, range, eigs, &form)
     }
 }
@@ -356,7 +401,8 @@ struct RealForm {
     best_cond: f64,
 }
 
-/// The conditioning sweeps, from the initial eigenvector matrix to the real form.
+/// The general sweeps (complex arithmetic, any poles), from the initial eigenvector matrix to
+/// the real form.
 fn complex_sweeps(
     a: &DMatrix<f64>,
     range: &Range,
@@ -495,4 +541,71 @@ fn finish(
         });
     }
     Ok(k)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    struct Rng(u64);
+    impl Rng {
+        fn next(&mut self) -> f64 {
+            self.0 ^= self.0 << 13;
+            self.0 ^= self.0 >> 7;
+            self.0 ^= self.0 << 17;
+            (self.0 >> 11) as f64 / (1u64 << 53) as f64
+        }
+        fn mat(&mut self, r: usize, c: usize) -> DMatrix<f64> {
+            DMatrix::from_fn(r, c, |_, _| 4.0 * self.next() - 2.0)
+        }
+    }
+
+    /// The real sweeps against the general (complex) ones on 1000 random controllable problems
+    /// (n = 2..6, m = 1..3) with real poles: both fail alike, or give the same gain to 1e-10
+    /// relative (most of them bit for bit; the worst differ by a few 1e-12).
+    #[test]
+    fn real_sweeps_give_the_general_gains() {
+        let mut rng = Rng(0x9E37_79B9_7F4A_7C15);
+        let (mut tried, mut worst) = (0, 0.0_f64);
+        let mut diffs = Vec::new();
+        while tried < 1000 {
+            let n = 2 + (rng.next() * 5.0) as usize;
+            let m = 1 + (rng.next() * 3.0) as usize;
+            let (a, b) = (rng.mat(n, n), rng.mat(n, m));
+            if controllability_rank(&a, &b).unwrap() < n {
+                continue;
+            }
+            let poles: Vec<Pole> = (0..n)
+                .map(|i| Pole::Real(-(0.7 + 1.1 * i as f64 + 0.5 * rng.next())))
+                .collect();
+            let eigs = expand_exact(&poles, n).unwrap();
+            tried += 1;
+            let mut fast = Assignment::new(a.clone(), b.clone());
+            let mut general = Assignment::new(a.clone(), b.clone());
+            match (
+                fast.place_with(&eigs, true),
+                general.place_with(&eigs, false),
+            ) {
+                (Ok(k1), Ok(k2)) => {
+                    let d = (&k1 - &k2).norm() / k2.norm();
+                    diffs.push(d);
+                    worst = worst.max(d);
+                }
+                (Err(e1), Err(e2)) => assert_eq!(
+                    std::mem::discriminant(&e1),
+                    std::mem::discriminant(&e2),
+                    "{e1:?} vs {e2:?}"
+                ),
+                (r1, r2) => panic!("n {n} m {m}: {:?} vs {:?}", r1.err(), r2.err()),
+            }
+        }
+        diffs.sort_by(f64::total_cmp);
+        println!(
+            "placed {} of {tried}; relative gain differences: median {:e}, 99% {:e}, worst {worst:e}",
+            diffs.len(),
+            diffs[diffs.len() / 2],
+            diffs[diffs.len() * 99 / 100]
+        );
+        assert!(worst <= 1e-10, "worst {worst:e}");
+    }
 }
