@@ -1,4 +1,5 @@
-//! `heli log`: read a flight log back: a summary, CSV and MATLAB export, the report figure.
+//! `heli log`: read a flight log back: a summary, CSV, MATLAB and MCAP export, the report
+//! figure.
 
 use std::fs::File;
 use std::io;
@@ -39,6 +40,17 @@ pub enum LogCommand {
         /// The CBOR log.
         file: PathBuf,
         /// The .mat file to write.
+        #[arg(long)]
+        out: PathBuf,
+    },
+    /// Write an MCAP file for Foxglove Studio or PlotJuggler: JSON messages with JSON Schemas
+    /// on `/heli/measured`, `/heli/estimate`, `/heli/truth`, `/heli/reference`,
+    /// `/heli/integrators`, `/heli/motors`, `/heli/supervisor`, `/heli/timing` (one per tick)
+    /// and `/heli/events`, stamped with the loop time.
+    Mcap {
+        /// The CBOR log.
+        file: PathBuf,
+        /// The .mcap file to write.
         #[arg(long)]
         out: PathBuf,
     },
@@ -93,6 +105,10 @@ pub fn run(cmd: &LogCommand) -> Result<(), Failure> {
         LogCommand::Mat { file, out } => {
             let log = read(file)?;
             heli_logtools::write_mat(&log, create(out)?).map_err(|e| write_failure(out, &e))
+        }
+        LogCommand::Mcap { file, out } => {
+            let log = read(file)?;
+            heli_logtools::write_mcap(&log, create(out)?).map_err(|e| write_failure(out, &e))
         }
         LogCommand::Plot {
             file,
