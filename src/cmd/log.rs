@@ -1,4 +1,5 @@
-//! `heli log`: read a flight log back: a summary, CSV and MATLAB export, the report figure.
+//! `heli log`: read a flight log back: a summary, CSV, MATLAB and MCAP export, the report
+//! figure.
 
 use std::fs::File;
 use std::io;
@@ -39,6 +40,17 @@ pub enum LogCommand {
         /// The CBOR log.
         file: PathBuf,
         /// The .mat file to write.
+        #[arg(long)]
+        out: PathBuf,
+    },
+    /// Write an MCAP file for Foxglove Studio or PlotJuggler: JSON messages with JSON Schemas
+    /// on `/heli/measured`, `/heli/estimate`, `/heli/truth`, `/heli/reference`,
+    /// `/heli/integrators`, `/heli/motors`, `/heli/supervisor`, `/heli/timing` (one per tick)
+    /// and `/heli/events`, stamped with the loop time.
+    Mcap {
+        /// The CBOR log.
+        file: PathBuf,
+        /// The .mcap file to write.
         #[arg(long)]
         out: PathBuf,
     },
@@ -94,6 +106,10 @@ pub fn run(cmd: &LogCommand) -> Result<(), Failure> {
             let log = read(file)?;
             heli_logtools::write_mat(&log, create(out)?).map_err(|e| write_failure(out, &e))
         }
+        LogCommand::Mcap { file, out } => {
+            let log = read(file)?;
+            heli_logtools::write_mcap(&log, create(out)?).map_err(|e| write_failure(out, &e))
+        }
         LogCommand::Plot {
             file,
             out,
@@ -108,7 +124,7 @@ pub fn run(cmd: &LogCommand) -> Result<(), Failure> {
 }
 
 /// Reads a whole log, naming the file in any error (exit 4).
-fn read(path: &Path) -> Result<Log, Failure> {
+pub(super) fn read(path: &Path) -> Result<Log, Failure> {
     heli_telemetry::read_log(path).map_err(|e| match e {
         LogError::Io(e) => {
             Failure::internal(format!("{}: cannot read the log: {e}", path.display()))
@@ -120,11 +136,11 @@ fn read(path: &Path) -> Result<Log, Failure> {
     })
 }
 
-fn create(path: &Path) -> Result<File, Failure> {
+pub(super) fn create(path: &Path) -> Result<File, Failure> {
     File::create(path)
         .map_err(|e| Failure::internal(format!("{}: cannot create the file: {e}", path.display())))
 }
 
-fn write_failure(path: &Path, e: &io::Error) -> Failure {
+pub(super) fn write_failure(path: &Path, e: &io::Error) -> Failure {
     Failure::internal(format!("{}: cannot write: {e}", path.display()))
 }

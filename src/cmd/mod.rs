@@ -39,6 +39,49 @@ macro_rules! say {
 }
 pub(crate) use say;
 
+/// `--log F.mcap` (`heli run`, `heli sim`): the flight's CBOR log, the replay format, goes to
+/// `F.cbor` beside it (kept: it is also what a run that is cut off leaves), and `F.mcap` is
+/// exported from it when the run ends. Any other name is the CBOR log itself. Returns the
+/// CBOR log's path and the MCAP file's, if one is asked for.
+pub fn split_mcap(log: Option<&Path>) -> (Option<std::path::PathBuf>, Option<std::path::PathBuf>) {
+    match log {
+        Some(p)
+            if p.extension()
+                .is_some_and(|e| e.eq_ignore_ascii_case("mcap")) =>
+        {
+            (Some(p.with_extension("cbor")), Some(p.to_owned()))
+        }
+        other => (other.map(Path::to_owned), None),
+    }
+}
+
+/// Refuses an MCAP `--log` that would destroy something: an existing file that is not an
+/// MCAP file (an MCAP file is replaced: a new run, the same name).
+pub fn check_mcap_path(path: &Path) -> Result<(), Failure> {
+    let Ok(meta) = std::fs::metadata(path) else {
+        return Ok(());
+    };
+    let mut head = [0u8; 8];
+    let is_mcap = meta.is_file()
+        && std::fs::File::open(path)
+            .and_then(|mut f| std::io::Read::read_exact(&mut f, &mut head))
+            .is_ok()
+        && head == *b"\x89MCAP0\r\n";
+    if meta.len() > 0 && !is_mcap {
+        return Err(Failure::usage(format!(
+            "{}: exists and is not an MCAP file; refusing to replace it (give another --log)",
+            path.display()
+        )));
+    }
+    Ok(())
+}
+
+/// Exports the CBOR log at `cbor` as the MCAP file `mcap` (as `heli log mcap` does).
+pub fn export_mcap(cbor: &Path, mcap: &Path) -> Result<(), Failure> {
+    let log = log::read(cbor)?;
+    heli_logtools::write_mcap(&log, log::create(mcap)?).map_err(|e| log::write_failure(mcap, &e))
+}
+
 /// Draws a log's figure (the `heli log plot` figure) to a PNG.
 pub fn plot_log(log: &Path, png: &Path) -> Result<(), Failure> {
     let read = heli_telemetry::read_log(log)

@@ -19,6 +19,8 @@ pub struct RunArgs {
     #[arg(long = "duration")]
     duration_s: Option<f64>,
     /// Write the telemetry here (default: [realtime] log_dir with a timestamped name, or none).
+    /// A name ending in .mcap also gets an MCAP file: the CBOR log then goes beside it as
+    /// NAME.cbor, and NAME.mcap is exported from it when the run ends.
     #[arg(long)]
     log: Option<PathBuf>,
     /// References without a joystick: steps, report, hover or a scenario file.
@@ -48,11 +50,15 @@ pub fn run(args: &RunArgs) -> Result<(), Failure> {
     // Everything is designed and checked before a thread starts or a file is created.
     let preflight = heli_flight::preflight(&config, args.scenario.as_deref())?;
     let duration_s = heli_flight::positive_seconds("--duration", args.duration_s)?;
-    if let Some(log) = &args.log {
+    let (log_arg, mcap) = super::split_mcap(args.log.as_deref());
+    if let Some(log) = &log_arg {
         heli_flight::check_log_path(log, args.config.as_deref())?;
     }
+    if let Some(mcap) = &mcap {
+        super::check_mcap_path(mcap)?;
+    }
     let (log, temporary) = heli_flight::log_path(
-        args.log.as_deref(),
+        log_arg.as_deref(),
         config.file.realtime.log_dir.as_deref(),
         args.plot.is_some(),
         "run",
@@ -83,8 +89,15 @@ pub fn run(args: &RunArgs) -> Result<(), Failure> {
         later.push(Failure::internal(format!(
             "the log could not be written: {e}"
         )));
-    } else if let Err(f) = super::plot_and_clean(args.plot.as_deref(), log.as_deref(), temporary) {
-        later.push(f);
+    } else {
+        if let (Some(mcap), Some(cbor)) = (&mcap, &log)
+            && let Err(f) = super::export_mcap(cbor, mcap)
+        {
+            later.push(f);
+        }
+        if let Err(f) = super::plot_and_clean(args.plot.as_deref(), log.as_deref(), temporary) {
+            later.push(f);
+        }
     }
     let mut summary = flown.summary;
     if temporary {

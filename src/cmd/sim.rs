@@ -21,7 +21,9 @@ pub struct SimArgs {
     /// config's `[scenario] name`).
     #[arg(long)]
     scenario: Option<String>,
-    /// Write the telemetry of every tick to this CBOR log.
+    /// Write the telemetry of every tick to this CBOR log. A name ending in .mcap also gets
+    /// an MCAP file: the CBOR log then goes beside it as NAME.cbor, and NAME.mcap is exported
+    /// from it when the run ends.
     #[arg(long)]
     log: Option<PathBuf>,
     /// One JSON object instead of text.
@@ -45,11 +47,15 @@ pub fn run(args: &SimArgs) -> Result<(), Failure> {
         args.duration_s.or(Some(preflight.scenario.duration_s)),
     )?
     .unwrap_or(preflight.scenario.duration_s);
-    if let Some(log) = &args.log {
+    let (log_arg, mcap) = super::split_mcap(args.log.as_deref());
+    if let Some(log) = &log_arg {
         heli_flight::check_log_path(log, args.config.as_deref())?;
     }
+    if let Some(mcap) = &mcap {
+        super::check_mcap_path(mcap)?;
+    }
     let (log_path, temporary) =
-        heli_flight::log_path(args.log.as_deref(), None, args.plot.is_some(), "sim");
+        heli_flight::log_path(log_arg.as_deref(), None, args.plot.is_some(), "sim");
     let mut log = match &log_path {
         Some(path) => Some(
             LogWriter::create(
@@ -82,10 +88,16 @@ pub fn run(args: &SimArgs) -> Result<(), Failure> {
     let mut later = Vec::new();
     if let Some(Err(e)) = log.map(LogWriter::finish) {
         later.push(Failure::internal(format!("cannot finish the log: {e}")));
-    } else if let Err(f) =
-        super::plot_and_clean(args.plot.as_deref(), log_path.as_deref(), temporary)
-    {
-        later.push(f);
+    } else {
+        if let (Some(mcap), Some(cbor)) = (&mcap, &log_path)
+            && let Err(f) = super::export_mcap(cbor, mcap)
+        {
+            later.push(f);
+        }
+        if let Err(f) = super::plot_and_clean(args.plot.as_deref(), log_path.as_deref(), temporary)
+        {
+            later.push(f);
+        }
     }
     let mut summary = SimSummary::of(&summary);
     super::conclude(

@@ -578,3 +578,12 @@ fn a_rig_error_before_arming_is_waited_out_then_cuts() {
     i.hal_error = Some(ErrorKind::LinkLost);
     assert_eq!(s.step(&i).state, SupervisorState::Fault);
 }
+
+#[test]
+fn the_log_channels_name_the_supervisors_states() {
+    use heli_engine::supervisor::SupervisorState as S;
+    for s in [S::Disarmed, S::Armed, S::Flying, S::Landing, S::Fault] {
+        assert_eq!(heli_telemetry::channels::state_name(s.code()), s.name());
+    }
+    assert_eq!(heli_telemetry::channels::state_name(200), "unknown");
+}

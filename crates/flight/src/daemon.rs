@@ -56,7 +56,9 @@ pub fn fly(preflight: &Preflight, options: &RunOptions<'_>) -> Result<Flown, Fai
         .map_err(|e| Failure::internal(format!("cannot watch signals: {e}")))?;
     // The live view listens before anything moves: an address in use is refused here.
     let live = start_live(config, options.live)?;
-    let live_url = live.as_ref().map(|v| live_url(config, options.live, v.port()));
+    let live_url = live
+        .as_ref()
+        .map(|v| live_url(config, options.live, v.port()));
     let rig = rig::open(preflight, options.port, Purpose::Flight, &signals.counter())?;
     // The joystick flies when [joystick] names a device; else the scenario gives the
     // references. Its reader stops when this goes out of scope, after the flight.
@@ -141,7 +143,11 @@ fn start_live(
         address,
         rate_hz: live.rate_hz,
     })
-    .map_err(|e| Failure::usage(format!("{e} (give another --live address or [live] address)")))?;
+    .map_err(|e| {
+        Failure::usage(format!(
+            "{e} (give another --live address or [live] address)"
+        ))
+    })?;
     tracing::info!(
         url = %format!("ws://{}:{}", address.ip(), view.port()),
         "live view: open it in Foxglove (Open connection, Foxglove WebSocket)"

@@ -819,7 +819,11 @@ mod tests {
                 .iter()
                 .all(|t| t.inputs.flags & input_flags::JOYSTICK != 0)
         );
-        assert!(log.events.iter().any(|e| e.detail == "landing"), "{:?}", log.events);
+        assert!(
+            log.events.iter().any(|e| e.detail == "landing"),
+            "{:?}",
+            log.events
+        );
         let r = prepare(&log, "t", None).unwrap().replay(&log);
         assert_eq!(r.first_mismatch, None);
         assert_eq!(r.ticks.len(), log.ticks.len());

@@ -35,11 +35,14 @@ pub struct LiveSettings {
 
 /// A running live view.
 pub struct LiveView {
+    /// The channels' context: the server holds it weakly, so it lives here.
+    _context: Arc<Context>,
     server: Option<WebSocketServerHandle>,
     ticks: Vec<(Channel<TickRecord>, Arc<RawChannel>)>,
     events: Arc<RawChannel>,
-    period_s: f64,
-    next_s: f64,
+    period_ns: u64,
+    /// The loop time from which the next tick is published, ns.
+    next_ns: u64,
     published_ticks: u64,
     port: u16,
 }
@@ -48,7 +51,7 @@ impl std::fmt::Debug for LiveView {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
         f.debug_struct("LiveView")
             .field("port", &self.port)
-            .field("period_s", &self.period_s)
+            .field("period_ns", &self.period_ns)
             .finish_non_exhaustive()
     }
 }
@@ -90,11 +93,12 @@ impl LiveView {
             .map_err(|e| format!("cannot serve the live view on {}: {e}", settings.address))?;
         let port = server.port();
         Ok(Self {
+            _context: context,
             server: Some(server),
             ticks,
             events,
-            period_s: 1.0 / settings.rate_hz.max(1e-3),
-            next_s: f64::NEG_INFINITY,
+            period_ns: ((1e9 / settings.rate_hz.max(1e-3)).round() as u64).max(1),
+            next_ns: 0,
             published_ticks: 0,
             port,
         })
@@ -107,7 +111,9 @@ impl LiveView {
 
     /// Clients connected now.
     pub fn clients(&self) -> usize {
-        self.server.as_ref().map_or(0, WebSocketServerHandle::client_count)
+        self.server
+            .as_ref()
+            .map_or(0, WebSocketServerHandle::client_count)
     }
 
     /// Ticks published so far (on the channels a client subscribed to).
@@ -119,12 +125,14 @@ impl LiveView {
     pub fn publish(&mut self, entry: &Entry) {
         match entry {
             Entry::Tick(t) => {
-                if !(t.time_s >= self.next_s) {
+                // On whole nanoseconds of loop time: one tick per period of the rate.
+                let time_ns = channels::log_time_ns(t.time_s);
+                if time_ns < self.next_ns {
                     return;
                 }
-                self.next_s = ((t.time_s / self.period_s).floor() + 1.0) * self.period_s;
+                self.next_ns = (time_ns / self.period_ns + 1) * self.period_ns;
                 let meta = PartialMetadata {
-                    log_time: Some(channels::log_time_ns(t.time_s)),
+                    log_time: Some(time_ns),
                 };
                 let mut any = false;
                 for (channel, raw) in &self.ticks {
@@ -162,14 +170,16 @@ impl LiveView {
         }
     }
 
-    /// Stops the server and waits for its tasks (clients are disconnected).
+    /// Stops the server: no more connections or messages; each client's task ends on its own
+    /// (it is not waited for: a client that never reads would hold its task, and with it the
+    /// daemon's exit, forever).
     pub fn stop(mut self) {
         self.shutdown();
     }
 
     fn shutdown(&mut self) {
         if let Some(server) = self.server.take() {
-            server.stop().wait_blocking();
+            server.stop().detach_all();
         }
     }
 }

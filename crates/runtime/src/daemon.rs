@@ -10,7 +10,6 @@ use std::thread;
 use std::time::{Duration, Instant};
 
 use heli_engine::SupervisedLoop;
-use heli_engine::supervisor::SupervisorState;
 use heli_hal::Rig;
 use heli_telemetry::{Entry, EventKind, FlightStats, LogWriter};
 
@@ -318,18 +317,10 @@ fn housekeeping(
     }
 }
 
-/// The name of a supervisor state code.
+/// The name of a supervisor state code (the log's channels' names, which
+/// `heli-engine`'s tests check against its states).
 pub fn state_name(code: u8) -> &'static str {
-    [
-        SupervisorState::Disarmed,
-        SupervisorState::Armed,
-        SupervisorState::Flying,
-        SupervisorState::Landing,
-        SupervisorState::Fault,
-    ]
-    .into_iter()
-    .find(|s| s.code() == code)
-    .map_or("unknown", SupervisorState::name)
+    heli_telemetry::channels::state_name(code)
 }
 
 /// Runs the daemon until the supervisor ends the flight.

@@ -140,8 +140,19 @@ pub fn state_name(code: u8) -> &'static str {
     }
 }
 
-/// JSON text of one object, keys in the order written. Keys are the channels' own names
-/// (plain identifiers, never escaped); string values are escaped by serde_json.
+/// Appends `s` as a JSON string: as it is where nothing needs escaping (the channels' own
+/// names), else escaped by serde_json.
+fn push_string(out: &mut String, s: &str) {
+    if s.chars().any(|c| c == '"' || c == '\\' || c.is_control()) {
+        out.push_str(&serde_json::Value::from(s).to_string());
+    } else {
+        out.push('"');
+        out.push_str(s);
+        out.push('"');
+    }
+}
+
+/// JSON text of one object, keys in the order written.
 struct Object {
     text: String,
     empty: bool,
@@ -159,17 +170,15 @@ impl Object {
             self.text.push(',');
         }
         self.empty = false;
-        self.text.push('"');
-        self.text.push_str(key);
-        self.text.push_str("\":");
+        push_string(&mut self.text, key);
+        self.text.push(':');
         &mut self.text
     }
     fn raw(&mut self, key: &str, json: &str) {
         self.key(key).push_str(json);
     }
     fn string(&mut self, key: &str, s: &str) {
-        let text = serde_json::Value::from(s).to_string();
-        self.raw(key, &text);
+        push_string(self.key(key), s);
     }
     fn number(&mut self, key: &str, x: f64) {
         let out = self.key(key);
@@ -683,7 +692,7 @@ mod tests {
             tick: 3,
             time_s: 0.003,
             kind: "fault".into(),
-            detail: "a \"quoted\"\nline".into(),
+            detail: "a \"quoted\"\nline, \\ and \u{7f} é".into(),
             value: 0.0,
         };
         let mut messages: Vec<String> = TICK_CHANNELS
@@ -736,17 +745,8 @@ mod tests {
         assert_eq!(m["timestamp"]["nsec"], 500_000_000);
         assert_eq!(m["tick"], 12);
         let m = parse(&EVENTS.message(&e).unwrap());
-        assert_eq!(m["detail"], "a \"quoted\"\nline");
+        assert_eq!(m["detail"], "a \"quoted\"\nline, \\ and \u{7f} é");
         assert_eq!(m["event"], "fault");
-    }
-
-    #[test]
-    fn the_state_names_are_the_supervisors() {
-        use heli_engine::supervisor::SupervisorState as S;
-        for s in [S::Disarmed, S::Armed, S::Flying, S::Landing, S::Fault] {
-            assert_eq!(state_name(s.code()), s.name());
-        }
-        assert_eq!(state_name(200), "unknown");
     }
 
     #[test]
