@@ -7,7 +7,7 @@ use std::time::Instant;
 use clap::Args;
 use heli_flight::Failure;
 use heli_flight::replay::{self, Mode, Replayed};
-use heli_telemetry::{Entry, Event, EventKind, Log, LogWriter};
+use heli_telemetry::{Entry, Log, LogWriter};
 use serde::Serialize;
 
 /// `heli replay` arguments.
@@ -173,31 +173,15 @@ fn write_log(
     let mut events = replayed.events.iter().peekable();
     for t in &replayed.ticks {
         while let Some(e) = events.next_if(|e| e.tick <= t.tick) {
-            w.write(&Entry::Event(event_of(e)))?;
+            w.write(&Entry::Event(*e))?;
         }
         w.write(&Entry::Tick(*t))?;
     }
     for e in events {
-        w.write(&Entry::Event(event_of(e)))?;
+        w.write(&Entry::Event(*e))?;
     }
     w.write(&Entry::Event(replayed.flight.end_event("replay ended")))?;
     w.finish().map(drop)
-}
-
-/// A replayed event as the log writer takes it (its texts are the engine's own statics).
-fn event_of(e: &heli_telemetry::EventRecord) -> Event {
-    let detail: &'static str = Box::leak(e.detail.clone().into_boxed_str());
-    Event {
-        tick: e.tick,
-        time_s: e.time_s,
-        kind: if e.kind == "fault" {
-            EventKind::Fault
-        } else {
-            EventKind::Transition
-        },
-        detail,
-        value: e.value,
-    }
 }
 
 fn summarise(
@@ -240,8 +224,8 @@ fn summarise(
             .iter()
             .map(|e| TransitionOut {
                 time_s: e.time_s,
-                kind: e.kind.clone(),
-                detail: e.detail.clone(),
+                kind: e.kind.name().to_owned(),
+                detail: e.detail.to_owned(),
             })
             .collect(),
         differences: replay::differences(&log.ticks, &replayed.ticks),

@@ -55,10 +55,7 @@ pub fn fly(preflight: &Preflight, options: &RunOptions<'_>) -> Result<Flown, Fai
     let signals = StopSignals::install()
         .map_err(|e| Failure::internal(format!("cannot watch signals: {e}")))?;
     // The live view listens before anything moves: an address in use is refused here.
-    let live = start_live(config, options.live)?;
-    let live_url = live
-        .as_ref()
-        .map(|v| live_url(config, options.live, v.port()));
+    let (live, live_url) = start_live(config, options.live)?.unzip();
     let rig = rig::open(preflight, options.port, Purpose::Flight, &signals.counter())?;
     // The joystick flies when [joystick] names a device; else the scenario gives the
     // references. Its reader stops when this goes out of scope, after the flight.
@@ -116,14 +113,15 @@ pub fn fly(preflight: &Preflight, options: &RunOptions<'_>) -> Result<Flown, Fai
     Ok(Flown { report, summary })
 }
 
-/// The live view `[live]` and `--live` ask for, started; `None` when neither does.
+/// The live view `[live]` and `--live` ask for, started, with its URL; `None` when neither
+/// does.
 ///
 /// # Errors
 /// Exit 2: the address cannot be listened on (nothing has moved).
 fn start_live(
     config: &heli_config::Config,
     arg: Option<Option<std::net::SocketAddr>>,
-) -> Result<Option<heli_live::LiveView>, Failure> {
+) -> Result<Option<(heli_live::LiveView, String)>, Failure> {
     let live = &config.file.live;
     let configured = || {
         live.address.parse().map_err(|_| {
@@ -148,26 +146,10 @@ fn start_live(
             "{e} (give another --live address or [live] address)"
         ))
     })?;
+    let url = format!("ws://{}:{}", address.ip(), view.port());
     tracing::info!(
-        url = %format!("ws://{}:{}", address.ip(), view.port()),
+        url = %url,
         "live view: open it in Foxglove (Open connection, Foxglove WebSocket)"
     );
-    Ok(Some(view))
-}
-
-fn live_url(
-    config: &heli_config::Config,
-    arg: Option<Option<std::net::SocketAddr>>,
-    port: u16,
-) -> String {
-    let ip = match arg {
-        Some(Some(a)) => a.ip().to_string(),
-        _ => config
-            .file
-            .live
-            .address
-            .parse::<std::net::SocketAddr>()
-            .map_or_else(|_| "127.0.0.1".into(), |a| a.ip().to_string()),
-    };
-    format!("ws://{ip}:{port}")
+    Ok(Some((view, url)))
 }

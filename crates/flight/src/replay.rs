@@ -26,7 +26,7 @@ use heli_hal::{
 };
 use heli_scenario::Scenario;
 use heli_telemetry::{
-    COLUMNS, EventRecord, FieldValue, FlightInfo, Log, TickInputs, TickRecord, input_flags,
+    COLUMNS, Event, EventRecord, FieldValue, FlightInfo, Log, TickInputs, TickRecord, input_flags,
 };
 
 use crate::{EXIT_CONFIG, Failure, Preflight};
@@ -287,7 +287,7 @@ pub struct Replayed {
     /// The replayed records, one per logged tick replayed.
     pub ticks: Vec<TickRecord>,
     /// The replayed state changes and faults, as events.
-    pub events: Vec<EventRecord>,
+    pub events: Vec<Event>,
     /// The first difference from the log (fields the engine outputs), if any.
     pub first_mismatch: Option<Mismatch>,
     /// Fields compared.
@@ -382,13 +382,7 @@ pub fn replay(log: &Log, flight_info: &FlightInfo, preflight: &Preflight, mode: 
         // Not the engine's: the machine's timings (the replay has none) and the rig's truth.
         record.timing_ns = logged.timing_ns;
         if let Some(e) = outcome.event {
-            out.events.push(EventRecord {
-                tick: e.tick,
-                time_s: e.time_s,
-                kind: e.kind.name().to_owned(),
-                detail: e.detail.to_owned(),
-                value: e.value,
-            });
+            out.events.push(e);
         }
         if check {
             out.compared_fields += per_tick;
@@ -397,35 +391,26 @@ pub fn replay(log: &Log, flight_info: &FlightInfo, preflight: &Preflight, mode: 
             }
             // The state changes of this tick, as the log has them.
             while let Some(e) = logged_events.next_if(|e| e.tick < logged.tick) {
-                mismatch(
-                    &mut out,
-                    Mismatch {
-                        tick: e.tick,
-                        time_s: e.time_s,
-                        field: "event".into(),
-                        logged: format!("{} {}", e.kind, e.detail),
-                        replayed: "none".into(),
-                    },
-                );
+                mismatch(&mut out, not_replayed(e));
             }
             let logged_event = logged_events.next_if(|e| e.tick == logged.tick);
-            let replayed_event = out.events.last().filter(|e| e.tick == logged.tick).cloned();
-            let replayed_event = replayed_event.as_ref();
-            let describe = |e: Option<&EventRecord>| {
-                e.map_or("none".into(), |e| {
-                    format!(
-                        "{} {} ({:?}, value {:?})",
-                        e.kind, e.detail, e.time_s, e.value
-                    )
+            let replayed_event = outcome.event;
+            let describe = |e: Option<(&str, &str, f64, f64)>| {
+                e.map_or("none".into(), |(kind, detail, time_s, value)| {
+                    format!("{kind} {detail} ({time_s:?}, value {value:?})")
                 })
             };
+            let logged_event =
+                logged_event.map(|e| (e.kind.as_str(), e.detail.as_str(), e.time_s, e.value));
+            let replayed_event =
+                replayed_event.map(|e| (e.kind.name(), e.detail, e.time_s, e.value));
             let equal = match (logged_event, replayed_event) {
                 (None, None) => true,
                 (Some(a), Some(b)) => {
-                    a.kind == b.kind
-                        && a.detail == b.detail
-                        && a.time_s.to_bits() == b.time_s.to_bits()
-                        && a.value.to_bits() == b.value.to_bits()
+                    a.0 == b.0
+                        && a.1 == b.1
+                        && a.2.to_bits() == b.2.to_bits()
+                        && a.3.to_bits() == b.3.to_bits()
                 }
                 _ => false,
             };
@@ -466,16 +451,7 @@ pub fn replay(log: &Log, flight_info: &FlightInfo, preflight: &Preflight, mode: 
     }
     if check && out.first_mismatch.is_none() {
         if let Some(e) = logged_events.next() {
-            mismatch(
-                &mut out,
-                Mismatch {
-                    tick: e.tick,
-                    time_s: e.time_s,
-                    field: "event".into(),
-                    logged: format!("{} {}", e.kind, e.detail),
-                    replayed: "none".into(),
-                },
-            );
+            mismatch(&mut out, not_replayed(e));
         }
         // The end event: the supervisor's cause, the longest stall.
         if let Some(end) = log.events.iter().rev().find(|e| e.kind == "end") {
@@ -528,10 +504,21 @@ pub fn replay(log: &Log, flight_info: &FlightInfo, preflight: &Preflight, mode: 
 /// A replay as it goes.
 struct Progress {
     ticks: Vec<TickRecord>,
-    events: Vec<EventRecord>,
+    events: Vec<Event>,
     first_mismatch: Option<Mismatch>,
     compared_fields: u64,
     ended_early_at: Option<u64>,
+}
+
+/// A logged state change the replay did not make.
+fn not_replayed(e: &EventRecord) -> Mismatch {
+    Mismatch {
+        tick: e.tick,
+        time_s: e.time_s,
+        field: "event".into(),
+        logged: format!("{} {}", e.kind, e.detail),
+        replayed: "none".into(),
+    }
 }
 
 /// Keeps the first mismatch.

@@ -375,19 +375,11 @@ fn finish_estimator(
     })
 }
 
-/// The Luenberger observer of `[observer]` at the loop period: each continuous pole `s` is
-/// mapped to `z = exp(s T)` and placed on the current-estimator error dynamics
-/// `(I - L C) Ad = Ad - L (C Ad)`.
-///
-/// # Errors
-/// Unobservable measured set, or poles that cannot be placed, naming the key.
-pub fn luenberger_discrete(
-    config: &Config,
-    gains: &Gains,
-) -> Result<DiscreteEstimatorGains, ConfigError> {
-    let (ad, bd) = discretise(config, gains)?;
+/// `[observer] poles` (s-plane) as the discrete observer's poles at the loop period:
+/// `z = exp(s T)`.
+pub fn discrete_observer_poles(config: &Config) -> Vec<Pole> {
     let t = loop_period_s(config);
-    let poles: Vec<Pole> = config
+    config
         .file
         .observer
         .poles
@@ -399,7 +391,21 @@ pub fn luenberger_discrete(
                 Pole::Pair { re: z.re, im: z.im }
             }
         })
-        .collect();
+        .collect()
+}
+
+/// The Luenberger observer of `[observer]` at the loop period: each continuous pole `s` is
+/// mapped to `z = exp(s T)` and placed on the current-estimator error dynamics
+/// `(I - L C) Ad = Ad - L (C Ad)`.
+///
+/// # Errors
+/// Unobservable measured set, or poles that cannot be placed, naming the key.
+pub fn luenberger_discrete(
+    config: &Config,
+    gains: &Gains,
+) -> Result<DiscreteEstimatorGains, ConfigError> {
+    let (ad, bd) = discretise(config, gains)?;
+    let poles = discrete_observer_poles(config);
     let c = output_matrix(&config.file.observer.measured);
     let l = place_observer_min_gain(&ad, &(&c * &ad), &poles).map_err(|e| match e {
         DesignError::NotObservable { rank, n } => config.error(

@@ -180,19 +180,7 @@ fn discrete_problem(config: &Config) -> (DMatrix<f64>, DMatrix<f64>, Vec<Pole>) 
     .unwrap()
     .ad;
     let c = heli_gains::output_matrix(&config.file.observer.measured);
-    let poles = config
-        .file
-        .observer
-        .poles
-        .iter()
-        .map(|s| match *s {
-            PoleSpec::Real(re) => Pole::Real((re * t).exp()),
-            PoleSpec::Pair([re, im]) => {
-                let z = Complex::new(re * t, im * t).exp();
-                Pole::Pair { re: z.re, im: z.im }
-            }
-        })
-        .collect();
+    let poles = heli_gains::discrete_observer_poles(config);
     let cad = c * &ad;
     (ad, cad, poles)
 }

@@ -43,7 +43,6 @@ pub struct LiveView {
     period_ns: u64,
     /// The loop time from which the next tick is published, ns.
     next_ns: u64,
-    published_ticks: u64,
     port: u16,
 }
 
@@ -99,7 +98,6 @@ impl LiveView {
             events,
             period_ns: ((1e9 / settings.rate_hz.max(1e-3)).round() as u64).max(1),
             next_ns: 0,
-            published_ticks: 0,
             port,
         })
     }
@@ -107,18 +105,6 @@ impl LiveView {
     /// The port it listens on.
     pub fn port(&self) -> u16 {
         self.port
-    }
-
-    /// Clients connected now.
-    pub fn clients(&self) -> usize {
-        self.server
-            .as_ref()
-            .map_or(0, WebSocketServerHandle::client_count)
-    }
-
-    /// Ticks published so far (on the channels a client subscribed to).
-    pub fn published_ticks(&self) -> u64 {
-        self.published_ticks
     }
 
     /// Publishes an entry: an event always, a tick when the rate's next time has come.
@@ -134,17 +120,12 @@ impl LiveView {
                 let meta = PartialMetadata {
                     log_time: Some(time_ns),
                 };
-                let mut any = false;
                 for (channel, raw) in &self.ticks {
                     if raw.has_sinks()
                         && let Some(json) = channel.message(t)
                     {
                         raw.log_with_meta(json.as_bytes(), meta);
-                        any = true;
                     }
-                }
-                if any {
-                    self.published_ticks += 1;
                 }
             }
             Entry::Event(e) => {
@@ -169,23 +150,15 @@ impl LiveView {
             }
         }
     }
-
-    /// Stops the server: no more connections or messages; each client's task ends on its own
-    /// (it is not waited for: a client that never reads would hold its task, and with it the
-    /// daemon's exit, forever).
-    pub fn stop(mut self) {
-        self.shutdown();
-    }
-
-    fn shutdown(&mut self) {
-        if let Some(server) = self.server.take() {
-            server.stop().detach_all();
-        }
-    }
 }
 
 impl Drop for LiveView {
+    /// Stops the server: no more connections or messages; each client's task ends on its own
+    /// (it is not waited for: a client that never reads would hold its task, and with it the
+    /// daemon's exit, forever).
     fn drop(&mut self) {
-        self.shutdown();
+        if let Some(server) = self.server.take() {
+            server.stop().detach_all();
+        }
     }
 }

@@ -262,54 +262,29 @@ pub const COLUMNS: [&str; 59] = [
     "reserved_3",
 ];
 
-/// Version 2's columns (the first 37 are version 3's too; the rest were reserved zeros).
-pub const COLUMNS_V2: [&str; 44] = [
-    "tick",
-    "time_s",
-    "counts_travel",
-    "counts_pitch",
-    "counts_elevation",
-    "p",
-    "e",
-    "lambda",
-    "est_p",
-    "est_p_dot",
-    "est_e",
-    "est_e_dot",
-    "est_lambda",
-    "est_lambda_dot",
-    "true_p",
-    "true_p_dot",
-    "true_e",
-    "true_e_dot",
-    "true_lambda",
-    "true_lambda_dot",
-    "ref_p",
-    "ref_e_dot",
-    "ref_e",
-    "ref_lambda_dot",
-    "gamma",
-    "zeta",
-    "v_s",
-    "v_d",
-    "v_f",
-    "v_b",
-    "flags",
-    "state",
-    "wake_latency_ns",
-    "read_ns",
-    "estimate_ns",
-    "control_ns",
-    "write_ns",
-    // Reserved so the record keeps its width as fields are added; written as 0.
-    "reserved_0",
-    "reserved_1",
-    "reserved_2",
-    "reserved_3",
-    "reserved_4",
-    "reserved_5",
-    "reserved_6",
-];
+/// Version 2's columns: the first 37 of version 3's, then 7 reserved zeros.
+pub const COLUMNS_V2: [&str; 44] = {
+    let reserved = [
+        "reserved_0",
+        "reserved_1",
+        "reserved_2",
+        "reserved_3",
+        "reserved_4",
+        "reserved_5",
+        "reserved_6",
+    ];
+    let mut columns = [""; 44];
+    let mut i = 0;
+    while i < 44 {
+        columns[i] = if i < fields::DATA_COLUMNS_V2 {
+            COLUMNS[i]
+        } else {
+            reserved[i - fields::DATA_COLUMNS_V2]
+        };
+        i += 1;
+    }
+    columns
+};
 
 /// What an event records.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]

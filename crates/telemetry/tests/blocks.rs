@@ -498,15 +498,8 @@ fn without_inputs(i: u64) -> heli_telemetry::TickRecord {
     }
 }
 
-#[test]
-fn the_version_2_fixture_reads_as_before_without_inputs() {
-    let bytes = include_bytes!("fixtures/v2-300.cbor");
-    let log = read_log_from(&bytes[..]).unwrap();
-    assert_eq!(log.header.version, 2);
-    assert_eq!(log.header.columns.len(), 44);
-    assert_eq!(log.header.flight, None);
-    assert_eq!(log.header.program, "heli test");
-    assert!(log.header.config.as_map().is_some());
+/// An old fixture's records and events, complete and as written (its ticks without inputs).
+fn assert_fixture_entries(log: &Log) {
     assert!(!log.truncated);
     assert!(log.damage.is_empty());
     assert_eq!(log.ticks.len() as u64, V1_FIXTURE_TICKS);
@@ -518,6 +511,18 @@ fn the_version_2_fixture_reads_as_before_without_inputs() {
     for (a, b) in log.events.iter().zip(&events) {
         assert!(same_event(a, b), "{a:?} != {b:?}");
     }
+}
+
+#[test]
+fn the_version_2_fixture_reads_as_before_without_inputs() {
+    let bytes = include_bytes!("fixtures/v2-300.cbor");
+    let log = read_log_from(&bytes[..]).unwrap();
+    assert_eq!(log.header.version, 2);
+    assert_eq!(log.header.columns.len(), 44);
+    assert_eq!(log.header.flight, None);
+    assert_eq!(log.header.program, "heli test");
+    assert!(log.header.config.as_map().is_some());
+    assert_fixture_entries(&log);
     // Version 3 is what is written now, with every input back bit for bit.
     let now = write(&[Entry::Tick(record(7))]);
     let read = read_log_from(&now[..]).unwrap();
@@ -536,17 +541,7 @@ fn the_version_1_fixture_reads_as_before() {
     assert_eq!(log.header.loop_rate_hz, 1000.0);
     assert_eq!(log.header.estimator.as_deref(), Some("luenberger"));
     assert!(log.header.config.as_map().is_some());
-    assert!(!log.truncated);
-    assert!(log.damage.is_empty());
-    assert_eq!(log.ticks.len() as u64, V1_FIXTURE_TICKS);
-    for (i, t) in log.ticks.iter().enumerate() {
-        assert!(same(t, &without_inputs(i as u64)), "tick {i}");
-    }
-    let events: Vec<Event> = (0..V1_FIXTURE_TICKS).flat_map(v1_fixture_events).collect();
-    assert_eq!(log.events.len(), events.len());
-    for (a, b) in log.events.iter().zip(&events) {
-        assert!(same_event(a, b), "{a:?} != {b:?}");
-    }
+    assert_fixture_entries(&log);
     // Cut off mid-record, as version 1 always was: truncated, the records before kept.
     let cut = read_log_from(&bytes[..bytes.len() / 2]).unwrap();
     assert!(cut.truncated);
