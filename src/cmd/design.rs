@@ -26,7 +26,11 @@ pub fn run(args: &DesignArgs) -> Result<(), Failure> {
     let config = heli_flight::load_config(args.config.as_deref())?;
     let gains = heli_gains::design(&config).map_err(|e| Failure::config(&e))?;
     if args.json {
-        let text = serde_json::to_string_pretty(&to_json(&gains))
+        let mut value = to_json(&gains);
+        if let Some(estimator) = estimator_json(&config, &gains)? {
+            value["estimator"] = estimator;
+        }
+        let text = serde_json::to_string_pretty(&value)
             .map_err(|e| Failure::internal(format!("cannot encode the design as JSON: {e}")))?;
         super::print(&format!("{text}\n"))?;
     } else {
@@ -36,6 +40,34 @@ pub fn run(args: &DesignArgs) -> Result<(), Failure> {
 }
 
 /// A matrix as an array of rows.
+/// The discrete estimator `[estimator] kind` names, as the loop runs it: its gain for the
+/// state (6 x 3, columns `[p, e, lambda]`, unmeasured ones zero), the bias states' gain (rows
+/// `[d_s, d_d, d_lambda]`) and the poles of the augmented error dynamics (z-plane). `None`
+/// for the filtered derivative.
+fn estimator_json(config: &heli_config::Config, gains: &Gains) -> Result<Option<Value>, Failure> {
+    let (kind, g) = match config.file.estimator.kind {
+        heli_config::EstimatorKind::Derivative => return Ok(None),
+        heli_config::EstimatorKind::Luenberger => {
+            ("luenberger", heli_gains::luenberger_discrete(config, gains))
+        }
+        heli_config::EstimatorKind::Kalman => {
+            ("kalman", heli_gains::kalman_discrete(config, gains))
+        }
+    };
+    let g = g.map_err(|e| Failure::config(&heli_config::ConfigErrors(vec![e])))?;
+    Ok(Some(json!({
+        "kind": kind,
+        "prediction": match config.file.observer.prediction {
+            heli_config::Prediction::Linear => "linear",
+            heli_config::Prediction::Nonlinear => "nonlinear",
+        },
+        "disturbances": config.file.observer.disturbances.iter().map(|d| d.name()).collect::<Vec<_>>(),
+        "l": rows(&g.l),
+        "l_disturbance": rows(&g.ld),
+        "poles_z": poles_json(&g.poles_z),
+    })))
+}
+
 pub fn rows<R: Dim, C: Dim, S: RawStorage<f64, R, C>>(m: &Matrix<f64, R, C, S>) -> Value {
     Value::Array(
         (0..m.nrows())
@@ -69,6 +101,7 @@ pub fn to_json(g: &Gains) -> Value {
         },
         "observer": {
             "measured": g.observer.measured.iter().map(|a| a.name()).collect::<Vec<_>>(),
+            "disturbances": g.observer.disturbances.iter().map(|d| d.name()).collect::<Vec<_>>(),
             "l": rows(&g.observer.l), "poles": poles_json(&g.observer.poles),
             "obsv_rank": g.observer.obsv_rank,
         },
@@ -187,14 +220,29 @@ pub fn to_text(source: &str, g: &Gains) -> String {
     let _ = writeln!(out, "  poles: {}", poles_text(&g.lqr_i.poles));
 
     let measured: Vec<_> = g.observer.measured.iter().map(|a| a.name()).collect();
+    let biases: Vec<_> = g.observer.disturbances.iter().map(|d| d.name()).collect();
+    let n = 6 + biases.len();
     let _ = writeln!(
         out,
-        "\nLuenberger observer, y = [{}] (observability rank {} of 6)",
+        "\nLuenberger observer, y = [{}]{} (observability rank {} of {n})",
         measured.join(", "),
+        if biases.is_empty() {
+            String::new()
+        } else {
+            format!(", bias states [{}]", biases.join(", "))
+        },
         g.observer.obsv_rank
     );
     let l: &DMatrix<f64> = &g.observer.l;
-    matrix_text(&mut out, "L", l, &X6, &measured);
+    let mut row_names: Vec<String> = X6.iter().map(|s| (*s).to_owned()).collect();
+    row_names.extend(
+        g.observer
+            .disturbances
+            .iter()
+            .map(|d| format!("d_{}", d.name())),
+    );
+    let row_names: Vec<&str> = row_names.iter().map(String::as_str).collect();
+    matrix_text(&mut out, "L", l, &row_names, &measured);
     let _ = writeln!(
         out,
         "  achieved eig(A - L C): {}",

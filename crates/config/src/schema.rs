@@ -30,6 +30,8 @@ pub struct ConfigFile {
     pub estimator: EstimatorSection,
     /// `[kalman]`: noise covariances of the Kalman filter.
     pub kalman: KalmanSection,
+    /// `[shaping]`: the LQR modes' reference shaping.
+    pub shaping: ShapingSection,
     /// `[elevation_hold]`: the elevation-angle loop the rate controllers use to lift off and land.
     pub elevation_hold: ElevationHoldSection,
     /// `[joystick]`: shaping of the two axes.
@@ -168,9 +170,65 @@ impl Default for LqrISection {
 pub struct ObserverSection {
     /// Measured angles, a subset of `"p"`, `"e"`, `"lambda"` (default all three).
     pub measured: Vec<Angle>,
-    /// Six poles, rad/s: numbers or `[re, im]` pairs (default the report's eq. 52:
-    /// `[-150, -155, -130, -135, -140, -145]`).
+    /// Six poles, rad/s, and one more per entry of `disturbances`: numbers or `[re, im]`
+    /// pairs (default the report's eq. 52: `[-150, -155, -130, -135, -140, -145]`).
     pub poles: Vec<PoleSpec>,
+    /// Constant biases the observer (or the Kalman filter) estimates as extra states:
+    /// `"v_s"` (on the sum voltage: a lift error, K_f off) and `"v_d"` (on the difference:
+    /// unequal motors), which the LQR modes cancel, and `"travel"` (on the travel
+    /// acceleration: a cable's or the bearing's torque) (default none, the report's).
+    pub disturbances: Vec<Disturbance>,
+    /// The model the estimate is predicted with: `"linear"` (the linearisation at hover, the
+    /// report's; default) or `"nonlinear"` (the linear prediction plus the nonlinear model's
+    /// difference in the elevation and travel accelerations: no bias from `cos e`, `cos p`,
+    /// `sin p` away from hover).
+    pub prediction: Prediction,
+    /// The motors' first-order lag the estimators predict with, s (default: none, the
+    /// report's: thrust follows the voltage at once).
+    pub motor_lag_s: Option<f64>,
+}
+
+/// An input bias an estimator can estimate (`[observer] disturbances`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Disturbance {
+    /// On `V_s` (sum).
+    VS,
+    /// On `V_d` (difference).
+    VD,
+    /// On the travel acceleration.
+    Travel,
+}
+
+impl Disturbance {
+    /// The name used in configs.
+    pub fn name(self) -> &'static str {
+        match self {
+            Disturbance::VS => "v_s",
+            Disturbance::VD => "v_d",
+            Disturbance::Travel => "travel",
+        }
+    }
+
+    /// Index among the estimators' biases `[d_s, d_d, d_lambda]`.
+    pub fn index(self) -> usize {
+        match self {
+            Disturbance::VS => 0,
+            Disturbance::VD => 1,
+            Disturbance::Travel => 2,
+        }
+    }
+}
+
+/// The estimators' prediction model (`[observer] prediction`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum Prediction {
+    /// The linearisation at hover.
+    #[default]
+    Linear,
+    /// The linearisation plus the nonlinear model's difference.
+    Nonlinear,
 }
 
 impl Default for ObserverSection {
@@ -181,6 +239,9 @@ impl Default for ObserverSection {
                 .into_iter()
                 .map(PoleSpec::Real)
                 .collect(),
+            disturbances: Vec::new(),
+            prediction: Prediction::Linear,
+            motor_lag_s: None,
         }
     }
 }
@@ -297,6 +358,9 @@ pub struct ControlSection {
     /// LQR-I pauses the pitch integrator while the pitch is farther than this from its
     /// reference and moving toward it (a step's transient), rad (default: never pause).
     pub pitch_integral_band_rad: Option<f64>,
+    /// The LQR modes hover at `V_s_star cos e / cos p`, the nonlinear model's equilibrium at
+    /// the estimated attitude, instead of `V_s_star` (default false, the report's).
+    pub attitude_trim: bool,
 }
 
 /// Anti-windup of the integrators.
@@ -321,6 +385,7 @@ impl Default for ControlSection {
             anti_windup: AntiWindupMode::Clamp,
             integrator_limit_v: 2.0,
             pitch_integral_band_rad: None,
+            attitude_trim: false,
         }
     }
 }
@@ -377,6 +442,9 @@ pub struct KalmanSection {
     /// Measurement noise variance per measured angle `[p, e, lambda]`, rad^2 (default
     /// `[2e-6, 2e-6, 5e-7]`: about one encoder count).
     pub r: [f64; 3],
+    /// Process noise per tick of the bias states of `[observer] disturbances`, on
+    /// `[v_s, v_d, travel]`: V^2, V^2, (rad/s^2)^2 (default `[1e-8, 1e-8, 1e-8]`).
+    pub q_disturbance: [f64; 3],
 }
 
 impl Default for KalmanSection {
@@ -384,8 +452,26 @@ impl Default for KalmanSection {
         Self {
             q: [1e-8, 1e-4, 1e-8, 1e-5, 1e-8, 1e-5],
             r: [2e-6, 2e-6, 5e-7],
+            q_disturbance: [1e-8, 1e-8, 1e-8],
         }
     }
+}
+
+/// `[shaping]`: steps of the references turned into the fastest trajectories the model
+/// allows with these voltages, with the matching feed-forward (LQR modes only). A key left
+/// out leaves that axis unshaped (the report's).
+#[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct ShapingSection {
+    /// Pitch: the largest `V_d` the trajectory's acceleration may ask for, V (default: none,
+    /// unshaped).
+    pub pitch_v_d_max_v: Option<f64>,
+    /// Elevation rate: the largest `V_s - V_s_star` the trajectory's acceleration may ask
+    /// for, V (default: none, unshaped).
+    pub elevation_v_s_max_v: Option<f64>,
+    /// How far the feed-forward leads the trajectory the feedback follows, s: the motors'
+    /// lag (default 0).
+    pub feedforward_lead_s: f64,
 }
 
 /// `[elevation_hold]`: `e_dot_c = clamp(gain (e_target - e), +-max_rate)`, slew-limited.

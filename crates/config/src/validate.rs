@@ -723,7 +723,94 @@ fn observer(problems: &mut Problems, file: &ConfigFile) {
             ));
         }
     }
-    poles(problems, "observer.poles", &section.poles, 6);
+    for (i, d) in section.disturbances.iter().enumerate() {
+        if section.disturbances[..i].contains(d) {
+            problems.push((
+                "observer.disturbances".to_owned(),
+                format!("\"{}\" is listed twice", d.name()),
+            ));
+        }
+    }
+    if !section.disturbances.is_empty() {
+        if file.estimator.kind == crate::EstimatorKind::Derivative {
+            problems.push((
+                "observer.disturbances".to_owned(),
+                "needs a model-based estimator (estimator.kind = \"luenberger\" or \"kalman\"); the filtered derivative has no bias states".to_owned(),
+            ));
+        }
+        if file.imu.use_in_estimator {
+            problems.push((
+                "observer.disturbances".to_owned(),
+                "the Kalman filter with the IMU (imu.use_in_estimator = true) has no bias states yet; leave one of the two out".to_owned(),
+            ));
+        }
+    }
+    poles(
+        problems,
+        "observer.poles",
+        &section.poles,
+        6 + section.disturbances.len(),
+    );
+    for (i, &q) in file.kalman.q_disturbance.iter().enumerate() {
+        if !(q.is_finite() && q >= 0.0) {
+            problems.push((
+                "kalman.q_disturbance".to_owned(),
+                format!("entry {i} must be a non-negative variance, got {q}"),
+            ));
+        }
+    }
+    if let Some(lag) = section.motor_lag_s
+        && !(lag.is_finite() && lag > 0.0 && lag <= 1.0)
+    {
+        problems.push((
+            "observer.motor_lag_s".to_owned(),
+            format!("must be a time constant in (0, 1] s, got {lag}"),
+        ));
+    }
+    shaping(problems, file);
+}
+
+/// `[shaping]`: positive bounds, each within what the motors have at hover (a pitch and an
+/// elevation-rate step at the same moment, from the joystick, may saturate a motor briefly:
+/// the controller's anti-windup takes that), and a lead of at most 0.1 s.
+fn shaping(problems: &mut Problems, file: &ConfigFile) {
+    let s = &file.shaping;
+    let lead = s.feedforward_lead_s;
+    if !(lead.is_finite() && (0.0..=0.1).contains(&lead)) {
+        problems.push((
+            "shaping.feedforward_lead_s".to_owned(),
+            format!("must be between 0 and 0.1 s (the motors' lag), got {lead}"),
+        ));
+    }
+    let plant = plant_of(&file.plant).ok();
+    for (key, value) in [
+        ("shaping.pitch_v_d_max_v", s.pitch_v_d_max_v),
+        ("shaping.elevation_v_s_max_v", s.elevation_v_s_max_v),
+    ] {
+        let Some(v) = value else { continue };
+        if !(v.is_finite() && v > 0.0) {
+            problems.push((
+                key.to_owned(),
+                format!("must be a positive voltage, got {v}"),
+            ));
+            continue;
+        }
+        let Some(plant) = &plant else { continue };
+        // Each motor's voltage is (V_s + V_d) / 2 or (V_s - V_d) / 2: at hover a bound may
+        // use at most twice the smaller distance from V_s_star / 2 to a motor limit.
+        let v_s_star = plant.derived().v_s_star;
+        let half = v_s_star / 2.0;
+        let headroom = 2.0 * (file.control.motor_max_v - half).min(half - file.control.motor_min_v);
+        if v > headroom {
+            problems.push((
+                key.to_owned(),
+                format!(
+                    "{v} V is more than the {headroom:.3} V the motors have at hover (motor limits {} .. {} V, V_s_star {v_s_star:.3} V)",
+                    file.control.motor_min_v, file.control.motor_max_v
+                ),
+            ));
+        }
+    }
 }
 
 /// Checks a pole list: finite, in the open left half plane, pairs with `im > 0`, and `n`

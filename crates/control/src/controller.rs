@@ -5,7 +5,10 @@ use nalgebra::{SMatrix, SVector, Vector2, Vector3};
 
 use crate::error::{SettingsError, all_finite, finite, positive};
 use crate::mixer::{Mixed, Mixer};
-use crate::reference::{ElevationHold, ElevationHoldConfig, ElevationRef, References};
+use crate::reference::{
+    ElevationHold, ElevationHoldConfig, ElevationRef, ReferenceShaper, References, Shaped,
+    ShapingConfig,
+};
 
 /// Gains of the monovariable controllers (the report's Part 2).
 ///
@@ -180,7 +183,19 @@ pub struct ControllerConfig {
     /// settling). A standing error, near the reference or far from it, is integrated: that
     /// is the constant torque of unequal motors the integrator is there for.
     pub pitch_integral_band_rad: f64,
+    /// The LQR modes' reference shaping ([`ReferenceShaper`]; `None`: references straight to
+    /// the controller, the report's).
+    pub shaping: Option<ShapingConfig>,
+    /// The LQR modes hover at `V_s_star cos e / cos p` (the equilibrium of the nonlinear
+    /// model at the estimated attitude) instead of `V_s_star` (the linear model's): the lift
+    /// lost to a pitch and the gravity torque's fall with the elevation are given, not left to
+    /// the integrators (`false`: the report's).
+    pub attitude_trim: bool,
 }
+
+/// The attitude trim's bound on `cos e / cos p`: beyond the envelope the estimate is not
+/// believed (an estimate far off would otherwise ask for much more lift).
+const TRIM_RATIO_LIMITS: [f64; 2] = [0.5, 1.5];
 
 /// Anti-windup of the integrators.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -212,6 +227,8 @@ impl ControllerConfig {
             anti_windup: AntiWindup::Clamp,
             integrator_limit_v: 2.0,
             pitch_integral_band_rad: f64::INFINITY,
+            shaping: None,
+            attitude_trim: false,
         }
     }
 
@@ -231,6 +248,9 @@ impl ControllerConfig {
         }
         self.mixer.validate()?;
         self.elevation_hold.validate()?;
+        if let Some(shaping) = &self.shaping {
+            shaping.validate()?;
+        }
         let [lo, hi] = self.elevation_ref_limits_rad;
         all_finite("elevation_ref_limits_rad", &[lo, hi])?;
         if lo >= hi {
@@ -312,6 +332,8 @@ pub struct Controller {
     /// change of the elevation estimate, so it is exactly the elevation error whatever the
     /// rate estimate's bias.
     last_e_rad: f64,
+    /// The LQR modes' reference shaping, if configured.
+    shaper: Option<ReferenceShaper>,
 }
 
 impl Controller {
@@ -324,7 +346,12 @@ impl Controller {
         config.validate()?;
         mode.validate()?;
         let hold = ElevationHold::new(config.elevation_hold, config.dt_s)?;
+        let shaper = match config.shaping {
+            Some(shaping) => Some(ReferenceShaper::new(shaping, config.dt_s)?),
+            None => None,
+        };
         Ok(Self {
+            shaper,
             mode,
             config,
             hold,
@@ -370,6 +397,9 @@ impl Controller {
             self.last_e_rad = e;
         }
         self.hold.reset();
+        if let Some(shaper) = &mut self.shaper {
+            shaper.reset(x_hat[idx::P], x_hat[idx::P_DOT], x_hat[idx::E_DOT]);
+        }
     }
 
     /// The integrator states, as in [`ControlOutput::integrators`].
@@ -388,6 +418,19 @@ impl Controller {
 
     /// One tick on the state estimate `x_hat` with the references `refs`.
     pub fn step(&mut self, x_hat: &State, refs: &References) -> ControlOutput {
+        self.step_with_bias(x_hat, refs, [0.0; 2])
+    }
+
+    /// [`Controller::step`] with the estimator's input bias `[d_s, d_d]` (V, on
+    /// `[V_s_tilde, V_d]`): the LQR modes subtract it from their command, so the bias an
+    /// estimator with disturbance states sees is cancelled at once instead of by the
+    /// integrators. The other modes ignore it.
+    pub fn step_with_bias(
+        &mut self,
+        x_hat: &State,
+        refs: &References,
+        input_bias_v: [f64; 2],
+    ) -> ControlOutput {
         match self.mode {
             Mode::Feedforward { gain_s_v, gain_d_v } => {
                 let v_s = self.config.v_s_star_v + gain_s_v * refs.joystick_xy[1];
@@ -407,11 +450,14 @@ impl Controller {
             }
             Mode::Lqr { k, p } => {
                 let (e_dot_c, e_ref) = self.lqr_elevation_rate(x_hat, refs.elevation);
+                let shaped = self.shape(refs.pitch_rad, e_dot_c, refs.elevation);
                 let x3 = Vector3::new(x_hat[idx::P], x_hat[idx::P_DOT], x_hat[idx::E_DOT]);
-                let r = Vector2::new(refs.pitch_rad, e_dot_c);
-                let u = p * r - k * x3;
-                let v_s = self.config.v_s_star_v + u[0];
-                let v_d = u[1];
+                let r = Vector2::new(shaped.pitch_rad, shaped.elevation_rate_rad_per_s);
+                let u = p * r - k * x3
+                    + k.column(1) * shaped.pitch_rate_rad_per_s
+                    + Vector2::from(shaped.feedforward_u);
+                let v_s = self.hover_v_s(x_hat) + u[0] - input_bias_v[0];
+                let v_d = u[1] - input_bias_v[1];
                 let mixed = self.config.mixer.mix(v_s, v_d);
                 if !mixed.non_finite {
                     self.hold.set_rate_command(e_dot_c);
@@ -421,6 +467,8 @@ impl Controller {
             Mode::LqrI { k, p } => {
                 let (e_dot_c, e_ref) = self.lqr_elevation_rate(x_hat, refs.elevation);
                 let p_c = refs.pitch_rad;
+                let shaped = self.shape(p_c, e_dot_c, refs.elevation);
+                let (p_r, e_dot_r) = (shaped.pitch_rad, shaped.elevation_rate_rad_per_s);
                 let [gamma, zeta] = self.lqr_integrators;
                 let x5 = SVector::<f64, 5>::from([
                     x_hat[idx::P],
@@ -429,10 +477,12 @@ impl Controller {
                     gamma,
                     zeta,
                 ]);
-                let r = Vector2::new(p_c, e_dot_c);
-                let u = p * r - k * x5;
-                let v_s = self.config.v_s_star_v + u[0];
-                let v_d = u[1];
+                let r = Vector2::new(p_r, e_dot_r);
+                let u = p * r - k * x5
+                    + k.column(1) * shaped.pitch_rate_rad_per_s
+                    + Vector2::from(shaped.feedforward_u);
+                let v_s = self.hover_v_s(x_hat) + u[0] - input_bias_v[0];
+                let v_d = u[1] - input_bias_v[1];
                 let mixed = self.config.mixer.mix(v_s, v_d);
                 if !mixed.non_finite {
                     self.hold.set_rate_command(e_dot_c);
@@ -444,13 +494,13 @@ impl Controller {
                     // Far from the pitch reference and moving toward it: a step's transient,
                     // which the feed-forward answers. A standing error far from the
                     // reference (no motion) is integrated like any other.
-                    let pitch_error = p_c - x_hat[idx::P];
+                    let pitch_error = p_r - x_hat[idx::P];
                     let approaching_pitch_ref = pitch_error.abs()
                         > self.config.pitch_integral_band_rad
                         && pitch_error * x_hat[idx::P_DOT] > 0.0;
                     let increments = [
-                        (x_hat[idx::P] - p_c) * dt,
-                        (e_now - self.last_e_rad) - e_dot_c * dt,
+                        (x_hat[idx::P] - p_r) * dt,
+                        (e_now - self.last_e_rad) - e_dot_r * dt,
                     ];
                     self.last_e_rad = e_now;
                     for (j, d) in increments.into_iter().enumerate() {
@@ -478,6 +528,32 @@ impl Controller {
                 self.output(v_s, v_d, &mixed, p_c, e_dot_c, e_ref)
             }
         }
+    }
+
+    /// The references shaped (when configured), else as given.
+    fn shape(&mut self, p_c: f64, e_dot_c: f64, elevation: ElevationRef) -> Shaped {
+        let is_command = matches!(elevation, ElevationRef::Rate(_));
+        match &mut self.shaper {
+            Some(shaper) => shaper.step(p_c, e_dot_c, is_command),
+            None => Shaped {
+                pitch_rad: p_c,
+                elevation_rate_rad_per_s: e_dot_c,
+                ..Shaped::default()
+            },
+        }
+    }
+
+    /// The LQR modes' `V_s` at `V_s_tilde = 0`: `V_s_star`, or with the attitude trim the
+    /// nonlinear model's equilibrium `V_s_star cos e / cos p` at the estimate.
+    fn hover_v_s(&self, x_hat: &State) -> f64 {
+        let v_s_star = self.config.v_s_star_v;
+        if !self.config.attitude_trim {
+            return v_s_star;
+        }
+        let ratio = x_hat[idx::E].cos() / x_hat[idx::P].cos();
+        let [lo, hi] = TRIM_RATIO_LIMITS;
+        // NaN stays NaN (clamp keeps it): a non-finite estimate gives a non-finite output.
+        v_s_star * ratio.clamp(lo, hi)
     }
 
     /// The LQR modes' elevation-rate reference and (for angle references) the target.

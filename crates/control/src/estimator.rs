@@ -141,7 +141,59 @@ pub struct LinearObserver {
     l: SMatrix<f64, 6, 3>,
     measured: [bool; 3],
     x_hat: State,
+    /// Which biases are estimated, `[V_s, V_d, travel]`.
+    disturbed: [bool; 3],
+    /// How each bias moves the state in one period: `Bd`'s columns for the input biases, the
+    /// zero-order hold of a unit travel acceleration for the third.
+    gd: SMatrix<f64, 6, 3>,
+    /// The bias states' gain (rows `[d_s, d_d, d_lambda]`, columns `[p, e, lambda]`).
+    ld: SMatrix<f64, 3, 3>,
+    /// The estimated biases `[d_s (V), d_d (V), d_lambda (rad/s^2)]`.
+    d_hat: Vector3<f64>,
+    nonlinear: Option<NonlinearPrediction>,
+    /// The motors' first-order lag as `1 - exp(-T / tau)` per period (`None`: no lag).
+    input_lag: Option<f64>,
+    /// The applied input after the motors' lag, `[V_s_tilde, V_d]`, V.
+    u_lagged: Vector2<f64>,
     rejected: u64,
+}
+
+/// The part of the helicopter's nonlinear model a linear observer's prediction adds, so that
+/// the estimate is not biased where the linear model is off (away from `p = e = 0`).
+///
+/// The linear model says `e_ddot = K2 V_s_tilde` and `lambda_ddot = K3 p`; the rig does
+/// `e_ddot = (L2 cos e + L3 V_s cos p) / J_e` and `lambda_ddot = L4 V_s cos e sin p / J_lambda`.
+/// Each prediction adds the difference (at the previous estimate and the applied input) for
+/// one period: `dt` to the rates, `dt^2 / 2` to the angles. Without it, a pitch seen through
+/// travel alone (y = [e, lambda]) is estimated as about `tan p`, 3 % high at 0.3 rad, and the
+/// controller holds the wrong pitch.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct NonlinearPrediction {
+    /// Hover voltage `V_s_star` the input `V_s_tilde` is counted from, V.
+    pub v_s_star_v: f64,
+    /// `L2 / J_e`, rad/s^2 (gravity's part of `e_ddot`; negative).
+    pub l2_over_j_e: f64,
+    /// `L3 / J_e`, rad/s^2 per V.
+    pub l3_over_j_e: f64,
+    /// `L4 / J_lambda`, rad/s^2 per V.
+    pub l4_over_j_lambda: f64,
+    /// Loop period, s.
+    pub dt_s: f64,
+}
+
+impl NonlinearPrediction {
+    /// `[e_ddot, lambda_ddot]` of the nonlinear model minus the linear model's, at `x` with
+    /// the input `[V_s_tilde, V_d]`.
+    fn residual(&self, x: &State, u: &Vector2<f64>) -> [f64; 2] {
+        let (sin_p, cos_p) = x[idx::P].sin_cos();
+        let cos_e = x[idx::E].cos();
+        let v_s = self.v_s_star_v + u[0];
+        let e_ddot = self.l2_over_j_e * cos_e + self.l3_over_j_e * v_s * cos_p;
+        let e_ddot_linear = self.l3_over_j_e * u[0];
+        let lambda_ddot = self.l4_over_j_lambda * v_s * cos_e * sin_p;
+        let lambda_ddot_linear = self.l4_over_j_lambda * self.v_s_star_v * x[idx::P];
+        [e_ddot - e_ddot_linear, lambda_ddot - lambda_ddot_linear]
+    }
 }
 
 impl LinearObserver {
@@ -179,8 +231,148 @@ impl LinearObserver {
             l,
             measured,
             x_hat: State::zeros(),
+            disturbed: [false; 3],
+            gd: SMatrix::zeros(),
+            ld: SMatrix::zeros(),
+            d_hat: Vector3::zeros(),
+            nonlinear: None,
+            input_lag: None,
+            u_lagged: Vector2::zeros(),
             rejected: 0,
         })
+    }
+
+    /// Predicts with the applied input passed through the motors' first-order lag of time
+    /// constant `tau_s` (s): the motors reach a new voltage's thrust that much later, which a
+    /// model without the lag mistakes for a disturbance during every fast change (a shaped
+    /// step). The lag's state follows the applied input on every tick, flying or not.
+    ///
+    /// # Errors
+    /// A non-positive time constant or period.
+    pub fn with_input_lag(mut self, tau_s: f64, dt_s: f64) -> Result<Self, SettingsError> {
+        positive("motor_lag_s", tau_s)?;
+        positive("dt_s", dt_s)?;
+        self.input_lag = Some(1.0 - (-dt_s / tau_s).exp());
+        Ok(self)
+    }
+
+    /// Adds constant-bias states: the model becomes `x[k+1] = Ad x + Bd u + Gd d`,
+    /// `d[k+1] = d`, for the biases `d = [d_s, d_d, d_lambda]` marked in `disturbed`: `d_s`,
+    /// `d_d` on the inputs `[V_s_tilde, V_d]` (V; `Gd`'s first columns are `Bd`'s), `d_lambda`
+    /// on the travel acceleration (rad/s^2; its column the zero-order hold
+    /// `[0, 0, 0, 0, T^2/2, T]`). Each correction also moves `d` by `ld` (rows
+    /// `[d_s, d_d, d_lambda]`, columns `[p, e, lambda]`) times the innovation. `ld` is designed
+    /// with `l` on the augmented pair (the rows of a bias not estimated are ignored). The
+    /// controller cancels the input biases ([`Estimator::input_bias_v`]).
+    ///
+    /// # Errors
+    /// Non-finite gain entries or a non-positive period.
+    pub fn with_disturbances(
+        mut self,
+        disturbed: [bool; 3],
+        ld: SMatrix<f64, 3, 3>,
+        dt_s: f64,
+    ) -> Result<Self, SettingsError> {
+        all_finite("ld", ld.as_slice())?;
+        positive("dt_s", dt_s)?;
+        let mut ld = ld;
+        for (i, &d) in disturbed.iter().enumerate() {
+            if !d {
+                ld.set_row(i, &nalgebra::RowVector3::zeros());
+            }
+        }
+        for (j, &m) in self.measured.iter().enumerate() {
+            if !m {
+                ld.set_column(j, &Vector3::zeros());
+            }
+        }
+        let mut gd = SMatrix::<f64, 6, 3>::zeros();
+        gd.fixed_view_mut::<6, 2>(0, 0).copy_from(&self.bd);
+        gd[(idx::LAMBDA, 2)] = 0.5 * dt_s * dt_s;
+        gd[(idx::LAMBDA_DOT, 2)] = dt_s;
+        for (i, &d) in disturbed.iter().enumerate() {
+            if !d {
+                gd.set_column(i, &nalgebra::Vector6::zeros());
+            }
+        }
+        self.disturbed = disturbed;
+        self.gd = gd;
+        self.ld = ld;
+        Ok(self)
+    }
+
+    /// Predicts with the nonlinear model's difference from the linear one added
+    /// ([`NonlinearPrediction`]).
+    ///
+    /// # Errors
+    /// Non-finite constants or a non-positive period.
+    pub fn with_nonlinear_prediction(
+        mut self,
+        model: NonlinearPrediction,
+    ) -> Result<Self, SettingsError> {
+        all_finite(
+            "nonlinear",
+            &[
+                model.v_s_star_v,
+                model.l2_over_j_e,
+                model.l3_over_j_e,
+                model.l4_over_j_lambda,
+            ],
+        )?;
+        positive("dt_s", model.dt_s)?;
+        self.nonlinear = Some(model);
+        Ok(self)
+    }
+
+    /// Which biases `[V_s, V_d, travel]` are estimated.
+    pub fn disturbances(&self) -> [bool; 3] {
+        self.disturbed
+    }
+
+    /// The bias states' gain (rows `[d_s, d_d, d_lambda]`; rows not estimated and unmeasured
+    /// columns zero).
+    pub fn disturbance_gain(&self) -> &SMatrix<f64, 3, 3> {
+        &self.ld
+    }
+
+    /// The estimated biases `[d_s (V), d_d (V), d_lambda (rad/s^2)]` (zeros when none is
+    /// estimated).
+    pub fn bias(&self) -> [f64; 3] {
+        [self.d_hat[0], self.d_hat[1], self.d_hat[2]]
+    }
+
+    /// The estimated input bias `[d_s, d_d]`, V (zeros when none is estimated).
+    pub fn input_bias_v(&self) -> [f64; 2] {
+        [self.d_hat[0], self.d_hat[1]]
+    }
+
+    /// The nonlinear prediction in use, if any.
+    pub fn nonlinear_prediction(&self) -> Option<&NonlinearPrediction> {
+        self.nonlinear.as_ref()
+    }
+
+    /// The error dynamics of the state and the estimated biases together, 9x9 (states, then
+    /// `[d_s, d_d, d_lambda]`; a bias not estimated has a row and column of zeros, so its
+    /// eigenvalue is 0): its other eigenvalues are the augmented observer's poles (of the
+    /// linear model).
+    pub fn augmented_error_dynamics(&self) -> SMatrix<f64, 9, 9> {
+        let mut a = SMatrix::<f64, 9, 9>::zeros();
+        a.fixed_view_mut::<6, 6>(0, 0).copy_from(&self.ad);
+        let mut c = SMatrix::<f64, 3, 9>::zeros();
+        for (row, &state) in OUTPUT_STATE.iter().enumerate() {
+            c[(row, state)] = 1.0;
+        }
+        let mut l = SMatrix::<f64, 9, 3>::zeros();
+        l.fixed_view_mut::<6, 3>(0, 0).copy_from(&self.l);
+        for (i, &d) in self.disturbed.iter().enumerate() {
+            if d {
+                a.fixed_view_mut::<6, 1>(0, 6 + i)
+                    .copy_from(&self.gd.column(i));
+                a[(6 + i, 6 + i)] = 1.0;
+                l.set_row(6 + i, &self.ld.row(i));
+            }
+        }
+        (SMatrix::<f64, 9, 9>::identity() - l * c) * a
     }
 
     /// The mask of measured outputs `[p, e, lambda]`.
@@ -203,8 +395,10 @@ impl LinearObserver {
     }
 
     /// Estimate = the measured angles (unmeasured or non-finite ones 0), rates 0.
+    /// The estimated biases start again from zero.
     pub fn reset(&mut self, measured: &Measurement) {
         self.x_hat = State::zeros();
+        self.d_hat = Vector3::zeros();
         for ((&m, &state), y) in self
             .measured
             .iter()
@@ -241,16 +435,19 @@ impl LinearObserver {
         let x_bar = self.predict(applied_u);
         let innovation = self.innovation(measured, &x_bar);
         let next = x_bar + self.l * innovation;
-        self.commit(&next)
+        let d_next = self.bias_correction(&innovation);
+        self.commit(&next, &d_next)
     }
 
     /// One tick without a measurement: the estimate moves on by the model alone.
     pub fn predict_only(&mut self, applied_u: [f64; 2]) -> State {
         let x_bar = self.predict(applied_u);
-        self.commit(&x_bar)
+        let d_hat = self.d_hat;
+        self.commit(&x_bar, &d_hat)
     }
 
-    /// `x_bar = Ad x_hat + Bd u` (non-finite input components taken as 0 and counted).
+    /// `x_bar = Ad x_hat + Bd (u + d_hat)` plus the nonlinear model's difference, if used
+    /// (non-finite input components taken as 0 and counted).
     fn predict(&mut self, applied_u: [f64; 2]) -> State {
         let mut u = Vector2::zeros();
         for (ui, a) in u.iter_mut().zip(applied_u) {
@@ -260,7 +457,35 @@ impl LinearObserver {
                 self.rejected += 1;
             }
         }
-        self.ad * self.x_hat + self.bd * u
+        if let Some(alpha) = self.input_lag {
+            self.u_lagged += (u - self.u_lagged) * alpha;
+            u = self.u_lagged;
+        }
+        let mut x_bar = if self.disturbed == [false; 3] {
+            self.ad * self.x_hat + self.bd * u
+        } else {
+            self.ad * self.x_hat + self.bd * u + self.gd * self.d_hat
+        };
+        if let Some(model) = &self.nonlinear {
+            let u_true = u + Vector2::new(self.d_hat[0], self.d_hat[1]);
+            let [e_ddot, lambda_ddot] = model.residual(&self.x_hat, &u_true);
+            let dt = model.dt_s;
+            let half_dt2 = 0.5 * dt * dt;
+            x_bar[idx::E] += half_dt2 * e_ddot;
+            x_bar[idx::E_DOT] += dt * e_ddot;
+            x_bar[idx::LAMBDA] += half_dt2 * lambda_ddot;
+            x_bar[idx::LAMBDA_DOT] += dt * lambda_ddot;
+        }
+        x_bar
+    }
+
+    /// `d_hat + Ld innovation` (the estimate as it is when no bias is estimated).
+    fn bias_correction(&self, innovation: &Vector3<f64>) -> Vector3<f64> {
+        if self.disturbed == [false; 3] {
+            self.d_hat
+        } else {
+            self.d_hat + self.ld * innovation
+        }
     }
 
     /// `y - C x_bar` for the measured, finite encoder angles (0 for the others; non-finite
@@ -280,10 +505,12 @@ impl LinearObserver {
         innovation
     }
 
-    /// Takes `next` as the estimate if it is finite (else keeps the old one and counts it).
-    fn commit(&mut self, next: &State) -> State {
-        if next.iter().all(|v| v.is_finite()) {
+    /// Takes `next` and `d_next` as the estimate if they are finite (else keeps the old ones
+    /// and counts it).
+    fn commit(&mut self, next: &State, d_next: &Vector3<f64>) -> State {
+        if next.iter().chain(d_next.iter()).all(|v| v.is_finite()) {
             self.x_hat = *next;
+            self.d_hat = *d_next;
         } else {
             self.rejected += 1;
         }
@@ -398,6 +625,8 @@ impl ImuKalman {
         let o = &mut self.observer;
         let x_bar = o.predict(applied_u);
         let innovation = o.innovation(measured, &x_bar);
+        // The IMU filter has no bias states (refused at design): `d_hat` stays as it is.
+        let d_hat = o.d_hat;
         let next = match imu.map(ImuMeasurement::as_array) {
             Some(y) if y.iter().all(|v| v.is_finite()) => {
                 let mut full = SVector::<f64, 7>::zeros();
@@ -414,7 +643,7 @@ impl ImuKalman {
             }
             None => x_bar + o.l * innovation,
         };
-        self.observer.commit(&next)
+        self.observer.commit(&next, &d_hat)
     }
 }
 
@@ -487,6 +716,16 @@ impl Estimator {
         }
     }
 
+    /// The estimated input bias `[d_s, d_d]` on `[V_s_tilde, V_d]`, V: what the controller
+    /// subtracts from its command (zeros for an estimator without bias states).
+    pub fn input_bias_v(&self) -> [f64; 2] {
+        match self {
+            Estimator::FilteredDerivative(_) => [0.0; 2],
+            Estimator::Luenberger(o) | Estimator::Kalman(o) => o.input_bias_v(),
+            Estimator::KalmanImu(k) => k.observer.input_bias_v(),
+        }
+    }
+
     /// Resets to the measured angles with zero rates.
     pub fn reset(&mut self, measured: &Measurement) {
         match self {
@@ -503,5 +742,45 @@ impl Estimator {
             Estimator::Luenberger(o) | Estimator::Kalman(o) => o.estimate(),
             Estimator::KalmanImu(k) => k.estimate(),
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use heli_model::{MotorVolts, Params, Plant, Preset, Thrust};
+
+    fn prediction(plant: &Plant) -> NonlinearPrediction {
+        let d = plant.derived();
+        NonlinearPrediction {
+            v_s_star_v: d.v_s_star,
+            l2_over_j_e: d.l2 / d.j_e,
+            l3_over_j_e: d.l3 / d.j_e,
+            l4_over_j_lambda: d.l4 / d.j_lambda,
+            dt_s: 1e-3,
+        }
+    }
+
+    #[test]
+    fn the_nonlinear_residual_is_the_plants_difference_from_its_linearisation() {
+        let plant = Plant::new(
+            Params::new(Preset::Heli3To10.geometry(), Thrust::HoverVoltage(7.3)).unwrap(),
+        );
+        let model = prediction(&plant);
+        let linear = plant.linearize();
+        // At hover the two agree.
+        let [e, l] = model.residual(&State::zeros(), &Vector2::zeros());
+        assert!(e.abs() < 1e-12 && l.abs() < 1e-12, "{e} {l}");
+        // Away from it the residual is exactly what the linear model misses.
+        let x = State::new(0.3, 0.1, 0.25, -0.05, 1.0, 0.2);
+        let u = Vector2::new(0.4, -0.3);
+        let v_s = plant.derived().v_s_star + u[0];
+        let f = plant.derivative(&x, MotorVolts::from_sum_diff(v_s, u[1]));
+        let f_linear = linear.a * x + linear.b * u;
+        let [e, l] = model.residual(&x, &u);
+        assert!((e - (f[idx::E_DOT] - f_linear[idx::E_DOT])).abs() < 1e-12);
+        assert!((l - (f[idx::LAMBDA_DOT] - f_linear[idx::LAMBDA_DOT])).abs() < 1e-12);
+        // The rows the residual leaves alone are linear in the model.
+        assert!((f[idx::P_DOT] - f_linear[idx::P_DOT]).abs() < 1e-12);
     }
 }

@@ -40,11 +40,16 @@ mod reference;
 
 pub use controller::{AntiWindup, ControlOutput, Controller, ControllerConfig, Mode, PdGains};
 pub use error::SettingsError;
-pub use estimator::{DerivativeFilter, Estimator, ImuKalman, LinearObserver, Measurement};
+pub use estimator::{
+    DerivativeFilter, Estimator, ImuKalman, LinearObserver, Measurement, NonlinearPrediction,
+};
 pub use imu::ImuMeasurement;
 pub use joystick::JoystickShaping;
 pub use mixer::{Mixed, Mixer, Saturation};
-pub use reference::{ElevationHold, ElevationHoldConfig, ElevationRef, References};
+pub use reference::{
+    ElevationHold, ElevationHoldConfig, ElevationRef, ReferenceShaper, References, Shaped,
+    ShapingConfig,
+};
 
 pub use heli_model::{MotorVolts, State};
 

@@ -150,3 +150,326 @@ impl ElevationHold {
         cmd
     }
 }
+
+/// Bounds of [`ReferenceShaper`]: the largest share of the motor voltages each shaped
+/// reference may use for its own acceleration, and what that buys through the model.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct ShapingConfig {
+    /// Pitch: the largest `V_d` of the feed-forward, V (`None`: pitch references unshaped).
+    pub pitch_v_d_max_v: Option<f64>,
+    /// Elevation rate: the largest `V_s_tilde` of the feed-forward, V (`None`: unshaped).
+    pub elevation_v_s_max_v: Option<f64>,
+    /// `K1`, rad/s^2 per V of `V_d`.
+    pub k1: f64,
+    /// `K2`, rad/s^2 per V of `V_s_tilde`.
+    pub k2: f64,
+    /// How far the feed-forward leads the trajectory the feedback follows, s: the motors'
+    /// lag, so that the helicopter, which answers the feed-forward that much later, is where
+    /// the feedback expects it (0: no lead; at most [`MAX_LEAD_TICKS`] periods).
+    pub lead_s: f64,
+}
+
+/// The longest lead of [`ShapingConfig::lead_s`], in loop periods.
+pub const MAX_LEAD_TICKS: usize = 128;
+
+impl ShapingConfig {
+    /// Checks the fields.
+    ///
+    /// # Errors
+    /// A non-positive bound or model constant.
+    pub fn validate(&self) -> Result<(), SettingsError> {
+        if let Some(v) = self.pitch_v_d_max_v {
+            positive("shaping.pitch_v_d_max_v", v)?;
+        }
+        if let Some(v) = self.elevation_v_s_max_v {
+            positive("shaping.elevation_v_s_max_v", v)?;
+        }
+        positive("k1", self.k1)?;
+        positive("k2", self.k2)?;
+        if !(self.lead_s.is_finite() && self.lead_s >= 0.0) {
+            return Err(SettingsError::new(
+                "shaping.feedforward_lead_s",
+                "must be a finite number >= 0",
+            ));
+        }
+        Ok(())
+    }
+}
+
+/// One tick of shaped references: the trajectory the controller follows and the input that
+/// makes the model follow it.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct Shaped {
+    /// Pitch reference, rad.
+    pub pitch_rad: f64,
+    /// Its rate, rad/s.
+    pub pitch_rate_rad_per_s: f64,
+    /// Elevation-rate reference, rad/s.
+    pub elevation_rate_rad_per_s: f64,
+    /// Feed-forward `[V_s_tilde, V_d]`, V: `[e_ddot_ref / K2, p_ddot_ref / K1]`.
+    pub feedforward_u: [f64; 2],
+}
+
+/// Turns steps of the pitch and elevation-rate references into the fastest trajectories the
+/// model allows within [`ShapingConfig`]'s voltage bounds, with the matching feed-forward.
+///
+/// - Pitch (`p_ddot = K1 V_d`): the discrete time-optimal tracker of Han's tracking
+///   differentiator (`fhan`), with `|p_ddot| <= K1 pitch_v_d_max_v`: a step becomes full
+///   acceleration, then full braking, landing on the target without overshoot in the model,
+///   and a moving target (the joystick) is followed the same way.
+/// - Elevation rate (`e_ddot = K2 V_s_tilde`): a slew limit of `K2 elevation_v_s_max_v`.
+///
+/// An axis without a bound passes its reference through with no feed-forward. No allocation;
+/// a non-finite reference leaves the state as it was (the controller's output is non-finite
+/// then and its mixer writes 0 V).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct ReferenceShaper {
+    config: ShapingConfig,
+    dt_s: f64,
+    pitch_rad: f64,
+    pitch_rate_rad_per_s: f64,
+    elevation_rate_rad_per_s: f64,
+    /// The lead in periods.
+    lead_ticks: usize,
+    /// The last `lead_ticks` trajectory points `[p, p_dot, e_dot]`, oldest at `next`.
+    history: [[f64; 3]; MAX_LEAD_TICKS],
+    next: usize,
+}
+
+impl ReferenceShaper {
+    /// A shaper at the period `dt_s`, at rest at zero.
+    ///
+    /// # Errors
+    /// Invalid bounds or period.
+    pub fn new(config: ShapingConfig, dt_s: f64) -> Result<Self, SettingsError> {
+        config.validate()?;
+        positive("dt_s", dt_s)?;
+        let lead = (config.lead_s / dt_s).round();
+        if lead > MAX_LEAD_TICKS as f64 {
+            return Err(SettingsError::new(
+                "shaping.feedforward_lead_s",
+                "must be at most 128 loop periods",
+            ));
+        }
+        Ok(Self {
+            config,
+            dt_s,
+            pitch_rad: 0.0,
+            pitch_rate_rad_per_s: 0.0,
+            elevation_rate_rad_per_s: 0.0,
+            lead_ticks: lead as usize,
+            history: [[0.0; 3]; MAX_LEAD_TICKS],
+            next: 0,
+        })
+    }
+
+    /// The bounds.
+    pub fn config(&self) -> &ShapingConfig {
+        &self.config
+    }
+
+    /// Starts the trajectories from where the helicopter is (finite values only).
+    pub fn reset(&mut self, pitch_rad: f64, pitch_rate_rad_per_s: f64, elevation_rate: f64) {
+        if pitch_rad.is_finite() && pitch_rate_rad_per_s.is_finite() {
+            self.pitch_rad = pitch_rad;
+            self.pitch_rate_rad_per_s = pitch_rate_rad_per_s;
+        }
+        if elevation_rate.is_finite() {
+            self.elevation_rate_rad_per_s = elevation_rate;
+        }
+        let point = [
+            self.pitch_rad,
+            self.pitch_rate_rad_per_s,
+            self.elevation_rate_rad_per_s,
+        ];
+        self.history = [point; MAX_LEAD_TICKS];
+    }
+
+    /// One tick towards the commanded pitch `p_c` (rad) and elevation rate `e_dot_c` (rad/s).
+    /// `elevation_is_command` false: `e_dot_c` is an inner loop's output (the elevation
+    /// hold's, from the estimated elevation), already slew-limited and noisy, so it passes
+    /// through (and the shaper follows it) with no feed-forward: differentiating it would feed
+    /// encoder noise to the motors.
+    pub fn step(&mut self, p_c: f64, e_dot_c: f64, elevation_is_command: bool) -> Shaped {
+        let h = self.dt_s;
+        let mut out = Shaped {
+            pitch_rad: p_c,
+            elevation_rate_rad_per_s: e_dot_c,
+            ..Shaped::default()
+        };
+        if let Some(v_d_max) = self.config.pitch_v_d_max_v {
+            let r = self.config.k1 * v_d_max;
+            let accel = fhan(self.pitch_rad - p_c, self.pitch_rate_rad_per_s, r, h);
+            let rate = self.pitch_rate_rad_per_s + h * accel;
+            let pitch = self.pitch_rad + h * self.pitch_rate_rad_per_s;
+            if accel.is_finite() && rate.is_finite() && pitch.is_finite() {
+                self.pitch_rad = pitch;
+                self.pitch_rate_rad_per_s = rate;
+            }
+            out.pitch_rad = self.pitch_rad;
+            out.pitch_rate_rad_per_s = self.pitch_rate_rad_per_s;
+            out.feedforward_u[1] = if accel.is_finite() {
+                accel / self.config.k1
+            } else {
+                f64::NAN
+            };
+        }
+        let shape_elevation = elevation_is_command && self.config.elevation_v_s_max_v.is_some();
+        if !shape_elevation && e_dot_c.is_finite() {
+            self.elevation_rate_rad_per_s = e_dot_c;
+        }
+        if let (true, Some(v_s_max)) = (shape_elevation, self.config.elevation_v_s_max_v) {
+            let max_step = self.config.k2 * v_s_max * h;
+            let delta = (e_dot_c - self.elevation_rate_rad_per_s).clamp(-max_step, max_step);
+            if delta.is_finite() {
+                self.elevation_rate_rad_per_s += delta;
+                out.feedforward_u[0] = delta / h / self.config.k2;
+            } else {
+                out.feedforward_u[0] = f64::NAN;
+            }
+            out.elevation_rate_rad_per_s = self.elevation_rate_rad_per_s;
+        }
+        if self.lead_ticks > 0 {
+            // The feedback follows the trajectory as it was `lead_ticks` ago.
+            let now = [
+                out.pitch_rad,
+                out.pitch_rate_rad_per_s,
+                out.elevation_rate_rad_per_s,
+            ];
+            let [p, p_dot, e_dot] = std::mem::replace(&mut self.history[self.next], now);
+            self.next = (self.next + 1) % self.lead_ticks;
+            if self.config.pitch_v_d_max_v.is_some() {
+                out.pitch_rad = p;
+                out.pitch_rate_rad_per_s = p_dot;
+            }
+            if shape_elevation {
+                out.elevation_rate_rad_per_s = e_dot;
+            }
+        }
+        out
+    }
+}
+
+/// Han's discrete time-optimal control of the double integrator `x1' = x2`, `x2' = u`,
+/// `|u| <= r`, sampled at `h`: the `u` that brings `(x1, x2)` to rest at 0 fastest, without
+/// chattering near the end.
+fn fhan(x1: f64, x2: f64, r: f64, h: f64) -> f64 {
+    let d = r * h;
+    let d0 = h * d;
+    let y = x1 + h * x2;
+    let a0 = (d * d + 8.0 * r * y.abs()).sqrt();
+    let a = if y.abs() > d0 {
+        x2 + 0.5 * (a0 - d) * y.signum()
+    } else {
+        x2 + y / h
+    };
+    if a.abs() > d {
+        -r * a.signum()
+    } else {
+        -r * a / d
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn shaper(v_d: f64) -> ReferenceShaper {
+        ReferenceShaper::new(
+            ShapingConfig {
+                pitch_v_d_max_v: Some(v_d),
+                elevation_v_s_max_v: Some(0.5),
+                k1: 0.5,
+                k2: 0.1,
+                lead_s: 0.0,
+            },
+            1e-3,
+        )
+        .unwrap()
+    }
+
+    #[test]
+    fn a_pitch_step_takes_the_time_optimal_trajectory() {
+        // a = K1 V_d = 1 rad/s^2: 0.3 rad in 2 sqrt(0.3) = 1.095 s, no overshoot.
+        let mut s = shaper(2.0);
+        let mut reached = None;
+        let mut max_p = 0.0_f64;
+        let mut max_v_d = 0.0_f64;
+        for k in 0..3000 {
+            let out = s.step(0.3, 0.0, true);
+            max_p = max_p.max(out.pitch_rad);
+            max_v_d = max_v_d.max(out.feedforward_u[1].abs());
+            if reached.is_none() && (out.pitch_rad - 0.3).abs() < 1e-6 {
+                reached = Some(f64::from(k) * 1e-3);
+            }
+        }
+        let t = reached.expect("reaches the target");
+        assert!((t - 2.0 * 0.3_f64.sqrt()).abs() < 0.01, "reached at {t}");
+        assert!(max_p <= 0.3 + 1e-6, "overshoot {max_p}");
+        assert!(max_v_d <= 2.0 + 1e-12, "V_d {max_v_d}");
+        assert!(s.step(0.3, 0.0, true).feedforward_u[1].abs() < 1e-9);
+    }
+
+    #[test]
+    fn the_elevation_rate_is_slew_limited_with_its_feedforward() {
+        let mut s = shaper(2.0);
+        // K2 * 0.5 V = 0.05 rad/s^2: 0.1 rad/s in 2 s.
+        let first = s.step(0.0, 0.1, true);
+        assert!((first.elevation_rate_rad_per_s - 0.05e-3).abs() < 1e-12);
+        assert!((first.feedforward_u[0] - 0.5).abs() < 1e-9);
+        let mut last = first;
+        for _ in 0..2100 {
+            last = s.step(0.0, 0.1, true);
+        }
+        assert!((last.elevation_rate_rad_per_s - 0.1).abs() < 1e-12);
+        assert_eq!(last.feedforward_u[0], 0.0);
+    }
+
+    #[test]
+    fn an_unbounded_axis_passes_through_and_bad_bounds_are_refused() {
+        let mut s = ReferenceShaper::new(
+            ShapingConfig {
+                pitch_v_d_max_v: None,
+                elevation_v_s_max_v: None,
+                k1: 0.5,
+                k2: 0.1,
+                lead_s: 0.0,
+            },
+            1e-3,
+        )
+        .unwrap();
+        let out = s.step(0.3, 0.1, true);
+        assert_eq!(
+            (
+                out.pitch_rad,
+                out.elevation_rate_rad_per_s,
+                out.feedforward_u
+            ),
+            (0.3, 0.1, [0.0; 2])
+        );
+        let bad = ShapingConfig {
+            pitch_v_d_max_v: Some(-1.0),
+            elevation_v_s_max_v: None,
+            k1: 0.5,
+            k2: 0.1,
+            lead_s: 0.0,
+        };
+        assert_eq!(
+            ReferenceShaper::new(bad, 1e-3).unwrap_err().field,
+            "shaping.pitch_v_d_max_v"
+        );
+    }
+
+    #[test]
+    fn a_non_finite_reference_keeps_the_state() {
+        let mut s = shaper(2.0);
+        for _ in 0..100 {
+            s.step(0.3, 0.0, true);
+        }
+        let before = s;
+        let out = s.step(f64::NAN, f64::NAN, true);
+        assert!(out.feedforward_u[1].is_nan() && out.feedforward_u[0].is_nan());
+        assert_eq!(s.pitch_rad, before.pitch_rad);
+        assert_eq!(s.elevation_rate_rad_per_s, before.elevation_rate_rad_per_s);
+    }
+}

@@ -6,9 +6,10 @@ mod common;
 use common::{DT_S, Sim, kalman_gain, lqr_i_reference, lqr3, plant, zoh};
 use heli_control::{
     Controller, ControllerConfig, DerivativeFilter, ElevationRef, Estimator, JoystickShaping,
-    LinearObserver, Measurement, Mode, PdGains, References,
+    LinearObserver, Measurement, Mode, NonlinearPrediction, PdGains, References, ShapingConfig,
 };
 use heli_model::State;
+use nalgebra::SMatrix;
 
 #[global_allocator]
 static GLOBAL: heli_alloc_counter::CountingAllocator = heli_alloc_counter::CountingAllocator;
@@ -59,20 +60,52 @@ fn no_mode_or_estimator_allocates_per_tick() {
     let mut controllers = None;
     // Construction allocates nothing either.
     let n = allocations_in(|| {
+        // The bias states, the nonlinear prediction and the motors' lag (their gain need not
+        // be a design here: the test counts allocations).
+        let model_based = LinearObserver::new(ad, bd, l_full, [true; 3])
+            .unwrap()
+            .with_disturbances(
+                [true, true, false],
+                SMatrix::<f64, 3, 3>::identity() * 1e-3,
+                DT_S,
+            )
+            .unwrap()
+            .with_input_lag(0.03, DT_S)
+            .unwrap()
+            .with_nonlinear_prediction(NonlinearPrediction {
+                v_s_star_v: 7.3,
+                l2_over_j_e: -0.64,
+                l3_over_j_e: 0.087,
+                l4_over_j_lambda: -0.084,
+                dt_s: DT_S,
+            })
+            .unwrap();
         estimators = Some([
             Estimator::FilteredDerivative(DerivativeFilter::new(50.0, DT_S).unwrap()),
             Estimator::Luenberger(LinearObserver::new(ad, bd, l_full, [true; 3]).unwrap()),
             Estimator::Kalman(LinearObserver::new(ad, bd, l_red, [false, true, true]).unwrap()),
+            Estimator::Kalman(model_based),
         ]);
-        controllers =
-            Some(modes.map(|m| Controller::new(m, ControllerConfig::new(DT_S, 7.3)).unwrap()));
+        // Each mode plain, and with the reference shaping (a lead too) and the attitude trim.
+        let mut shaped = ControllerConfig::new(DT_S, 7.3);
+        shaped.attitude_trim = true;
+        shaped.shaping = Some(ShapingConfig {
+            pitch_v_d_max_v: Some(1.9),
+            elevation_v_s_max_v: Some(2.0),
+            k1,
+            k2: 0.087,
+            lead_s: 0.03,
+        });
+        let plain = modes.map(|m| Controller::new(m, ControllerConfig::new(DT_S, 7.3)).unwrap());
+        let with_shaping = modes.map(|m| Controller::new(m, shaped).unwrap());
+        controllers = Some([plain, with_shaping]);
         // Rejections too: the error type holds only static strings.
         std::hint::black_box(Controller::new(modes[0], ControllerConfig::new(0.0, 7.3)).is_err());
     });
     assert_eq!(n, 0, "construction allocated {n} times");
     let (estimators, controllers) = (estimators.unwrap(), controllers.unwrap());
     let shaping = JoystickShaping::with_scale(0.3, true);
-    for ctrl0 in controllers {
+    for ctrl0 in controllers.into_iter().flatten() {
         for est0 in estimators {
             let mut ctrl = ctrl0;
             let mut est = est0;
@@ -96,7 +129,7 @@ fn no_mode_or_estimator_allocates_per_tick() {
                         joystick_xy: [shaping.shape(raw), 0.1 * shaping.shape(-raw)],
                     };
                     let x_hat = est.update(&Measurement::from_state(&sim.x), u);
-                    let out = ctrl.step(&x_hat, &refs);
+                    let out = ctrl.step_with_bias(&x_hat, &refs, est.input_bias_v());
                     u = out.applied_u();
                     sim.advance(out.motors);
                     if i == 7_000 {

@@ -356,10 +356,11 @@ impl ControlLoop {
             self.controller.reset(&x_hat);
         }
         self.was_flying = flying;
+        let bias = self.estimator.input_bias_v();
         let output = match drive {
-            Drive::Fly => self.controller.step(&x_hat, refs),
+            Drive::Fly => self.controller.step_with_bias(&x_hat, refs, bias),
             Drive::Scaled(factor) => {
-                let mut out = self.controller.step(&x_hat, refs);
+                let mut out = self.controller.step_with_bias(&x_hat, refs, bias);
                 let factor = if factor.is_finite() {
                     factor.clamp(0.0, 1.0)
                 } else {

@@ -8,11 +8,12 @@ use std::time::Duration;
 use heli_bringup::HoverIdSettings;
 use heli_config::{
     AntiWindupMode, AxisName, Config, ConfigError, ControlMode, EstimatorKind, LqrIFeedforward,
-    MotorName, SimFault, SimStart,
+    MotorName, Prediction, SimFault, SimStart,
 };
 use heli_control::{
     AntiWindup, Controller, ControllerConfig, DerivativeFilter, ElevationHoldConfig, Estimator,
-    ImuKalman, JoystickShaping, LinearObserver, Mixer, Mode, PdGains, SettingsError,
+    ImuKalman, JoystickShaping, LinearObserver, Mixer, Mode, NonlinearPrediction, PdGains,
+    SettingsError, ShapingConfig,
 };
 use heli_emulators::{BoardFaults, CardFaults, CardSettings, CardWiring, EmulatedRigSettings};
 use heli_engine::supervisor::SupervisorSettings;
@@ -73,6 +74,7 @@ pub fn estimator(config: &Config, gains: &Gains) -> Result<(Estimator, f64), Con
             let g = heli_gains::luenberger_discrete(config, gains)?;
             let observer = LinearObserver::new(g.ad, g.bd, g.l, g.measured)
                 .map_err(|e| refused(config, "observer.poles", &e))?;
+            let observer = model_based(config, gains, observer, &g)?;
             // Placed in continuous time: the poles asked for.
             let fastest = gains
                 .observer
@@ -94,9 +96,44 @@ pub fn estimator(config: &Config, gains: &Gains) -> Result<(Estimator, f64), Con
             let g = heli_gains::kalman_discrete(config, gains)?;
             let filter = LinearObserver::new(g.ad, g.bd, g.l, g.measured)
                 .map_err(|e| refused(config, "kalman.q", &e))?;
+            let filter = model_based(config, gains, filter, &g)?;
             (Estimator::Kalman(filter), fastest(&g.poles_z, 0.0))
         }
     })
+}
+
+/// A linear observer with the bias states and the prediction model of `[observer]`.
+fn model_based(
+    config: &Config,
+    gains: &Gains,
+    observer: LinearObserver,
+    g: &heli_gains::DiscreteEstimatorGains,
+) -> Result<LinearObserver, ConfigError> {
+    let dt_s = loop_period_s(config);
+    let mut observer = observer;
+    if g.disturbed.iter().any(|&d| d) {
+        observer = observer
+            .with_disturbances(g.disturbed, g.ld, dt_s)
+            .map_err(|e| refused(config, "observer.disturbances", &e))?;
+    }
+    if let Some(lag) = config.file.observer.motor_lag_s {
+        observer = observer
+            .with_input_lag(lag, dt_s)
+            .map_err(|e| refused(config, "observer.motor_lag_s", &e))?;
+    }
+    if config.file.observer.prediction == Prediction::Nonlinear {
+        let d = gains.plant.derived();
+        observer = observer
+            .with_nonlinear_prediction(NonlinearPrediction {
+                v_s_star_v: d.v_s_star,
+                l2_over_j_e: d.l2 / d.j_e,
+                l3_over_j_e: d.l3 / d.j_e,
+                l4_over_j_lambda: d.l4 / d.j_lambda,
+                dt_s,
+            })
+            .map_err(|e| refused(config, "observer.prediction", &e))?;
+    }
+    Ok(observer)
 }
 
 /// The PD pitch and elevation PID gains: the designed pitch PD (`[pd] k_pp`, `k_pd`, or the
@@ -161,6 +198,18 @@ pub fn controller(config: &Config, gains: &Gains) -> Result<Controller, ConfigEr
     };
     settings.integrator_limit_v = f.control.integrator_limit_v;
     settings.pitch_integral_band_rad = f.control.pitch_integral_band_rad.unwrap_or(f64::INFINITY);
+    settings.attitude_trim = f.control.attitude_trim;
+    let shaping = &f.shaping;
+    if shaping.pitch_v_d_max_v.is_some() || shaping.elevation_v_s_max_v.is_some() {
+        let d = gains.plant.derived();
+        settings.shaping = Some(ShapingConfig {
+            pitch_v_d_max_v: shaping.pitch_v_d_max_v,
+            elevation_v_s_max_v: shaping.elevation_v_s_max_v,
+            k1: d.k1,
+            k2: d.k2,
+            lead_s: shaping.feedforward_lead_s,
+        });
+    }
     Controller::new(mode, settings).map_err(|e| refused(config, "control.mode", &e))
 }
 

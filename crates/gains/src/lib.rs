@@ -8,7 +8,7 @@
 
 #![deny(unsafe_code)]
 
-use heli_config::{Angle, Config, ConfigError, ConfigErrors, PoleSpec};
+use heli_config::{Angle, Config, ConfigError, ConfigErrors, Disturbance, PoleSpec};
 use heli_design::{Complex, DesignError, Pole};
 use heli_model::{LinearModel, Plant, idx};
 use nalgebra::{DMatrix, SMatrix};
@@ -40,18 +40,21 @@ pub struct LqrIGains {
     pub ctrb_rank: usize,
 }
 
-/// The continuous-time Luenberger observer on the 6-state model.
+/// The continuous-time Luenberger observer on the 6-state model, augmented with the bias
+/// states of `[observer] disturbances` (none: the report's 6 states).
 #[derive(Debug, Clone, PartialEq)]
 pub struct ObserverGains {
     /// The measured angles, in the order of `y`.
     pub measured: Vec<Angle>,
-    /// `y = C x`, m x 6.
+    /// The bias states after the six, in this order.
+    pub disturbances: Vec<Disturbance>,
+    /// `y = C x`, m x n (n = 6 + the biases).
     pub c: DMatrix<f64>,
-    /// Gain, 6 x m.
+    /// Gain, n x m.
     pub l: DMatrix<f64>,
-    /// Achieved `eig(A - L C)`, rad/s.
+    /// Achieved `eig(A - L C)` of the augmented pair, rad/s.
     pub poles: Vec<Complex<f64>>,
-    /// Rank of the observability matrix of `(A, C)`.
+    /// Rank of the observability matrix of the augmented `(A, C)` (n: observable).
     pub obsv_rank: usize,
 }
 
@@ -208,24 +211,94 @@ pub fn output_matrix(measured: &[Angle]) -> DMatrix<f64> {
     c
 }
 
+/// How each bias of `disturbances` enters the state derivative (continuous) or one period's
+/// step (discrete, `Some(T)`): an input bias through `B`'s (or `Bd`'s) column, the travel
+/// acceleration's through `e_lambda_dot` (or its zero-order hold `[T^2/2, T]`), 6 x nd.
+pub fn disturbance_columns(
+    b: &DMatrix<f64>,
+    disturbances: &[Disturbance],
+    discrete_t: Option<f64>,
+) -> DMatrix<f64> {
+    let mut g = DMatrix::zeros(6, disturbances.len());
+    for (j, d) in disturbances.iter().enumerate() {
+        match d {
+            Disturbance::VS => g.set_column(j, &b.column(0)),
+            Disturbance::VD => g.set_column(j, &b.column(1)),
+            Disturbance::Travel => match discrete_t {
+                Some(t) => {
+                    g[(idx::LAMBDA, j)] = 0.5 * t * t;
+                    g[(idx::LAMBDA_DOT, j)] = t;
+                }
+                None => g[(idx::LAMBDA_DOT, j)] = 1.0,
+            },
+        }
+    }
+    g
+}
+
+/// `[[A, G], [0, D]]`: the model with constant biases `G` appended (`D` = 0 continuous,
+/// identity discrete), and `[C, 0]`.
+fn augment(
+    a: &DMatrix<f64>,
+    g: &DMatrix<f64>,
+    c: &DMatrix<f64>,
+    discrete: bool,
+) -> (DMatrix<f64>, DMatrix<f64>) {
+    let (n, nd) = (a.nrows(), g.ncols());
+    let mut a_aug = DMatrix::zeros(n + nd, n + nd);
+    a_aug.view_mut((0, 0), (n, n)).copy_from(a);
+    a_aug.view_mut((0, n), (n, nd)).copy_from(g);
+    if discrete {
+        for i in 0..nd {
+            a_aug[(n + i, n + i)] = 1.0;
+        }
+    }
+    let mut c_aug = DMatrix::zeros(c.nrows(), n + nd);
+    c_aug.view_mut((0, 0), (c.nrows(), n)).copy_from(c);
+    (a_aug, c_aug)
+}
+
+fn disturbance_names(disturbances: &[Disturbance]) -> String {
+    disturbances
+        .iter()
+        .map(|d| format!("\"{}\"", d.name()))
+        .collect::<Vec<_>>()
+        .join(", ")
+}
+
 fn observer(config: &Config, linear: &LinearModel) -> Result<ObserverGains, ConfigError> {
     let section = &config.file.observer;
-    let a = to_dynamic(&linear.a);
-    let c = output_matrix(&section.measured);
+    let a6 = to_dynamic(&linear.a);
+    let c6 = output_matrix(&section.measured);
     let names: Vec<_> = section.measured.iter().map(|a| a.name()).collect();
-    let obsv_rank = heli_design::observability_rank(&a, &c)
+    let obsv_rank6 = heli_design::observability_rank(&a6, &c6)
         .map_err(|e| config.error("observer.measured", e.to_string()))?;
-    if obsv_rank < 6 {
+    if obsv_rank6 < 6 {
         return Err(config.error(
             "observer.measured",
             format!(
-                "y = [{}] is not observable (observability rank {obsv_rank} of 6){}",
+                "y = [{}] is not observable (observability rank {obsv_rank6} of 6){}",
                 names.join(", "),
                 if section.measured.contains(&Angle::Lambda) {
                     ""
                 } else {
                     ": travel is not seen; measure \"lambda\""
                 }
+            ),
+        ));
+    }
+    let g = disturbance_columns(&to_dynamic(&linear.b), &section.disturbances, None);
+    let (a, c) = augment(&a6, &g, &c6, false);
+    let n = a.nrows();
+    let obsv_rank = heli_design::observability_rank(&a, &c)
+        .map_err(|e| config.error("observer.disturbances", e.to_string()))?;
+    if obsv_rank < n {
+        return Err(config.error(
+            "observer.disturbances",
+            format!(
+                "the biases [{}] cannot be told apart from the state with y = [{}] (observability rank {obsv_rank} of {n})",
+                disturbance_names(&section.disturbances),
+                names.join(", ")
             ),
         ));
     }
@@ -251,6 +324,7 @@ fn observer(config: &Config, linear: &LinearModel) -> Result<ObserverGains, Conf
     })?;
     Ok(ObserverGains {
         measured: section.measured.clone(),
+        disturbances: section.disturbances.clone(),
         c,
         l,
         poles,
@@ -307,7 +381,13 @@ pub struct DiscreteEstimatorGains {
     pub l: SMatrix<f64, 6, 3>,
     /// Which of `[p, e, lambda]` are measured.
     pub measured: [bool; 3],
-    /// Eigenvalues of the error dynamics `(I - L C) Ad` (inside the unit circle).
+    /// Which biases `[v_s, v_d, travel]` are estimated.
+    pub disturbed: [bool; 3],
+    /// The bias states' gain, rows `[d_s, d_d, d_lambda]` (zero for a bias not estimated),
+    /// columns as `l`'s.
+    pub ld: SMatrix<f64, 3, 3>,
+    /// Eigenvalues of the augmented error dynamics `(I - L C) Ad` (inside the unit circle),
+    /// 6 + the biases.
     pub poles_z: Vec<Complex<f64>>,
 }
 
@@ -342,20 +422,44 @@ fn output_column(a: Angle) -> usize {
     }
 }
 
+/// The discrete model augmented with the bias states of `[observer] disturbances`:
+/// `(Ad_aug, C_aug)`.
+fn augmented_discrete(
+    config: &Config,
+    ad: &DMatrix<f64>,
+    bd: &DMatrix<f64>,
+) -> (DMatrix<f64>, DMatrix<f64>) {
+    let section = &config.file.observer;
+    let g = disturbance_columns(bd, &section.disturbances, Some(loop_period_s(config)));
+    augment(ad, &g, &output_matrix(&section.measured), true)
+}
+
 fn finish_estimator(
     config: &Config,
     key: &str,
-    ad: DMatrix<f64>,
-    bd: DMatrix<f64>,
+    (ad, bd): (DMatrix<f64>, DMatrix<f64>),
+    (ad_aug, c_aug): (&DMatrix<f64>, &DMatrix<f64>),
     l: &DMatrix<f64>,
 ) -> Result<DiscreteEstimatorGains, ConfigError> {
-    let measured = &config.file.observer.measured;
-    let c = output_matrix(measured);
+    let section = &config.file.observer;
+    let measured = &section.measured;
     let mut l3 = SMatrix::<f64, 6, 3>::zeros();
+    let mut ld = SMatrix::<f64, 3, 3>::zeros();
+    let mut disturbed = [false; 3];
     for (j, angle) in measured.iter().enumerate() {
-        l3.set_column(output_column(*angle), &l.column(j));
+        let col = output_column(*angle);
+        for i in 0..6 {
+            l3[(i, col)] = l[(i, j)];
+        }
+        for (k, d) in section.disturbances.iter().enumerate() {
+            ld[(d.index(), col)] = l[(6 + k, j)];
+        }
     }
-    let error = (DMatrix::identity(6, 6) - l * &c) * &ad;
+    for d in &section.disturbances {
+        disturbed[d.index()] = true;
+    }
+    let n = ad_aug.nrows();
+    let error = (DMatrix::identity(n, n) - l * c_aug) * ad_aug;
     let poles_z = heli_design::eigenvalues(&error).map_err(|e| config.error(key, e.to_string()))?;
     if let Some(z) = poles_z.iter().find(|z| z.norm() >= 1.0) {
         return Err(config.error(
@@ -371,6 +475,8 @@ fn finish_estimator(
         bd: to_fixed(&bd),
         l: l3,
         measured: mask(measured),
+        disturbed,
+        ld,
         poles_z,
     })
 }
@@ -406,18 +512,23 @@ pub fn luenberger_discrete(
 ) -> Result<DiscreteEstimatorGains, ConfigError> {
     let (ad, bd) = discretise(config, gains)?;
     let poles = discrete_observer_poles(config);
-    let c = output_matrix(&config.file.observer.measured);
-    let l = place_observer_min_gain(&ad, &(&c * &ad), &poles).map_err(|e| match e {
+    let (ad_aug, c_aug) = augmented_discrete(config, &ad, &bd);
+    let key = if config.file.observer.disturbances.is_empty() {
+        "observer.measured"
+    } else {
+        "observer.disturbances"
+    };
+    let l = place_observer_min_gain(&ad_aug, &(&c_aug * &ad_aug), &poles).map_err(|e| match e {
         DesignError::NotObservable { rank, n } => config.error(
-            "observer.measured",
-            format!("the measured set is not observable (rank {rank} of {n})"),
+            key,
+            format!("the measured set is not observable with these biases (rank {rank} of {n})"),
         ),
         other => config.error(
             "observer.poles",
             format!("cannot place the discrete observer poles: {other}"),
         ),
     })?;
-    finish_estimator(config, "observer.poles", ad, bd, &l)
+    finish_estimator(config, "observer.poles", (ad, bd), (&ad_aug, &c_aug), &l)
 }
 
 /// The steady-state Kalman filter: `[kalman] q` per tick, `[kalman] r` for the measured
@@ -430,27 +541,37 @@ pub fn kalman_discrete(
     gains: &Gains,
 ) -> Result<DiscreteEstimatorGains, ConfigError> {
     let (ad, bd) = discretise(config, gains)?;
-    let measured = &config.file.observer.measured;
-    let c = output_matrix(measured);
+    let section = &config.file.observer;
+    let measured = &section.measured;
+    let (ad_aug, c_aug) = augmented_discrete(config, &ad, &bd);
     let r: Vec<f64> = measured
         .iter()
         .map(|a| config.file.kalman.r[output_column(*a)])
         .collect();
-    let k =
-        heli_design::kalman_gain_discrete(&ad, &c, &diagonal(&config.file.kalman.q), &diagonal(&r))
-            .map_err(|e| match e {
-                DesignError::NotDetectable | DesignError::NotObservable { .. } => config.error(
-                    "observer.measured",
-                    format!(
-                        "the Kalman filter cannot see every state with these measurements: {e}"
-                    ),
-                ),
-                other => config.error(
-                    "kalman.q",
-                    format!("cannot design the Kalman filter: {other}"),
-                ),
-            })?;
-    finish_estimator(config, "kalman.q", ad, bd, &k.l)
+    let mut q = config.file.kalman.q.to_vec();
+    q.extend(
+        section
+            .disturbances
+            .iter()
+            .map(|d| config.file.kalman.q_disturbance[d.index()]),
+    );
+    let key = if section.disturbances.is_empty() {
+        "observer.measured"
+    } else {
+        "observer.disturbances"
+    };
+    let k = heli_design::kalman_gain_discrete(&ad_aug, &c_aug, &diagonal(&q), &diagonal(&r))
+        .map_err(|e| match e {
+            DesignError::NotDetectable | DesignError::NotObservable { .. } => config.error(
+                key,
+                format!("the Kalman filter cannot see every state with these measurements: {e}"),
+            ),
+            other => config.error(
+                "kalman.q",
+                format!("cannot design the Kalman filter: {other}"),
+            ),
+        })?;
+    finish_estimator(config, "kalman.q", (ad, bd), (&ad_aug, &c_aug), &k.l)
 }
 
 /// The steady-state Kalman filter with the IMU (`[imu] use_in_estimator`): the encoders-only

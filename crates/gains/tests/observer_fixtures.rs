@@ -84,7 +84,14 @@ fn load(name: &str) -> Config {
     let path = Path::new(env!("CARGO_MANIFEST_DIR"))
         .join("../../configs")
         .join(name);
-    Config::load(&path).unwrap_or_else(|e| panic!("{name}: {e}"))
+    let mut config = Config::load(&path).unwrap_or_else(|e| panic!("{name}: {e}"));
+    // The fixtures are of the six-state observer: a config with bias states (sim.toml) has it
+    // as the first six of its poles.
+    if !config.file.observer.disturbances.is_empty() {
+        config.file.observer.disturbances.clear();
+        config.file.observer.poles.truncate(6);
+    }
+    config
 }
 
 fn assert_gain(got: &[f64], want: &[f64; 18], what: &str) {
