@@ -25,15 +25,32 @@ fn fly(config: &Config, scenario: &Scenario, duration_s: f64) -> Summary {
 /// `(section, key, value)` edits of a shipped config.
 type Edits = Vec<(&'static str, &'static str, Option<&'static str>)>;
 
-const REDUCED_OBSERVER: [(&str, &str, Option<&str>); 2] = [
+const REDUCED_OBSERVER: [(&str, &str, Option<&str>); 4] = [
+    ("estimator", "kind", Some("\"luenberger\"")),
     ("observer", "measured", Some(r#"["e", "lambda"]"#)),
-    // The alternative sim.toml documents for elevation and travel only.
+    ("observer", "disturbances", Some("[]")),
+    // The alternative sim.toml documents for elevation and travel only (without its two bias
+    // poles: configs/sim-e-lambda.toml flies the bias states).
     (
         "observer",
         "poles",
         Some("[-8.0, -9.0, -10.0, -11.0, -30.0, -35.0]"),
     ),
 ];
+
+/// sim.toml's estimator replaced by `kind` (a TOML string), without bias states (so with six
+/// poles).
+fn without_bias_states(kind: &'static str) -> Edits {
+    vec![
+        ("estimator", "kind", Some(kind)),
+        ("observer", "disturbances", Some("[]")),
+        (
+            "observer",
+            "poles",
+            Some("[-150.0, -155.0, -130.0, -135.0, -140.0, -145.0]"),
+        ),
+    ]
+}
 
 /// Pitch steps of +-0.3 rad and elevation-rate steps of +-0.1 rad/s (the `steps` scenario).
 fn assert_tracks(s: &Summary, what: &str, pitch_final: f64, rate_final: f64, strict: bool) {
@@ -61,12 +78,19 @@ fn assert_tracks(s: &Summary, what: &str, pitch_final: f64, rate_final: f64, str
 #[test]
 fn sim_toml_lqr_i_meets_the_step_requirements_with_every_velocity_source() {
     let steps = Scenario::steps();
-    let variants: [(&str, Edits); 3] = [
-        ("observer y = [p, e, lambda]", vec![]),
+    let variants: [(&str, Edits); 4] = [
+        (
+            "kalman with bias states y = [p, e, lambda] (sim.toml)",
+            vec![],
+        ),
+        (
+            "observer y = [p, e, lambda]",
+            without_bias_states(r#""luenberger""#),
+        ),
         ("observer y = [e, lambda]", REDUCED_OBSERVER.to_vec()),
         (
             "filtered derivative",
-            vec![("estimator", "kind", Some("\"derivative\""))],
+            without_bias_states(r#""derivative""#),
         ),
     ];
     for (what, edits) in variants {
@@ -94,7 +118,7 @@ fn sim_toml_lqr_i_does_not_diverge_over_120_s() {
     for edits in [
         vec![],
         REDUCED_OBSERVER.to_vec(),
-        vec![("estimator", "kind", Some("\"derivative\""))],
+        without_bias_states(r#""derivative""#),
     ] {
         let config = shipped_with("sim.toml", &edits);
         let s = fly(&config, &steps, 120.0);
@@ -208,8 +232,8 @@ fn a_weak_back_motor_leaves_a_pitch_error_that_only_integral_action_removes() {
 }
 
 #[test]
-fn the_kalman_filter_flies_the_steps_too() {
-    let config = shipped_with("sim.toml", &[("estimator", "kind", Some("\"kalman\""))]);
+fn the_kalman_filter_flies_the_steps_without_bias_states_too() {
+    let config = shipped_with("sim.toml", &without_bias_states(r#""kalman""#));
     let steps = Scenario::steps();
     let s = fly(&config, &steps, steps.duration_s);
     assert_eq!(s.estimator, "kalman");

@@ -249,6 +249,15 @@ fn sigterm_in_flight_lands_then_exits_0_with_a_complete_log() {
 }
 
 fn fault_run(name: &str, fault: &str) -> (Value, Option<i32>, heli_telemetry::Log) {
+    fault_run_for(name, fault, "15")
+}
+
+/// [`fault_run`] flying `duration_s` (text, s).
+fn fault_run_for(
+    name: &str,
+    fault: &str,
+    duration_s: &str,
+) -> (Value, Option<i32>, heli_telemetry::Log) {
     let dir = scratch(name);
     let cfg = write_config(
         &dir,
@@ -263,7 +272,7 @@ fn fault_run(name: &str, fault: &str) -> (Value, Option<i32>, heli_telemetry::Lo
         "--scenario",
         "hover",
         "--duration",
-        "15",
+        duration_s,
         "--json",
         "--log",
         log.to_str().unwrap(),
@@ -294,10 +303,15 @@ fn each_injected_fault_ends_in_its_failsafe_with_the_motors_at_0_and_exit_3() {
     let last = log.ticks.last().unwrap();
     assert_eq!((last.v_f, last.v_b), (0.0, 0.0));
 
-    // A frozen pitch encoder: travel accelerates as no measured pitch explains; cut.
-    let (s, code, log) = fault_run(
+    // A frozen pitch encoder: travel accelerates as no measured pitch explains; cut. With
+    // the weaker motor's torque cancelled (sim.toml's bias states) the pitch drifts off
+    // slowly once its encoder freezes: the check trips when the travel acceleration it
+    // cannot explain passes its threshold, about 8 s later (pitch 0.25 rad), before the
+    // landing the time limit starts.
+    let (s, code, log) = fault_run_for(
         "freeze",
-        "kind = \"encoder-freeze\"\nat_s = 4.0\naxis = \"pitch\"",
+        "kind = \"encoder-freeze\"\nat_s = 2.0\naxis = \"pitch\"",
+        "20",
     );
     assert_eq!(code, Some(3), "{s}");
     assert_eq!(s["supervisor_state"], "fault");

@@ -166,24 +166,29 @@ fn a_what_if_through_another_estimator_replays_a_minute_and_plots_both() {
     ]);
     assert_eq!(out.status.code(), Some(0), "{}", stderr(&out));
     let sim = std::fs::read_to_string(root().join("configs/sim.toml")).unwrap();
-    let kalman = write_config(
-        &dir,
-        "kalman.toml",
-        &sim.replace("kind = \"luenberger\"", "kind = \"kalman\""),
-    );
+    // The other estimator: the Luenberger observer without bias states.
+    let observer = sim
+        .replace("kind = \"kalman\"", "kind = \"luenberger\"")
+        .replace("disturbances = [\"v_s\", \"v_d\"]", "disturbances = []")
+        .replace(
+            "poles = [-150.0, -155.0, -130.0, -135.0, -140.0, -145.0, -20.0, -21.0]",
+            "poles = [-150.0, -155.0, -130.0, -135.0, -140.0, -145.0]",
+        );
+    assert_ne!(observer, sim);
+    let observer_config = write_config(&dir, "observer.toml", &observer);
     let png = dir.join("what-if.png");
     let (code, s, err) = replay(&[
         log.to_str().unwrap(),
         "--config",
-        kalman.to_str().unwrap(),
+        observer_config.to_str().unwrap(),
         "--plot",
         png.to_str().unwrap(),
     ]);
     assert_eq!(code, Some(0), "{err}\n{s}");
     assert_eq!(s["mode"], "what-if");
     assert_eq!(s["open_loop"], true);
-    assert_eq!(s["logged_estimator"], "luenberger");
-    assert_eq!(s["estimator"], "kalman");
+    assert_eq!(s["logged_estimator"], "kalman");
+    assert_eq!(s["estimator"], "luenberger");
     assert_eq!(s["ticks_replayed"], 60_000, "{s}");
     let diff = |signal: &str| {
         s["differences"]
@@ -205,7 +210,7 @@ fn a_what_if_through_another_estimator_replays_a_minute_and_plots_both() {
         "replay",
         log.to_str().unwrap(),
         "--config",
-        kalman.to_str().unwrap(),
+        observer_config.to_str().unwrap(),
     ]);
     assert!(stdout(&text).contains("open loop"), "{}", stdout(&text));
     eprintln!(

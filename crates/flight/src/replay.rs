@@ -714,14 +714,17 @@ mod tests {
     #[test]
     fn a_what_if_feeds_the_same_measurements_through_another_estimator() {
         let log = flown(&sim_config(""), "steps", 10.0);
-        let mut kalman = sim_config("");
-        kalman.file.estimator.kind = heli_config::EstimatorKind::Kalman;
-        let prepared = prepare(&log, "t", Some(kalman)).unwrap();
+        // The other estimator: the Luenberger observer without bias states.
+        let mut other = sim_config("");
+        other.file.estimator.kind = heli_config::EstimatorKind::Luenberger;
+        other.file.observer.disturbances.clear();
+        other.file.observer.poles.truncate(6);
+        let prepared = prepare(&log, "t", Some(other)).unwrap();
         assert_eq!(prepared.mode, Mode::WhatIf);
         let r = prepared.replay(&log);
         assert_eq!(r.first_mismatch, None, "a what-if is not compared");
         assert_eq!(r.ticks.len(), log.ticks.len());
-        // The measurements are the log's; the estimates and commands are the Kalman filter's.
+        // The measurements are the log's; the estimates and commands are the observer's.
         for (a, b) in log.ticks.iter().zip(&r.ticks) {
             assert_eq!(a.counts, b.counts);
             assert_eq!(a.measured.map(f64::to_bits), b.measured.map(f64::to_bits));
