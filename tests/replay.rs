@@ -171,7 +171,7 @@ fn a_what_if_through_another_estimator_replays_a_minute_and_plots_both() {
         .replace("kind = \"kalman\"", "kind = \"luenberger\"")
         .replace("disturbances = [\"v_s\", \"v_d\"]", "disturbances = []")
         .replace(
-            "poles = [-150.0, -155.0, -130.0, -135.0, -140.0, -145.0, -20.0, -21.0]",
+            "poles = [-150.0, -155.0, -130.0, -135.0, -140.0, -145.0, -0.5, -1.0]",
             "poles = [-150.0, -155.0, -130.0, -135.0, -140.0, -145.0]",
         );
     assert_ne!(observer, sim);
