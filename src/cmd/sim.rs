@@ -35,11 +35,32 @@ pub struct SimArgs {
     /// Land so that the rig is on the table when --duration is up, as `heli run` does.
     #[arg(long)]
     land: bool,
+    /// The robustness check: fly the steps scenario on N rigs drawn within stated
+    /// tolerances of the config's plant (the controller designed from the nominal), in
+    /// parallel, and print each figure's median and worst. Exit 3 when a rig diverged or left
+    /// the envelope. Not with --duration, --log, --plot or --land.
+    #[arg(long, value_name = "N")]
+    family: Option<usize>,
+    /// The noise seed (over `[sim] seed`); with --family, the family's seed.
+    #[arg(long)]
+    seed: Option<u64>,
+    /// With --family: the workers (default: the machine's parallelism).
+    #[arg(long, value_name = "J")]
+    jobs: Option<usize>,
 }
 
 /// Runs `heli sim`.
 pub fn run(args: &SimArgs) -> Result<(), Failure> {
-    let config = heli_flight::load_config(args.config.as_deref())?;
+    let mut config = heli_flight::load_config(args.config.as_deref())?;
+    if let Some(seed) = args.seed {
+        config.file.sim.seed = seed;
+    }
+    if let Some(rigs) = args.family {
+        return family(args, &config, rigs);
+    }
+    if args.jobs.is_some() {
+        return Err(Failure::usage("--jobs goes with --family"));
+    }
     // Refuse a config that cannot be flown before creating any file.
     let preflight = heli_flight::preflight(&config, args.scenario.as_deref())?;
     let duration_s = heli_flight::positive_seconds(
@@ -108,6 +129,60 @@ pub fn run(args: &SimArgs) -> Result<(), Failure> {
         args.json,
         later,
     )
+}
+
+/// `heli sim --family N`: the family's summary; exit 3 when a rig diverged or left the
+/// envelope.
+fn family(args: &SimArgs, config: &heli_config::Config, rigs: usize) -> Result<(), Failure> {
+    let not_with = [
+        ("--duration", args.duration_s.is_some()),
+        ("--log", args.log.is_some()),
+        ("--plot", args.plot.is_some()),
+        ("--land", args.land),
+    ];
+    if let Some((flag, _)) = not_with.iter().find(|(_, given)| *given) {
+        return Err(Failure::usage(format!(
+            "--family flies the whole steps scenario on every rig, without a log: {flag} does not go with it"
+        )));
+    }
+    if rigs == 0 {
+        return Err(Failure::usage("--family must be at least 1 rig, got 0"));
+    }
+    if let Some(scenario) = args.scenario.as_deref()
+        && scenario != "steps"
+    {
+        return Err(Failure::usage(format!(
+            "--family flies the steps scenario, got --scenario {scenario}"
+        )));
+    }
+    let preflight = heli_flight::preflight(config, Some("steps"))?;
+    let summary = heli_flight::family::fly_family(
+        &preflight,
+        &heli_flight::family::FamilyOptions {
+            rigs,
+            seed: config.file.sim.seed,
+            jobs: args.jobs.unwrap_or_else(heli_flight::family::default_jobs),
+            tolerances: heli_flight::family::Tolerances::STATED,
+        },
+    )?;
+    let text = if args.json {
+        serde_json::to_string_pretty(&summary)
+            .map(|t| t + "\n")
+            .map_err(|e| Failure::internal(format!("cannot encode the summary: {e}")))?
+    } else {
+        summary.to_text()
+    };
+    super::print(&text)?;
+    if summary.exit_code == 0 {
+        Ok(())
+    } else {
+        Err(Failure::rig(format!(
+            "heli sim --family: {} of {rigs} rigs diverged or left the envelope (diverged {:?}, left the envelope {:?})",
+            summary.rigs.each.iter().filter(|r| r.failed()).count(),
+            summary.diverged,
+            summary.left_envelope
+        )))
+    }
 }
 
 /// The summary as text.

@@ -9,6 +9,8 @@
 //!   the lab's IMU); [`joystick`]: the evdev joystick's reader.
 //! - [`sim`], [`daemon`], [`emulate`]: a flight in lockstep, the daemon in real time, the
 //!   emulated rig; [`report`]: their summaries as `--json` prints them.
+//! - [`family`]: `heli sim --family N`, the lockstep flight on N rigs drawn within stated
+//!   tolerances of the config's plant, in parallel.
 //!
 //! The domain crates (engine, sim, runtime, HAL backends, bring-up, emulators) take settings,
 //! never a configuration; the binary parses arguments, prints, asks, and writes results back
@@ -18,6 +20,7 @@
 
 pub mod daemon;
 pub mod emulate;
+pub mod family;
 pub mod joystick;
 mod preflight;
 pub mod replay;

@@ -553,7 +553,24 @@ pub fn sim_rig(preflight: &Preflight, purpose: Purpose) -> SimRig {
         Purpose::Flight => preflight.scenario.start,
         Purpose::Bringup => Some(heli_scenario::StartPose::Rest),
     };
-    let rig = SimRig::new(preflight.gains.plant, settings::sim_settings(config, start));
+    sim_rig_of(
+        preflight,
+        purpose,
+        preflight.gains.plant,
+        settings::sim_settings(config, start),
+    )
+}
+
+/// [`sim_rig`] with another true plant and other settings than the config's (`heli sim
+/// --family`'s drawn rigs: the flight is still designed from the config's plant).
+pub fn sim_rig_of(
+    preflight: &Preflight,
+    purpose: Purpose,
+    plant: heli_model::Plant,
+    sim: heli_hal_sim::SimSettings,
+) -> SimRig {
+    let config = &preflight.config;
+    let rig = SimRig::new(plant, sim);
     if purpose == Purpose::Bringup || config.file.imu.use_in_estimator {
         rig.with_imu(settings::sim_imu_settings(config))
     } else {
