@@ -176,3 +176,28 @@ fn what_does_not_go_with_a_family_is_refused_before_anything_flies() {
         assert!(stdout(&out).is_empty(), "{all:?}: {}", stdout(&out));
     }
 }
+
+#[test]
+fn seed_also_seeds_a_single_flight() {
+    let run = |seed: &str| {
+        let out = heli(&[
+            "sim",
+            "--scenario",
+            "steps",
+            "--duration",
+            "2",
+            "--json",
+            "--seed",
+            seed,
+        ]);
+        assert!(out.status.success(), "{}", stderr(&out));
+        serde_json::from_str::<serde_json::Value>(&stdout(&out)).unwrap()
+    };
+    let (a, b) = (run("5"), run("6"));
+    assert_eq!(a["seed"], 5);
+    assert_eq!(b["seed"], 6);
+    assert_ne!(
+        a["final_state"], b["final_state"],
+        "another seed, the same noise"
+    );
+}
