@@ -6,9 +6,9 @@ mod common;
 use common::{heli, scratch, stderr, stdout, write_config};
 
 /// The largest pitch final error the test accepts over the 20 rigs, rad. The issue asks for
-/// 0.01 with the final tuning; configs/sim.toml's tuning today gives 0.065 (rig 16 of seed 1,
-/// 15 % weaker motor), so this holds what it does now until then.
-const WORST_PITCH_FINAL_ERROR_RAD: f64 = 0.1;
+/// 0.01; configs/sim.toml gives 0.049 (rig 19 of seed 1: `V_s_star` 8.7 V and a 5 % weaker
+/// motor, saturated 36 % of the time), so this holds what it does now (docs/tuning.md).
+const WORST_PITCH_FINAL_ERROR_RAD: f64 = 0.06;
 
 const FIGURES: [&str; 8] = [
     "pitch_rise_s",
