@@ -9,7 +9,6 @@
 use heli_config::Config;
 use heli_flight::sim::{SimOptions, Summary};
 use heli_scenario::Scenario;
-use heli_telemetry::flags;
 
 type Edit = (&'static str, &'static str, &'static str);
 
@@ -82,22 +81,8 @@ fn hover_noise(config: &Config) -> [f64; 3] {
     )
     .unwrap();
     let log = heli_telemetry::read_log_from(&log.finish().unwrap()[..]).unwrap();
-    let ticks: Vec<_> = log.ticks.iter().filter(|t| t.time_s >= 5.0).collect();
-    let stats = |v: Vec<f64>| {
-        let n = v.len() as f64;
-        let mean = v.iter().sum::<f64>() / n;
-        let sd = (v.iter().map(|x| (x - mean).powi(2)).sum::<f64>() / n).sqrt();
-        let dd = (v.windows(2).map(|w| (w[1] - w[0]).powi(2)).sum::<f64>() / (n - 1.0)).sqrt();
-        (sd, dd)
-    };
-    let (sd_f, dd_f) = stats(ticks.iter().map(|t| t.v_f).collect());
-    let (sd_b, dd_b) = stats(ticks.iter().map(|t| t.v_b).collect());
-    let saturated = ticks
-        .iter()
-        .filter(|t| t.flags & flags::SATURATED != 0)
-        .count() as f64
-        / ticks.len() as f64;
-    [sd_f.max(sd_b), dd_f.max(dd_b), saturated]
+    let n = heli_telemetry::motor_noise(&log.ticks, 5.0).unwrap();
+    [n.std_dev_v, n.tick_to_tick_rms_v, n.saturated_fraction]
 }
 
 fn main() {

@@ -10,7 +10,7 @@ use heli_flight::rig::{Purpose, sim_rig, starts_in_flight};
 use heli_flight::sim::{SimOptions, Summary};
 use heli_hal::JoystickSample;
 use heli_scenario::Scenario;
-use heli_telemetry::{StepMetrics, TickRecord, flags, tracking};
+use heli_telemetry::{StepMetrics, tracking};
 
 fn shipped(name: &str, edit: impl FnOnce(&mut toml::Table)) -> Config {
     let path = PathBuf::from(env!("CARGO_MANIFEST_DIR"))
@@ -189,24 +189,8 @@ fn hover_noise(config: &Config) -> [f64; 3] {
     )
     .unwrap();
     let log = heli_telemetry::read_log_from(&log.finish().unwrap()[..]).unwrap();
-    let ticks: Vec<&TickRecord> = log.ticks.iter().filter(|t| t.time_s >= 5.0).collect();
-    let stats = |v: &[f64]| {
-        let mean = v.iter().sum::<f64>() / v.len() as f64;
-        let sd = (v.iter().map(|x| (x - mean).powi(2)).sum::<f64>() / v.len() as f64).sqrt();
-        let dd = (v.windows(2).map(|w| (w[1] - w[0]).powi(2)).sum::<f64>() / (v.len() - 1) as f64)
-            .sqrt();
-        (sd, dd)
-    };
-    let front: Vec<f64> = ticks.iter().map(|t| t.v_f).collect();
-    let back: Vec<f64> = ticks.iter().map(|t| t.v_b).collect();
-    let (sd_f, dd_f) = stats(&front);
-    let (sd_b, dd_b) = stats(&back);
-    let saturated = ticks
-        .iter()
-        .filter(|t| t.flags & flags::SATURATED != 0)
-        .count() as f64
-        / ticks.len() as f64;
-    [sd_f.max(sd_b), dd_f.max(dd_b), saturated]
+    let n = heli_telemetry::motor_noise(&log.ticks, 5.0).unwrap();
+    [n.std_dev_v, n.tick_to_tick_rms_v, n.saturated_fraction]
 }
 
 #[test]

@@ -707,12 +707,14 @@ impl TickBuf {
 pub mod block;
 pub mod channels;
 mod fields;
+pub mod noise;
 mod read;
 pub mod stats;
 pub mod tracking;
 
 pub use block::{BLOCK_ENTRIES, FRAME_LEN, MAX_PAYLOAD, SYNC};
 pub use fields::{DATA_COLUMNS, DATA_COLUMNS_V2, FieldValue};
+pub use noise::{MotorNoise, motor_noise};
 pub use read::{
     Damage, EventRecord, Log, LogError, LogHeader, LogReader, ReadEntry, TickMark, read_log,
     read_log_from,
