@@ -70,6 +70,26 @@ pub const REFUSED: &[(&str, &str)] = &[
         "observer.measured",
     ),
     ("[observer]\npoles = [-10, -20]\n", "observer.poles"),
+    // Bias states: a pair the measurements cannot tell apart, one without a model, too few
+    // poles for the augmented state, the IMU filter (no bias states yet).
+    (
+        "[estimator]\nkind = \"kalman\"\n[observer]\nmeasured = [\"e\", \"lambda\"]\ndisturbances = [\"v_d\", \"travel\"]\npoles = [-8.0, -9.0, -10.0, -11.0, -30.0, -35.0, -5.0, -6.0]\n",
+        "observer.disturbances",
+    ),
+    (
+        "[estimator]\nkind = \"derivative\"\n[observer]\ndisturbances = [\"v_s\"]\npoles = [-150, -155, -130, -135, -140, -145, -1]\n",
+        "observer.disturbances",
+    ),
+    ("[observer]\ndisturbances = [\"v_s\"]\n", "observer.poles"),
+    (
+        "[estimator]\nkind = \"kalman\"\n[imu]\nuse_in_estimator = true\n[observer]\ndisturbances = [\"v_s\"]\npoles = [-150, -155, -130, -135, -140, -145, -1]\n",
+        "observer.disturbances",
+    ),
+    // Shaping beyond the motors' headroom at hover (2.7 V), a lead past the motors' lag.
+    ("[shaping]\npitch_v_d_max_v = 3.0\n", "shaping.pitch_v_d_max_v"),
+    ("[shaping]\nelevation_v_s_max_v = -1.0\n", "shaping.elevation_v_s_max_v"),
+    ("[shaping]\nfeedforward_lead_s = 0.5\n", "shaping.feedforward_lead_s"),
+    ("[observer]\nmotor_lag_s = 0.0\n", "observer.motor_lag_s"),
     // Observer poles too fast for the loop: once only check-config refused this.
     ("[loop]\nrate_hz = 200\n", "observer.poles"),
     ("[loop]\nrate_hz = 100\n", "observer.poles"),
