@@ -18,7 +18,19 @@ pub const KIND_HEADER: u8 = b'H';
 pub const KIND_BLOCK: u8 = b'B';
 
 /// CRC-32 (ISO-HDLC: the zlib/PNG/Ethernet CRC, reflected polynomial 0xedb88320).
-pub(crate) const CRC32: crc::Crc<u32> = crc::Crc::<u32>::new(&crc::CRC_32_ISO_HDLC);
+pub(crate) struct Crc32;
+
+/// The log's CRC-32.
+pub(crate) const CRC32: Crc32 = Crc32;
+
+impl Crc32 {
+    /// The CRC-32 of `bytes`: `crc32fast` (carry-less multiplication where the CPU has it,
+    /// slice-by-16 tables else), the same checksum as the bytewise definition (the tests
+    /// check it against `crc`'s).
+    pub fn checksum(&self, bytes: &[u8]) -> u32 {
+        crc32fast::hash(bytes)
+    }
+}
 
 /// A frame header's fields.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -97,6 +109,27 @@ impl Frame {
             Ok(f)
         } else {
             Err(FrameFault::Invalid)
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_crc_is_iso_hdlc() {
+        let reference = crc::Crc::<u32>::new(&crc::CRC_32_ISO_HDLC);
+        // The catalogue's check value, then lengths around every SIMD and table stride.
+        assert_eq!(CRC32.checksum(b"123456789"), 0xcbf4_3926);
+        let bytes: Vec<u8> = (0..5000u32)
+            .map(|i| (i.wrapping_mul(2_654_435_761) >> 13) as u8)
+            .collect();
+        for len in (0..300).chain([511, 512, 513, 1023, 4096, 5000]) {
+            for start in [0, 1, 7] {
+                let b = &bytes[start..start + len.min(bytes.len() - start)];
+                assert_eq!(CRC32.checksum(b), reference.checksum(b), "{start}+{len}");
+            }
         }
     }
 }

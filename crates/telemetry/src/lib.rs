@@ -500,13 +500,7 @@ impl<W: Write> LogWriter<W> {
     pub fn write_tick(&mut self, t: &TickRecord) -> io::Result<()> {
         // One record is encoded into a stack buffer and copied into the block once.
         let mut buf = TickBuf::new();
-        buf.header(4, COLUMNS.len() as u64);
-        for field in t.fields() {
-            match field {
-                FieldValue::Int(i) => buf.int(i),
-                FieldValue::Float(f) => buf.float(f),
-            }
-        }
+        buf.record(t);
         self.push(true, buf.bytes())
     }
 
@@ -633,7 +627,8 @@ fn encode_event(out: &mut Vec<u8>, ev: &Event) -> io::Result<()> {
     Ok(())
 }
 
-/// A tick record's CBOR bytes: at most 9 bytes per item, 45 items.
+/// A tick record's CBOR bytes: at most 9 bytes per item, the array's header and
+/// `COLUMNS.len()` items.
 struct TickBuf {
     bytes: [u8; TICK_MAX],
     len: usize,
@@ -651,6 +646,53 @@ impl TickBuf {
         &self.bytes[..self.len]
     }
 
+    /// The record as a CBOR array in [`COLUMNS`] order: the layout of
+    /// [`TickRecord::fields`], written field by field (no array of fields in between; the
+    /// tests check the two agree byte for byte).
+    fn record(&mut self, t: &TickRecord) {
+        self.header(4, COLUMNS.len() as u64);
+        self.uint(t.tick);
+        self.float(t.time_s);
+        for c in t.counts {
+            self.int(i64::from(c));
+        }
+        self.floats(&t.measured);
+        self.floats(&t.estimate);
+        self.floats(&t.truth);
+        self.floats(&t.reference);
+        self.floats(&t.integrators);
+        self.floats(&[t.v_s, t.v_d, t.v_f, t.v_b]);
+        self.uint(u64::from(t.flags));
+        self.uint(u64::from(t.state));
+        for ns in t.timing_ns {
+            self.uint(u64::from(ns));
+        }
+        let n = &t.inputs;
+        self.uint(u64::from(n.periods));
+        self.uint(u64::from(n.overrun_streak));
+        self.uint(u64::from(n.stop_requests));
+        self.uint(u64::from(n.flags));
+        self.floats(&n.joystick_xy);
+        self.uint(u64::from(n.joystick_buttons));
+        self.float(n.joystick_silence_s);
+        self.uint(u64::from(n.board_elapsed_us));
+        for v in n.imu_accel_m_per_s2.iter().chain(&n.imu_gyro_rad_per_s) {
+            self.float(f64::from(*v));
+        }
+        self.uint(u64::from(n.read_error));
+        self.uint(u64::from(n.write_error));
+        self.float(n.link_error_rate);
+        // The reserved columns: integer 0, one byte each.
+        for _ in fields::DATA_COLUMNS..COLUMNS.len() {
+            self.put1(0);
+        }
+    }
+
+    fn put1(&mut self, b: u8) {
+        self.bytes[self.len] = b;
+        self.len += 1;
+    }
+
     fn put(&mut self, b: &[u8]) {
         self.bytes[self.len..self.len + b.len()].copy_from_slice(b);
         self.len += b.len();
@@ -660,46 +702,309 @@ impl TickBuf {
     fn header(&mut self, major: u8, v: u64) {
         let m = major << 5;
         if v < 24 {
-            self.put(&[m | v as u8]);
+            self.put1(m | v as u8);
         } else if let Ok(v) = u8::try_from(v) {
             self.put(&[m | 24, v]);
         } else if let Ok(v) = u16::try_from(v) {
-            self.put(&[m | 25]);
-            self.put(&v.to_be_bytes());
+            let [a, b] = v.to_be_bytes();
+            self.put(&[m | 25, a, b]);
         } else if let Ok(v) = u32::try_from(v) {
-            self.put(&[m | 26]);
-            self.put(&v.to_be_bytes());
+            let [a, b, c, d] = v.to_be_bytes();
+            self.put(&[m | 26, a, b, c, d]);
         } else {
-            self.put(&[m | 27]);
+            self.put1(m | 27);
             self.put(&v.to_be_bytes());
         }
     }
 
-    fn int(&mut self, v: i128) {
-        // Every column fits 64 bits (u64 tick, i32 counts, u32 flags and times).
+    fn uint(&mut self, v: u64) {
+        self.header(0, v);
+    }
+
+    fn int(&mut self, v: i64) {
         if v >= 0 {
-            self.header(0, u64::try_from(v).unwrap_or(u64::MAX));
+            self.header(0, v as u64);
         } else {
-            self.header(1, u64::try_from(-(v + 1)).unwrap_or(u64::MAX));
+            // -1 - v, without overflow for i64::MIN.
+            self.header(1, !(v as u64));
+        }
+    }
+
+    fn floats(&mut self, v: &[f64]) {
+        for &x in v {
+            self.float(x);
         }
     }
 
     /// The shortest of half, single and double precision that holds `v` bit for bit (as
-    /// ciborium writes floats), so the reader gets back exactly what was written.
+    /// ciborium writes floats), so the reader gets back exactly what was written. Decided on
+    /// the bits alone: a value that is not exactly a single is not exactly a half either, and
+    /// a single is a half when its exponent is in the half's range and the mantissa bits the
+    /// half lacks are zero.
     fn float(&mut self, v: f64) {
-        let h = half::f16::from_f64(v);
-        if f64::from(h).to_bits() == v.to_bits() {
-            self.put(&[0xf9]);
-            self.put(&h.to_be_bytes());
-            return;
-        }
         let s = v as f32;
-        if f64::from(s).to_bits() == v.to_bits() {
-            self.put(&[0xfa]);
-            self.put(&s.to_be_bytes());
-        } else {
-            self.put(&[0xfb]);
+        if f64::from(s).to_bits() != v.to_bits() {
+            self.put1(0xfb);
             self.put(&v.to_be_bytes());
+        } else if let Some(h) = f16_bits(s) {
+            let [a, b] = h.to_be_bytes();
+            self.put(&[0xf9, a, b]);
+        } else {
+            let [a, b, c, d] = s.to_bits().to_be_bytes();
+            self.put(&[0xfa, a, b, c, d]);
+        }
+    }
+}
+
+/// The half-precision bits of `s` if it is exactly a half (NaN: a quiet one whose payload
+/// fits the half's 10 mantissa bits, as a conversion through `half` gives back bit for bit).
+fn f16_bits(s: f32) -> Option<u16> {
+    let bits = s.to_bits();
+    let sign = ((bits >> 16) & 0x8000) as u16;
+    let exp = ((bits >> 23) & 0xff) as i32;
+    let man = bits & 0x007f_ffff;
+    match exp {
+        // Zero (a single's subnormals are far below the half's smallest, 2^-24).
+        0 => (man == 0).then_some(sign),
+        // Infinities and NaNs: the top 10 mantissa bits, the quiet bit set.
+        0xff => (man & 0x1fff == 0 && (man == 0 || man & 0x0040_0000 != 0))
+            .then(|| sign | 0x7c00 | (man >> 13) as u16),
+        _ => {
+            let e = exp - 127;
+            if (-14..=15).contains(&e) {
+                // A normal half: 10 mantissa bits.
+                (man & 0x1fff == 0).then(|| sign | (((e + 15) as u16) << 10) | (man >> 13) as u16)
+            } else if (-24..-14).contains(&e) {
+                // A subnormal half, a multiple of 2^-24: the significand (with its leading
+                // one) shifted right by -1 - e loses no bits.
+                let sig = man | 0x0080_0000;
+                let shift = (-1 - e) as u32;
+                (sig & ((1 << shift) - 1) == 0).then(|| sign | (sig >> shift) as u16)
+            } else {
+                None
+            }
+        }
+    }
+}
+
+#[cfg(test)]
+mod encoder_tests {
+    //! The encoder against the one before it (every value through `half`, the record through
+    //! [`TickRecord::fields`]), kept here as the reference: the log format does not change.
+
+    use super::*;
+
+    /// The encoder before: the record through `fields()`, every float tried as a half with
+    /// `half` first.
+    fn reference(t: &TickRecord) -> Vec<u8> {
+        fn header(out: &mut Vec<u8>, major: u8, v: u64) {
+            let m = major << 5;
+            if v < 24 {
+                out.push(m | v as u8);
+            } else if let Ok(v) = u8::try_from(v) {
+                out.extend_from_slice(&[m | 24, v]);
+            } else if let Ok(v) = u16::try_from(v) {
+                out.push(m | 25);
+                out.extend_from_slice(&v.to_be_bytes());
+            } else if let Ok(v) = u32::try_from(v) {
+                out.push(m | 26);
+                out.extend_from_slice(&v.to_be_bytes());
+            } else {
+                out.push(m | 27);
+                out.extend_from_slice(&v.to_be_bytes());
+            }
+        }
+        let mut out = Vec::new();
+        header(&mut out, 4, COLUMNS.len() as u64);
+        for field in t.fields() {
+            match field {
+                FieldValue::Int(v) => {
+                    if v >= 0 {
+                        header(&mut out, 0, u64::try_from(v).unwrap_or(u64::MAX));
+                    } else {
+                        header(&mut out, 1, u64::try_from(-(v + 1)).unwrap_or(u64::MAX));
+                    }
+                }
+                FieldValue::Float(v) => {
+                    let h = half::f16::from_f64(v);
+                    if f64::from(h).to_bits() == v.to_bits() {
+                        out.push(0xf9);
+                        out.extend_from_slice(&h.to_be_bytes());
+                        continue;
+                    }
+                    let s = v as f32;
+                    if f64::from(s).to_bits() == v.to_bits() {
+                        out.push(0xfa);
+                        out.extend_from_slice(&s.to_be_bytes());
+                    } else {
+                        out.push(0xfb);
+                        out.extend_from_slice(&v.to_be_bytes());
+                    }
+                }
+            }
+        }
+        out
+    }
+
+    fn encode(t: &TickRecord) -> Vec<u8> {
+        let mut buf = TickBuf::new();
+        buf.record(t);
+        buf.bytes().to_vec()
+    }
+
+    /// Floats of every kind the encoder tells apart, and their neighbours.
+    fn floats() -> Vec<f64> {
+        let mut v = vec![
+            0.0,
+            -0.0,
+            1.0,
+            -1.5,
+            0.1,
+            1.0 / 3.0,
+            65504.0,
+            65505.0,
+            65520.0,
+            -65504.0,
+            1e5,
+            3.4e38,
+            f64::from(f32::MAX),
+            f64::MAX,
+            f64::MIN_POSITIVE,
+            5e-324,
+            -5e-324,
+            6.103_515_625e-5,           // 2^-14, the smallest normal half
+            5.960_464_477_539_063e-8,   // 2^-24, the smallest subnormal half
+            2.980_232_238_769_531_5e-8, // 2^-25
+            8.940_696_716_308_594e-8,   // 3 * 2^-25
+            1.788_139_343_261_718_8e-7, // 3 * 2^-24
+            f64::from(f32::MIN_POSITIVE),
+            f64::from(f32::from_bits(1)),
+            f64::INFINITY,
+            f64::NEG_INFINITY,
+            f64::NAN,
+            -f64::NAN,
+            f64::from_bits(0x7ff8_0000_0000_0001),
+            f64::from_bits(0x7ff0_0000_0000_0001),
+            f64::from_bits(0x7ff4_0000_0000_0000),
+            f64::from_bits(0x7ffc_0000_0000_0000),
+            f64::from_bits(0x7ff8_0400_0000_0000),
+            f64::from_bits(0x7ff8_0200_0000_0000),
+            f64::from_bits(0x7ff8_0000_2000_0000),
+            f64::from_bits(0xfff8_0000_1000_0000),
+            f64::from(f32::NAN),
+            f64::from(f32::from_bits(0x7fc0_2000)),
+            f64::from(f32::from_bits(0x7fc0_1000)),
+            f64::from(f32::from_bits(0x7f80_2000)),
+            f64::from(1.0f32 + f32::EPSILON),
+            1.000_976_562_5,  // 1 + 2^-10
+            1.000_488_281_25, // 1 + 2^-11
+            2048.0,
+            2049.0,
+            4097.0,
+        ];
+        // Every half, and each one's neighbours as singles and as doubles.
+        for h in 0..=u16::MAX {
+            let x = f64::from(half::f16::from_bits(h));
+            v.push(x);
+            let s = x as f32;
+            if s.is_finite() {
+                v.push(f64::from(f32::from_bits(s.to_bits().wrapping_add(1))));
+                v.push(f64::from(f32::from_bits(s.to_bits().wrapping_sub(1))));
+                v.push(f64::from_bits(x.to_bits().wrapping_add(1)));
+            }
+        }
+        // And a spread of doubles from a fixed generator.
+        let mut state = 0x9e37_79b9_7f4a_7c15u64;
+        for _ in 0..20_000 {
+            state ^= state << 13;
+            state ^= state >> 7;
+            state ^= state << 17;
+            v.push(f64::from_bits(state));
+            v.push(f64::from(f32::from_bits(state as u32)));
+        }
+        v
+    }
+
+    #[test]
+    fn the_bytes_are_the_reference_encoders() {
+        let values = floats();
+        let ints = [
+            0i64,
+            1,
+            23,
+            24,
+            255,
+            256,
+            65535,
+            65536,
+            -1,
+            -24,
+            -25,
+            -256,
+            -257,
+            -65537,
+            i64::from(i32::MAX),
+            i64::from(i32::MIN),
+        ];
+        let mut records = 0;
+        for (k, chunk) in values.chunks(19).enumerate() {
+            let f = |i: usize| chunk[i % chunk.len()];
+            let n = |i: usize| ints[(k + i) % ints.len()];
+            let t = TickRecord {
+                tick: [0, 23, 24, 1 << 20, u64::MAX, u64::from(u32::MAX) + 1][k % 6],
+                time_s: f(0),
+                counts: [n(0) as i32, n(1) as i32, n(2) as i32],
+                measured: [f(1), f(2), f(3)],
+                estimate: [f(4), f(5), f(6), f(7), f(8), f(9)],
+                truth: [f(10), f(11), f(12), f(13), f(14), f(15)],
+                reference: [f(16), f(17), f(18), f(0)],
+                integrators: [f(1), f(2)],
+                v_s: f(3),
+                v_d: f(4),
+                v_f: f(5),
+                v_b: f(6),
+                flags: n(3).unsigned_abs() as u32,
+                state: (k % 256) as u8,
+                timing_ns: [0, 23, 24, 65536, u32::MAX].map(|x| x.wrapping_add(k as u32)),
+                inputs: TickInputs {
+                    periods: n(4).unsigned_abs() as u32,
+                    overrun_streak: k as u32,
+                    stop_requests: n(5).unsigned_abs() as u32,
+                    flags: (k as u32) & 0x3f,
+                    joystick_xy: [f(7), f(8)],
+                    joystick_buttons: n(6).unsigned_abs() as u32,
+                    joystick_silence_s: f(9),
+                    board_elapsed_us: n(7).unsigned_abs() as u32,
+                    imu_accel_m_per_s2: [f(10) as f32, f(11) as f32, f(12) as f32],
+                    imu_gyro_rad_per_s: [f(13) as f32, f(14) as f32, f(15) as f32],
+                    read_error: k as u8,
+                    write_error: (k * 7) as u8,
+                    link_error_rate: f(16),
+                },
+            };
+            assert_eq!(encode(&t), reference(&t), "record {k}: {t:?}");
+            records += 1;
+        }
+        assert!(records > 10_000, "{records} records");
+        let t = TickRecord::default();
+        assert_eq!(encode(&t), reference(&t));
+    }
+
+    #[test]
+    fn every_half_and_single_class_matches() {
+        // The float encoding alone, value by value (a record mixes up where a mismatch is).
+        for v in floats() {
+            let mut buf = TickBuf::new();
+            buf.float(v);
+            let h = half::f16::from_f64(v);
+            let expected: Vec<u8> = if f64::from(h).to_bits() == v.to_bits() {
+                [&[0xf9][..], &h.to_be_bytes()].concat()
+            } else if f64::from(v as f32).to_bits() == v.to_bits() {
+                [&[0xfa][..], &(v as f32).to_be_bytes()].concat()
+            } else {
+                [&[0xfb][..], &v.to_be_bytes()].concat()
+            };
+            assert_eq!(buf.bytes(), &expected[..], "{v:e} ({:#018x})", v.to_bits());
         }
     }
 }
