@@ -47,13 +47,35 @@ pub use heli_hal::MotorVolts;
 pub struct Plant {
     params: Params,
     derived: Derived,
+    accel: Accelerations,
+}
+
+/// The equations of motion's constant factors, divided out once: each acceleration is one
+/// product per term.
+#[derive(Debug, Clone, Copy, PartialEq)]
+struct Accelerations {
+    /// `l_p / J_p`: pitch acceleration per newton of lift difference.
+    pitch_per_n: f64,
+    /// `L2 / J_e`: elevation acceleration of gravity at `cos e = 1`.
+    elevation_gravity: f64,
+    /// `l_h / J_e`: elevation acceleration per newton of lift.
+    elevation_per_n: f64,
+    /// `-l_h / J_lambda`: travel acceleration per newton of lift.
+    travel_per_n: f64,
 }
 
 impl Plant {
     /// Builds the plant from validated parameters.
     pub fn new(params: Params) -> Self {
+        let derived = Derived::from_params(&params);
         Self {
-            derived: Derived::from_params(&params),
+            accel: Accelerations {
+                pitch_per_n: params.l_p / derived.j_p,
+                elevation_gravity: derived.l2 / derived.j_e,
+                elevation_per_n: params.l_h / derived.j_e,
+                travel_per_n: -params.l_h / derived.j_lambda,
+            },
+            derived,
             params,
         }
     }
@@ -72,18 +94,37 @@ impl Plant {
     ///
     /// This is the physics; [`Plant::derivative`] maps volts to lift with `K_f`. A simulator
     /// with unequal motors scales the forces before calling this.
+    ///
+    /// The sines and cosines come from [`sin_cos`] (a polynomial on the angles the rig
+    /// reaches, `libm` beyond), and the constant factors are divided out once in
+    /// [`Plant::new`]: the same equations as `docs/model.md`'s to a few ulps.
     pub fn derivative_from_lift(&self, x: &State, lift_front_n: f64, lift_back_n: f64) -> State {
-        let p = &self.params;
-        let d = &self.derived;
-        let (sin_p, cos_p) = x[idx::P].sin_cos();
-        let cos_e = x[idx::E].cos();
+        self.derivative_held(x, &self.held_lift(lift_front_n, lift_back_n))
+    }
+
+    /// The lift's terms of the accelerations for the lift of each motor (N), for lifts held
+    /// over an integration step: computed once per step, not on every stage.
+    pub fn held_lift(&self, lift_front_n: f64, lift_back_n: f64) -> HeldLift {
+        let a = &self.accel;
         let lift_sum = lift_front_n + lift_back_n;
-        let p_ddot = p.l_p * (lift_front_n - lift_back_n) / d.j_p;
-        let e_ddot = (d.l2 * cos_e + p.l_h * lift_sum * cos_p) / d.j_e;
-        let lambda_ddot = -p.l_h * lift_sum * cos_e * sin_p / d.j_lambda;
+        HeldLift {
+            p_ddot: a.pitch_per_n * (lift_front_n - lift_back_n),
+            elevation: a.elevation_per_n * lift_sum,
+            travel: a.travel_per_n * lift_sum,
+        }
+    }
+
+    /// [`Plant::derivative_from_lift`] with the lift's terms from [`Plant::held_lift`] (the
+    /// same numbers, bit for bit).
+    #[inline]
+    pub fn derivative_held(&self, x: &State, lift: &HeldLift) -> State {
+        let (sin_p, cos_p) = sin_cos(x[idx::P]);
+        let cos_e = sin_cos(x[idx::E]).1;
+        let e_ddot = self.accel.elevation_gravity * cos_e + lift.elevation * cos_p;
+        let lambda_ddot = lift.travel * cos_e * sin_p;
         State::new(
             x[idx::P_DOT],
-            p_ddot,
+            lift.p_ddot,
             x[idx::E_DOT],
             e_ddot,
             x[idx::LAMBDA_DOT],
@@ -139,6 +180,98 @@ impl Plant {
         let (x0, u0) = self.equilibrium();
         let (a, b) = self.jacobian(&x0, u0.sum(), u0.diff());
         LinearModel { a, b }
+    }
+}
+
+/// The lift's terms of the accelerations, for lifts held over a step ([`Plant::held_lift`]).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct HeldLift {
+    /// Pitch acceleration `l_p (F_f - F_b) / J_p`, rad/s^2.
+    pub p_ddot: f64,
+    /// Elevation acceleration at `cos p = 1` from the lift, `l_h (F_f + F_b) / J_e`, rad/s^2.
+    pub elevation: f64,
+    /// Travel acceleration at `cos e sin p = 1`, `-l_h (F_f + F_b) / J_lambda`, rad/s^2.
+    pub travel: f64,
+}
+
+/// Up to this magnitude (rad, pi/4) [`sin_cos`] evaluates its polynomials; the rig's angles
+/// (pitch within its stops at 0.56 rad, elevation -0.5..0.58 rad) are all inside.
+pub const SIN_COS_POLY_RAD: f64 = core::f64::consts::FRAC_PI_4;
+
+/// `(sin x, cos x)`: for `|x| <= SIN_COS_POLY_RAD` the kernels of fdlibm (as musl has them:
+/// `__sin` and `__cos`, minimax polynomials of degree 13 and 14 on [-pi/4, pi/4], within
+/// an ulp), beyond it (and for NaN) `libm`'s `sin_cos` with its range reduction. About 25
+/// multiply-adds for both instead of two library calls: the plant evaluates them on every RK4
+/// stage.
+#[inline]
+pub fn sin_cos(x: f64) -> (f64, f64) {
+    // Written as `!(<=)` so that NaN goes to libm.
+    if !(x.abs() <= SIN_COS_POLY_RAD) {
+        return x.sin_cos();
+    }
+    // fdlibm's k_sin.c and k_cos.c coefficients, by their bits.
+    let s1 = f64::from_bits(0xBFC5_5555_5555_5549);
+    let s2 = f64::from_bits(0x3F81_1111_1110_F8A6);
+    let s3 = f64::from_bits(0xBF2A_01A0_19C1_61D5);
+    let s4 = f64::from_bits(0x3EC7_1DE3_57B1_FE7D);
+    let s5 = f64::from_bits(0xBE5A_E5E6_8A2B_9CEB);
+    let s6 = f64::from_bits(0x3DE5_D93A_5ACF_D57C);
+    let c1 = f64::from_bits(0x3FA5_5555_5555_554C);
+    let c2 = f64::from_bits(0xBF56_C16C_16C1_5177);
+    let c3 = f64::from_bits(0x3EFA_01A0_19CB_1590);
+    let c4 = f64::from_bits(0xBE92_7E4F_809C_52AD);
+    let c5 = f64::from_bits(0x3E21_EE9E_BDB4_B1C4);
+    let c6 = f64::from_bits(0xBDA8_FAE9_BE88_38D4);
+    let z = x * x;
+    let w = z * z;
+    // musl's __sin(x, 0, 0).
+    let r = s2 + z * (s3 + z * s4) + z * w * (s5 + z * s6);
+    let sin = x + z * x * (s1 + z * r);
+    // musl's __cos(x, 0).
+    let r = z * (c1 + z * (c2 + z * c3)) + w * w * (c4 + z * (c5 + z * c6));
+    let hz = 0.5 * z;
+    let one_minus = 1.0 - hz;
+    let cos = one_minus + (((1.0 - one_minus) - hz) + z * r);
+    (sin, cos)
+}
+
+impl Plant {
+    /// One RK4 step of `h` seconds with the lift held ([`Plant::held_lift`]) and viscous
+    /// travel friction `travel_damping_per_s` (`lambda_ddot -= c lambda_dot`): the step
+    /// [`rk4_step_with`] takes with that derivative, the same arithmetic in the same order
+    /// (so the same numbers), on plain arrays the compiler keeps in registers.
+    pub fn rk4_step_held(
+        &self,
+        x: &State,
+        h: f64,
+        lift: &HeldLift,
+        travel_damping_per_s: f64,
+    ) -> State {
+        let g = self.accel.elevation_gravity;
+        let f = |s: &[f64; 6]| -> [f64; 6] {
+            let (sin_p, cos_p) = sin_cos(s[idx::P]);
+            let cos_e = sin_cos(s[idx::E]).1;
+            [
+                s[idx::P_DOT],
+                lift.p_ddot,
+                s[idx::E_DOT],
+                g * cos_e + lift.elevation * cos_p,
+                s[idx::LAMBDA_DOT],
+                lift.travel * cos_e * sin_p - travel_damping_per_s * s[idx::LAMBDA_DOT],
+            ]
+        };
+        let along = |x: &[f64; 6], k: &[f64; 6], a: f64| -> [f64; 6] {
+            core::array::from_fn(|i| x[i] + k[i] * a)
+        };
+        let x0: [f64; 6] = (*x).into();
+        let k1 = f(&x0);
+        let k2 = f(&along(&x0, &k1, 0.5 * h));
+        let k3 = f(&along(&x0, &k2, 0.5 * h));
+        let k4 = f(&along(&x0, &k3, h));
+        let sixth = h / 6.0;
+        State::from(core::array::from_fn::<f64, 6, _>(|i| {
+            x0[i] + (k1[i] + k2[i] * 2.0 + k3[i] * 2.0 + k4[i]) * sixth
+        }))
     }
 }
 

@@ -199,3 +199,74 @@ fn rk4_is_fourth_order() {
         "observed order {order} (errors {e1:e}, {e2:e})"
     );
 }
+
+#[test]
+fn the_polynomial_sine_and_cosine_are_within_two_ulps_of_libm() {
+    let ulps = |a: f64, b: f64| {
+        if a == b {
+            0.0
+        } else {
+            (a - b).abs() / (f64::EPSILON * a.abs().max(b.abs()).max(f64::MIN_POSITIVE))
+        }
+    };
+    let mut worst: f64 = 0.0;
+    let n = 200_000;
+    for k in 0..=n {
+        let x = -1.0 + 2.0 * f64::from(k) / f64::from(n);
+        let (s, c) = heli_model::sin_cos(x);
+        let (s0, c0) = x.sin_cos();
+        // Near 0 the sine's relative error is measured against x (its size there).
+        worst = worst.max(ulps(s, s0).min((s - s0).abs() / (f64::EPSILON * x.abs().max(1e-300))));
+        worst = worst.max(ulps(c, c0));
+    }
+    assert!(worst <= 2.0, "{worst} ulps");
+    // Tiny angles, the boundary, and beyond it libm itself.
+    for x in [0.0, -0.0, 1e-300, 1e-9, 1.0, -1.0, 1.0 + 1e-15, 3.0, -100.0] {
+        let (s, c) = heli_model::sin_cos(x);
+        let (s0, c0) = x.sin_cos();
+        assert!(
+            ulps(s, s0) <= 2.0 && ulps(c, c0) <= 2.0,
+            "{x}: {s} {c} against {s0} {c0}"
+        );
+    }
+    let (s, c) = heli_model::sin_cos(f64::NAN);
+    assert!(s.is_nan() && c.is_nan());
+    assert!(heli_model::sin_cos(f64::INFINITY).0.is_nan());
+}
+
+#[test]
+fn the_derivative_is_the_written_equations() {
+    // docs/model.md's equations with libm's sine and cosine and the divisions as written.
+    let plant = report_plant();
+    let (p, d) = (plant.params(), plant.derived());
+    for (pitch, elevation, front, back) in [
+        (0.0, 0.0, 0.5, 0.5),
+        (0.3, -0.4, 0.7, 0.2),
+        (-0.56, 0.576, 1.2, 0.0),
+        (0.9, -0.95, -0.1, 0.8),
+        (2.0, 1.7, 0.4, 0.6),
+    ] {
+        let x = State::new(pitch, 0.1, elevation, -0.2, 1.0, 0.3);
+        let got = plant.derivative_from_lift(&x, front, back);
+        let (sin_p, cos_p) = pitch.sin_cos();
+        let cos_e = elevation.cos();
+        let sum = front + back;
+        let want = State::new(
+            0.1,
+            p.l_p * (front - back) / d.j_p,
+            -0.2,
+            (d.l2 * cos_e + p.l_h * sum * cos_p) / d.j_e,
+            0.3,
+            -p.l_h * sum * cos_e * sin_p / d.j_lambda,
+        );
+        for i in 0..6 {
+            let scale = want[i].abs().max(1e-3);
+            assert!(
+                (got[i] - want[i]).abs() <= 1e-14 * scale,
+                "{pitch} {elevation}: state {i}: {} against {}",
+                got[i],
+                want[i]
+            );
+        }
+    }
+}

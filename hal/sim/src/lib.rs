@@ -35,7 +35,7 @@
 use core::f64::consts::TAU;
 
 use heli_hal::{EncoderCounts, ErrorKind, HalError, MotorVolts, Rig, RigSample};
-use heli_model::{Plant, State, idx, rk4_step_with};
+use heli_model::{Plant, State, idx};
 
 mod imu;
 mod rng;
@@ -250,6 +250,42 @@ pub struct SimRig {
     on_table: bool,
     /// The optional IMU ([`SimRig::with_imu`]).
     imu: Option<imu::SimImu>,
+    /// The sub-step's constants, for the sub-step length they were computed for.
+    step: StepConstants,
+}
+
+/// What a sub-step of length `h` needs that depends only on `h` and the settings: computed
+/// once for a sub-step length, not on every sub-step.
+#[derive(Debug, Clone, Copy)]
+struct StepConstants {
+    /// The sub-step length these are for, s (NaN: none yet).
+    h: f64,
+    /// The motor lag over a sub-step, `exp(-h / tau)`.
+    decay: f64,
+    /// The mean of the lag's response over a sub-step, `(1 - exp(-h / tau)) / (h / tau)`.
+    mean_gain: f64,
+    /// The pitch's settling on the table over a sub-step, `1 - exp(-h / TABLE_SETTLE_TIME_S)`.
+    settle: f64,
+}
+
+impl StepConstants {
+    const NONE: Self = Self {
+        h: f64::NAN,
+        decay: 0.0,
+        mean_gain: 0.0,
+        settle: 0.0,
+    };
+
+    fn new(h: f64, tau: f64) -> Self {
+        let r = h / tau;
+        Self {
+            h,
+            decay: (-r).exp(),
+            // (1 - exp(-r)) / r, with its limit 1 for r -> 0 (an infinite time constant).
+            mean_gain: if r > 0.0 { -(-r).exp_m1() / r } else { 1.0 },
+            settle: -(-h / TABLE_SETTLE_TIME_S).exp_m1(),
+        }
+    }
 }
 
 impl SimRig {
@@ -276,6 +312,7 @@ impl SimRig {
             frozen: [None; 3],
             on_table: false,
             imu: None,
+            step: StepConstants::NONE,
         }
     }
 
@@ -365,8 +402,16 @@ impl SimRig {
         }
     }
 
+    /// The constants of a sub-step of `h` seconds (computed when `h` changes).
+    fn step_constants(&mut self, h: f64) -> StepConstants {
+        if self.step.h.to_bits() != h.to_bits() {
+            self.step = StepConstants::new(h, self.settings.motor_time_constant_s);
+        }
+        self.step
+    }
+
     /// Motor lifts (N) held over one sub-step starting at `t_s`, advancing the motor lag.
-    fn lifts_and_lag(&mut self, t_s: f64, h: f64) -> (f64, f64) {
+    fn lifts_and_lag(&mut self, t_s: f64, c: &StepConstants) -> (f64, f64) {
         let s = &self.settings;
         let tau = s.motor_time_constant_s;
         let (v_front, v_back) = if s.ideal || tau.is_nan() || tau <= 0.0 {
@@ -375,10 +420,7 @@ impl SimRig {
         } else {
             // v(t) = cmd + (v0 - cmd) exp(-t / tau), exact for a held command. The lift over
             // the sub-step uses the mean of v(t), so the thrust impulse per sub-step is exact.
-            let r = h / tau;
-            let decay = (-r).exp();
-            // (1 - exp(-r)) / r, with its limit 1 for r -> 0 (an infinite time constant).
-            let mean_gain = if r > 0.0 { -(-r).exp_m1() / r } else { 1.0 };
+            let (decay, mean_gain) = (c.decay, c.mean_gain);
             let step = |v0: f64, cmd: f64| (cmd + (v0 - cmd) * decay, cmd + (v0 - cmd) * mean_gain);
             let (front, mean_front) = step(self.applied.front, self.cmd.front);
             let (back, mean_back) = step(self.applied.back, self.cmd.back);
@@ -405,19 +447,18 @@ impl SimRig {
     }
 
     fn substep(&mut self, t_s: f64, h: f64) {
-        let (lift_front, lift_back) = self.lifts_and_lag(t_s, h);
+        let constants = self.step_constants(h);
+        let (lift_front, lift_back) = self.lifts_and_lag(t_s, &constants);
         let damping = if self.settings.ideal {
             0.0
         } else {
             self.settings.travel_damping_per_s
         };
-        let plant = self.plant;
-        let deriv = move |s: &State| {
-            let mut d = plant.derivative_from_lift(s, lift_front, lift_back);
-            d[idx::LAMBDA_DOT] -= damping * s[idx::LAMBDA_DOT];
-            d
-        };
-        let mut x = rk4_step_with(&self.x, h, deriv);
+        // Borrowed, not copied. The lift is held over the sub-step: its terms are computed
+        // once, not on every RK4 stage.
+        let plant = &self.plant;
+        let held = plant.held_lift(lift_front, lift_back);
+        let mut x = plant.rk4_step_held(&self.x, h, &held, damping);
         let mut on_table = false;
         if !self.settings.ideal {
             let s = &self.settings;
@@ -439,7 +480,7 @@ impl SimRig {
             if x[idx::E] <= s.rest_elevation_rad {
                 x[idx::E] = s.rest_elevation_rad;
                 x[idx::E_DOT] = x[idx::E_DOT].max(0.0);
-                if x[idx::E_DOT] <= 0.0 && deriv(&x)[idx::E_DOT] <= 0.0 {
+                if x[idx::E_DOT] <= 0.0 && plant.derivative_held(&x, &held)[idx::E_DOT] <= 0.0 {
                     if self.on_table {
                         // Already resting through the whole sub-step: friction held the
                         // positions (the landing sub-step keeps its integrated motion).
@@ -450,8 +491,7 @@ impl SimRig {
                     x[idx::E_DOT] = 0.0;
                     x[idx::P_DOT] = 0.0;
                     x[idx::LAMBDA_DOT] = 0.0;
-                    let settle = -(-h / TABLE_SETTLE_TIME_S).exp_m1();
-                    x[idx::P] += (s.rest_pitch_rad - x[idx::P]) * settle;
+                    x[idx::P] += (s.rest_pitch_rad - x[idx::P]) * constants.settle;
                 }
             }
         }
@@ -488,7 +528,21 @@ fn raw_count(s: &SimSettings, axis: Axis, x: &State, noise_counts: f64) -> i64 {
     let angle = x[axis.state_index()];
     let counts = f64::from(s.count_sign[i]) * (angle - zero) * f64::from(s.counts_per_rev[i]) / TAU;
     // `as` saturates (and maps NaN to 0); read() refuses non-finite states before this.
-    (counts + noise_counts).round() as i64
+    round_to_i64(counts + noise_counts)
+}
+
+/// `x.round() as i64` (halves away from zero, saturating, NaN to 0) without the library
+/// call `round` is on x86-64 without SSE4.1: below 2^52 the truncation and the exact
+/// fraction it leaves decide.
+fn round_to_i64(x: f64) -> i64 {
+    if x.abs() < 4_503_599_627_370_496.0 {
+        let t = x as i64;
+        // Exact: x and its truncation share their exponent's grid.
+        let f = x - t as f64;
+        t + i64::from(f >= 0.5) - i64::from(f <= -0.5)
+    } else {
+        x.round() as i64
+    }
 }
 
 fn saturate(c: i64) -> i32 {
@@ -566,5 +620,47 @@ impl Rig for SimRig {
             back: cmd.back,
         };
         Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::round_to_i64;
+
+    #[test]
+    fn rounding_is_the_librarys() {
+        let mut values = vec![
+            0.0,
+            -0.0,
+            0.5,
+            -0.5,
+            1.5,
+            -1.5,
+            2.5,
+            -2.5,
+            0.499_999_999_999_999_94,
+            -0.499_999_999_999_999_94,
+            4_503_599_627_370_495.5,
+            -4_503_599_627_370_495.5,
+            4_503_599_627_370_496.0,
+            9.3e18,
+            -9.3e18,
+            1e300,
+            f64::INFINITY,
+            f64::NEG_INFINITY,
+            f64::NAN,
+        ];
+        for k in -20_000..20_000 {
+            let x = f64::from(k) * 0.25;
+            values.extend([
+                x,
+                f64::from_bits(x.to_bits() + 1),
+                x.next_down(),
+                x.next_up(),
+            ]);
+        }
+        for x in values {
+            assert_eq!(round_to_i64(x), x.round() as i64, "{x:e}");
+        }
     }
 }
