@@ -51,7 +51,7 @@ impl<W: Write> SimOptions<'_, W> {
 ///
 /// # Errors
 /// The log could not be written (exit 4).
-pub fn simulate<W: Write>(
+pub fn simulate<W: Write + Send>(
     preflight: &Preflight,
     options: SimOptions<'_, W>,
 ) -> Result<Summary, Failure> {
@@ -76,7 +76,7 @@ pub fn simulate<W: Write>(
 ///
 /// # Errors
 /// The configuration is refused (exit 2), or the log could not be written (exit 4).
-pub fn run<W: Write>(
+pub fn run<W: Write + Send>(
     config: &Config,
     scenario: &Scenario,
     options: SimOptions<'_, W>,

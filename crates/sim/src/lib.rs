@@ -7,13 +7,20 @@
 //! rig's true state and goes to the log. A run lasts its duration, or less when the supervisor
 //! ends it (a fault, or a landing the flight was told to make).
 //!
+//! With a log, the entries cross a lock-free ring ([`LOG_RING`] entries) to a second thread
+//! that encodes and writes them, so the flight and the log's encoding and I/O overlap. The
+//! simulation is not real time and a log must be complete: a full ring makes the flight wait
+//! for the writer, it never drops an entry. The writer takes the entries in the order they
+//! were pushed, so the log is the same bytes as one written on the flight's thread.
+//!
 //! Everything is built before the first tick (the assembly crate makes the flight and the rig
 //! from a configuration); nothing here reads a configuration.
 
 #![deny(unsafe_code)]
 
 use std::io::Write;
-use std::time::Instant;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::time::{Duration, Instant};
 
 use heli_control::Mode;
 use heli_engine::{FlightOutcome, NoClock, StepInputs, SupervisedLoop};
@@ -76,27 +83,156 @@ impl<W: Write> std::fmt::Debug for RunOptions<'_, W> {
     }
 }
 
+/// Entries the ring between the flight and the log's writer holds.
+pub const LOG_RING: usize = 4096;
+
 /// Flies `flight` against `rig` for `options.duration_s` simulated seconds (or until the
-/// supervisor ends the run) and writes every tick, every state change and the end to the log.
+/// supervisor ends the run) and writes every tick, every state change and the end to the log
+/// (on a second thread, see the crate docs).
 ///
 /// # Errors
 /// The log could not be written.
-pub fn run<W: Write>(
-    mut flight: SupervisedLoop,
-    mut rig: SimRig,
+pub fn run<W: Write + Send>(
+    flight: SupervisedLoop,
+    rig: SimRig,
     options: RunOptions<'_, W>,
 ) -> std::io::Result<Summary> {
+    let RunOptions {
+        duration_s,
+        log,
+        progress,
+    } = options;
+    let Some(log) = log else {
+        return fly(flight, rig, duration_s, progress, &mut NoLog);
+    };
+    let (producer, consumer) = rtrb::RingBuffer::new(LOG_RING);
+    let failed = AtomicBool::new(false);
+    let done = AtomicBool::new(false);
+    std::thread::scope(|scope| {
+        let writer = scope.spawn(|| write_log(log, consumer, &failed, &done));
+        let mut sink = RingSink {
+            ring: producer,
+            failed: &failed,
+            writer: writer.thread().clone(),
+        };
+        let flown = fly(flight, rig, duration_s, progress, &mut sink);
+        done.store(true, Ordering::Release);
+        writer.thread().unpark();
+        let written = writer.join().expect("the log's writer does not panic");
+        // The writer's error first: a flight cut short by it says why.
+        written.and(flown)
+    })
+}
+
+/// Where a flight's entries go.
+trait Sink {
+    /// Takes one entry. `false`: the log failed, the flight ends.
+    fn push(&mut self, entry: Entry) -> bool;
+    /// Whether the entries are wanted at all.
+    fn wanted(&self) -> bool;
+}
+
+/// No log.
+struct NoLog;
+
+impl Sink for NoLog {
+    fn push(&mut self, _: Entry) -> bool {
+        true
+    }
+    fn wanted(&self) -> bool {
+        false
+    }
+}
+
+/// The ring to the log's writer: waits while it is full.
+struct RingSink<'a> {
+    ring: rtrb::Producer<Entry>,
+    failed: &'a AtomicBool,
+    writer: std::thread::Thread,
+}
+
+impl Sink for RingSink<'_> {
+    fn push(&mut self, entry: Entry) -> bool {
+        let mut entry = entry;
+        loop {
+            if self.failed.load(Ordering::Relaxed) {
+                return false;
+            }
+            match self.ring.push(entry) {
+                Ok(()) => {
+                    // Wake the writer when a batch is there (it also looks by itself).
+                    if self.ring.slots() == LOG_RING / 2 {
+                        self.writer.unpark();
+                    }
+                    return true;
+                }
+                Err(rtrb::PushError::Full(e)) => {
+                    entry = e;
+                    self.writer.unpark();
+                    std::thread::yield_now();
+                }
+            }
+        }
+    }
+    fn wanted(&self) -> bool {
+        true
+    }
+}
+
+/// The log's writer: takes the entries off the ring in order until the flight is done and
+/// the ring empty, then flushes. On an error it says so (the flight stops pushing) and
+/// returns it.
+fn write_log<W: Write>(
+    log: &mut LogWriter<W>,
+    mut ring: rtrb::Consumer<Entry>,
+    failed: &AtomicBool,
+    done: &AtomicBool,
+) -> std::io::Result<()> {
+    let r = drain(log, &mut ring, done);
+    if r.is_err() {
+        failed.store(true, Ordering::Relaxed);
+    }
+    r
+}
+
+fn drain<W: Write>(
+    log: &mut LogWriter<W>,
+    ring: &mut rtrb::Consumer<Entry>,
+    done: &AtomicBool,
+) -> std::io::Result<()> {
+    loop {
+        // Read before draining: entries pushed before `done` are then all seen.
+        let finished = done.load(Ordering::Acquire);
+        let mut any = false;
+        while let Ok(entry) = ring.pop() {
+            log.write(&entry)?;
+            any = true;
+        }
+        if finished {
+            return log.flush();
+        }
+        if !any {
+            std::thread::park_timeout(Duration::from_micros(500));
+        }
+    }
+}
+
+/// The flight, its entries into `sink`.
+fn fly(
+    mut flight: SupervisedLoop,
+    mut rig: SimRig,
+    duration_s: f64,
+    mut progress: Option<&mut dyn FnMut(f64)>,
+    sink: &mut impl Sink,
+) -> std::io::Result<Summary> {
     let dt = flight.period_s();
-    let ticks = (options.duration_s / dt).round().max(0.0) as u64;
+    let ticks = (duration_s / dt).round().max(0.0) as u64;
     // Streamed: memory does not grow with the duration (the log goes to disk).
     let mut stats = FlightStats::new();
-    let RunOptions {
-        duration_s: _,
-        mut log,
-        mut progress,
-    } = options;
     let per_second = ((1.0 / dt).round() as u64).max(1);
     let scenario = flight.references().scenario.name.clone();
+    let logged = sink.wanted();
+    let mut log_ok = true;
     let started = Instant::now();
     let mut run = 0;
     while run < ticks {
@@ -115,11 +251,14 @@ pub fn run<W: Write>(
             &mut NoClock,
         );
         stats.push(&outcome.record);
-        if let Some(log) = log.as_deref_mut() {
+        if logged {
             if let Some(event) = outcome.event {
-                log.write(&Entry::Event(event))?;
+                log_ok &= sink.push(Entry::Event(event));
             }
-            log.write(&Entry::Tick(outcome.record))?;
+            log_ok &= sink.push(Entry::Tick(outcome.record));
+            if !log_ok {
+                break;
+            }
         }
         run += 1;
         if let Some(report) = progress.as_deref_mut()
@@ -132,9 +271,8 @@ pub fn run<W: Write>(
         }
     }
     let wall_s = started.elapsed().as_secs_f64();
-    if let Some(log) = log {
-        log.write(&Entry::Event(flight.end_event("duration reached")))?;
-        log.flush()?;
+    if logged && log_ok {
+        sink.push(Entry::Event(flight.end_event("duration reached")));
     }
     let duration_s = run as f64 * dt;
     let pitch_steps = !matches!(flight.control().controller().mode(), Mode::PdTravel { .. });
