@@ -60,12 +60,22 @@ pub struct ControlReport {
     pub ended_at: std::time::Instant,
 }
 
-/// A monotonic clock as the engine's stage clock.
-struct StageTimer<'a, C: Clock>(&'a C);
+/// A monotonic clock as the engine's stage clock. The first reading a step asks for is the
+/// wake-up's (the reading that ended the wait starts the read stage), so a tick reads the
+/// clock once per stage boundary: at the wake-up, after the read, after estimating, after
+/// control, after the write, and at the end of the push.
+struct StageTimer<'a, C: Clock> {
+    clock: &'a C,
+    /// The reading the next `now_ns` gives instead of the clock's, once.
+    wake_ns: Option<u64>,
+}
 
 impl<C: Clock> StageClock for StageTimer<'_, C> {
     fn now_ns(&mut self) -> u64 {
-        self.0.now_ns()
+        match self.wake_ns.take() {
+            Some(t) => t,
+            None => self.clock.now_ns(),
+        }
     }
 }
 
@@ -183,7 +193,10 @@ impl<R: Rig, C: Clock> ControlThread<R, C> {
         // A rig on its own hardware clock (a card's encoder task) paces the loop instead.
         let paced = rig.paces_loop();
         let mut pacer = RigPacer::new(period_ns);
-        let mut timer = StageTimer(&*clock);
+        let mut timer = StageTimer {
+            clock: &*clock,
+            wake_ns: None,
+        };
         let LoopBuffers {
             mut wake_latency,
             mut window_latency,
@@ -229,6 +242,9 @@ impl<R: Rig, C: Clock> ControlThread<R, C> {
                     },
                 }
             });
+            // The read stage starts at the wake-up (for a simulated rig it includes moving the
+            // rig on to now, as reading a real one includes its transfer).
+            timer.wake_ns = Some(wake.wake_ns);
             let mut outcome = flight.step(
                 &mut rig,
                 &StepInputs {
