@@ -205,8 +205,7 @@ pub const SIN_COS_POLY_RAD: f64 = core::f64::consts::FRAC_PI_4;
 /// stage.
 #[inline]
 pub fn sin_cos(x: f64) -> (f64, f64) {
-    // Written as `!(<=)` so that NaN goes to libm.
-    if !(x.abs() <= SIN_COS_POLY_RAD) {
+    if x.abs() > SIN_COS_POLY_RAD || x.is_nan() {
         return x.sin_cos();
     }
     // fdlibm's k_sin.c and k_cos.c coefficients, by their bits.

@@ -260,7 +260,8 @@ fn the_derivative_is_the_written_equations() {
             -p.l_h * sum * cos_e * sin_p / d.j_lambda,
         );
         for i in 0..6 {
-            let scale = want[i].abs().max(1e-3);
+            // Relative to the terms, not their sum: at hover gravity and lift nearly cancel.
+            let scale = want[i].abs().max(1.0);
             assert!(
                 (got[i] - want[i]).abs() <= 1e-14 * scale,
                 "{pitch} {elevation}: state {i}: {} against {}",

@@ -168,7 +168,9 @@ pub struct TickRecord {
     pub flags: u32,
     /// Supervisor state code (the runtime's; `heli sim` flies throughout).
     pub state: u8,
-    /// `[wake-up latency, read, estimate, control, write]`, ns; 0 in lockstep simulation.
+    /// `[wake-up latency, read, estimate, control, write]`, ns; 0 in lockstep simulation. In
+    /// the daemon the read runs from the wake-up (for the simulated rig, its physics step
+    /// included).
     pub timing_ns: [u32; 5],
     /// What the step was told and what the rig said (version 3; zeros in older logs).
     pub inputs: TickInputs,
