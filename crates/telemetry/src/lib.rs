@@ -770,7 +770,7 @@ fn f16_bits(s: f32) -> Option<u16> {
         0 => (man == 0).then_some(sign),
         // Infinities and NaNs: the top 10 mantissa bits, the quiet bit set.
         0xff => (man & 0x1fff == 0 && (man == 0 || man & 0x0040_0000 != 0))
-            .then(|| sign | 0x7c00 | (man >> 13) as u16),
+            .then_some(sign | 0x7c00 | (man >> 13) as u16),
         _ => {
             let e = exp - 127;
             if (-14..=15).contains(&e) {
