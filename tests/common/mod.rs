@@ -86,9 +86,18 @@ pub const REFUSED: &[(&str, &str)] = &[
         "observer.disturbances",
     ),
     // Shaping beyond the motors' headroom at hover (2.7 V), a lead past the motors' lag.
-    ("[shaping]\npitch_v_d_max_v = 3.0\n", "shaping.pitch_v_d_max_v"),
-    ("[shaping]\nelevation_v_s_max_v = -1.0\n", "shaping.elevation_v_s_max_v"),
-    ("[shaping]\nfeedforward_lead_s = 0.5\n", "shaping.feedforward_lead_s"),
+    (
+        "[shaping]\npitch_v_d_max_v = 3.0\n",
+        "shaping.pitch_v_d_max_v",
+    ),
+    (
+        "[shaping]\nelevation_v_s_max_v = -1.0\n",
+        "shaping.elevation_v_s_max_v",
+    ),
+    (
+        "[shaping]\nfeedforward_lead_s = 0.5\n",
+        "shaping.feedforward_lead_s",
+    ),
     ("[observer]\nmotor_lag_s = 0.0\n", "observer.motor_lag_s"),
     // Observer poles too fast for the loop: once only check-config refused this.
     ("[loop]\nrate_hz = 200\n", "observer.poles"),
