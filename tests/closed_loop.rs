@@ -246,28 +246,7 @@ fn fly_logged(
     scenario: &Scenario,
     duration_s: f64,
 ) -> (Summary, heli_telemetry::Log) {
-    let info = heli_telemetry::RunInfo {
-        source: "sim",
-        program: "test".into(),
-        loop_rate_hz: 1000.0,
-        estimator: None,
-        realtime: None,
-        flight: None,
-    };
-    let mut log = heli_telemetry::LogWriter::new(Vec::new(), &info, config).unwrap();
-    let s = heli_flight::sim::run(
-        config,
-        scenario,
-        SimOptions {
-            duration_s,
-            land_at_end: false,
-            log: Some(&mut log),
-            progress: None,
-        },
-    )
-    .unwrap();
-    let bytes = log.finish().unwrap();
-    (s, heli_telemetry::read_log_from(&bytes[..]).unwrap())
+    heli_flight::sim::run_logged(config, scenario, duration_s).unwrap()
 }
 
 #[test]

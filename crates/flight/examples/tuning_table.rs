@@ -60,27 +60,7 @@ fn steps(config: &Config) -> Summary {
 /// `[standard deviation (V), tick-to-tick rms (V), saturated fraction]` hovering 20 s, after
 /// 5 s, the larger of the two motors.
 fn hover_noise(config: &Config) -> [f64; 3] {
-    let info = heli_telemetry::RunInfo {
-        source: "sim",
-        program: "tuning_table".into(),
-        loop_rate_hz: config.file.control_loop.rate_hz,
-        estimator: None,
-        realtime: None,
-        flight: None,
-    };
-    let mut log = heli_telemetry::LogWriter::new(Vec::new(), &info, config).unwrap();
-    heli_flight::sim::run(
-        config,
-        &Scenario::hover(),
-        SimOptions {
-            duration_s: 20.0,
-            land_at_end: false,
-            log: Some(&mut log),
-            progress: None,
-        },
-    )
-    .unwrap();
-    let log = heli_telemetry::read_log_from(&log.finish().unwrap()[..]).unwrap();
+    let (_, log) = heli_flight::sim::run_logged(config, &Scenario::hover(), 20.0).unwrap();
     let n = heli_telemetry::motor_noise(&log.ticks, 5.0).unwrap();
     [n.std_dev_v, n.tick_to_tick_rms_v, n.saturated_fraction]
 }

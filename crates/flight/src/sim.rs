@@ -83,3 +83,33 @@ pub fn run<W: Write + Send>(
 ) -> Result<Summary, Failure> {
     simulate(&preflight_with(config, scenario.clone())?, options)
 }
+
+/// [`run`] with every tick logged in memory and read back: the summary and the log (tests,
+/// tuning tools). The log's header is the one `heli sim` writes.
+///
+/// # Errors
+/// The configuration is refused (exit 2); writing or reading the in-memory log failed.
+pub fn run_logged(
+    config: &Config,
+    scenario: &Scenario,
+    duration_s: f64,
+) -> Result<(Summary, heli_telemetry::Log), Failure> {
+    let preflight = preflight_with(config, scenario.clone())?;
+    let in_flight = starts_in_flight(&sim_rig(&preflight, Purpose::Flight));
+    let info = preflight.run_info("sim", Some(duration_s), in_flight);
+    let mut log = LogWriter::new(Vec::new(), &info, &preflight.config)
+        .map_err(|e| Failure::internal(format!("cannot start the log: {e}")))?;
+    let summary = simulate(
+        &preflight,
+        SimOptions {
+            log: Some(&mut log),
+            ..SimOptions::for_duration(duration_s)
+        },
+    )?;
+    let bytes = log
+        .finish()
+        .map_err(|e| Failure::internal(format!("cannot close the log: {e}")))?;
+    let log = heli_telemetry::read_log_from(&bytes[..])
+        .map_err(|e| Failure::internal(format!("cannot read the log back: {e}")))?;
+    Ok((summary, log))
+}

@@ -168,27 +168,7 @@ fn sim_e_lambda_flies_the_steps_with_pitch_seen_through_travel() {
 /// `[standard deviation, rms tick-to-tick change]` of the motor voltages (V, the larger of
 /// the two motors) and the saturated fraction, hovering 20 s, after 5 s.
 fn hover_noise(config: &Config) -> [f64; 3] {
-    let info = heli_telemetry::RunInfo {
-        source: "sim",
-        program: "test".into(),
-        loop_rate_hz: 1000.0,
-        estimator: None,
-        realtime: None,
-        flight: None,
-    };
-    let mut log = heli_telemetry::LogWriter::new(Vec::new(), &info, config).unwrap();
-    heli_flight::sim::run(
-        config,
-        &Scenario::hover(),
-        SimOptions {
-            duration_s: 20.0,
-            land_at_end: false,
-            log: Some(&mut log),
-            progress: None,
-        },
-    )
-    .unwrap();
-    let log = heli_telemetry::read_log_from(&log.finish().unwrap()[..]).unwrap();
+    let (_, log) = heli_flight::sim::run_logged(config, &Scenario::hover(), 20.0).unwrap();
     let n = heli_telemetry::motor_noise(&log.ticks, 5.0).unwrap();
     [n.std_dev_v, n.tick_to_tick_rms_v, n.saturated_fraction]
 }
