@@ -275,3 +275,31 @@ fn every_shipped_config_designs() {
         }
     }
 }
+
+#[test]
+fn the_json_gives_the_augmented_observer_and_the_discrete_estimator_the_loop_flies() {
+    let out = heli(&["design", "--config", "configs/sim.toml", "--json"]);
+    assert!(out.status.success(), "{}", stderr(&out));
+    let d: serde_json::Value = serde_json::from_str(&stdout(&out)).unwrap();
+    // sim.toml: bias states on V_s and V_d, so eight states.
+    let observer = &d["observer"];
+    assert_eq!(observer["disturbances"], serde_json::json!(["v_s", "v_d"]));
+    assert_eq!(observer["l"].as_array().unwrap().len(), 8);
+    assert_eq!(observer["poles"].as_array().unwrap().len(), 8);
+    assert_eq!(observer["obsv_rank"], 8);
+    let estimator = &d["estimator"];
+    assert_eq!(estimator["kind"], "kalman");
+    assert_eq!(estimator["prediction"], "nonlinear");
+    assert_eq!(estimator["l"].as_array().unwrap().len(), 6);
+    let ld = estimator["l_disturbance"].as_array().unwrap();
+    assert_eq!(ld.len(), 3);
+    // The travel bias is not estimated: its row is zero; the others are not.
+    assert!(ld[2].as_array().unwrap().iter().all(|v| v == 0.0));
+    assert!(ld[0].as_array().unwrap().iter().any(|v| v != 0.0));
+    let poles = estimator["poles_z"].as_array().unwrap();
+    assert_eq!(poles.len(), 8);
+    for z in poles {
+        let (re, im) = (z[0].as_f64().unwrap(), z[1].as_f64().unwrap());
+        assert!(re.hypot(im) < 1.0, "{z}");
+    }
+}

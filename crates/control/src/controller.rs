@@ -550,7 +550,9 @@ impl Controller {
         if !self.config.attitude_trim {
             return v_s_star;
         }
-        let ratio = x_hat[idx::E].cos() / x_hat[idx::P].cos();
+        let (_, cos_e) = heli_model::sin_cos(x_hat[idx::E]);
+        let (_, cos_p) = heli_model::sin_cos(x_hat[idx::P]);
+        let ratio = cos_e / cos_p;
         let [lo, hi] = TRIM_RATIO_LIMITS;
         // NaN stays NaN (clamp keeps it): a non-finite estimate gives a non-finite output.
         v_s_star * ratio.clamp(lo, hi)

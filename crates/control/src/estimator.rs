@@ -185,8 +185,8 @@ impl NonlinearPrediction {
     /// `[e_ddot, lambda_ddot]` of the nonlinear model minus the linear model's, at `x` with
     /// the input `[V_s_tilde, V_d]`.
     fn residual(&self, x: &State, u: &Vector2<f64>) -> [f64; 2] {
-        let (sin_p, cos_p) = x[idx::P].sin_cos();
-        let cos_e = x[idx::E].cos();
+        let (sin_p, cos_p) = heli_model::sin_cos(x[idx::P]);
+        let (_, cos_e) = heli_model::sin_cos(x[idx::E]);
         let v_s = self.v_s_star_v + u[0];
         let e_ddot = self.l2_over_j_e * cos_e + self.l3_over_j_e * v_s * cos_p;
         let e_ddot_linear = self.l3_over_j_e * u[0];
@@ -258,41 +258,34 @@ impl LinearObserver {
 
     /// Adds constant-bias states: the model becomes `x[k+1] = Ad x + Bd u + Gd d`,
     /// `d[k+1] = d`, for the biases `d = [d_s, d_d, d_lambda]` marked in `disturbed`: `d_s`,
-    /// `d_d` on the inputs `[V_s_tilde, V_d]` (V; `Gd`'s first columns are `Bd`'s), `d_lambda`
-    /// on the travel acceleration (rad/s^2; its column the zero-order hold
-    /// `[0, 0, 0, 0, T^2/2, T]`). Each correction also moves `d` by `ld` (rows
-    /// `[d_s, d_d, d_lambda]`, columns `[p, e, lambda]`) times the innovation. `ld` is designed
-    /// with `l` on the augmented pair (the rows of a bias not estimated are ignored). The
-    /// controller cancels the input biases ([`Estimator::input_bias_v`]).
+    /// `d_d` on the inputs `[V_s_tilde, V_d]` (V), `d_lambda` on the travel acceleration
+    /// (rad/s^2). `gd` (6x3) is how each moves the state in one period (`Bd`'s columns, the
+    /// zero-order hold `[0, 0, 0, 0, T^2/2, T]`), as the design made it. Each correction also
+    /// moves `d` by `ld` (rows `[d_s, d_d, d_lambda]`, columns `[p, e, lambda]`) times the
+    /// innovation. `gd` and `ld` come from the design on the augmented pair; the columns and
+    /// rows of a bias not estimated are ignored. The controller cancels the input biases
+    /// ([`Estimator::input_bias_v`]).
     ///
     /// # Errors
-    /// Non-finite gain entries or a non-positive period.
+    /// Non-finite entries.
     pub fn with_disturbances(
         mut self,
         disturbed: [bool; 3],
+        gd: SMatrix<f64, 6, 3>,
         ld: SMatrix<f64, 3, 3>,
-        dt_s: f64,
     ) -> Result<Self, SettingsError> {
+        all_finite("gd", gd.as_slice())?;
         all_finite("ld", ld.as_slice())?;
-        positive("dt_s", dt_s)?;
-        let mut ld = ld;
+        let (mut gd, mut ld) = (gd, ld);
         for (i, &d) in disturbed.iter().enumerate() {
             if !d {
+                gd.set_column(i, &nalgebra::Vector6::zeros());
                 ld.set_row(i, &nalgebra::RowVector3::zeros());
             }
         }
         for (j, &m) in self.measured.iter().enumerate() {
             if !m {
                 ld.set_column(j, &Vector3::zeros());
-            }
-        }
-        let mut gd = SMatrix::<f64, 6, 3>::zeros();
-        gd.fixed_view_mut::<6, 2>(0, 0).copy_from(&self.bd);
-        gd[(idx::LAMBDA, 2)] = 0.5 * dt_s * dt_s;
-        gd[(idx::LAMBDA_DOT, 2)] = dt_s;
-        for (i, &d) in disturbed.iter().enumerate() {
-            if !d {
-                gd.set_column(i, &nalgebra::Vector6::zeros());
             }
         }
         self.disturbed = disturbed;
@@ -329,26 +322,9 @@ impl LinearObserver {
         self.disturbed
     }
 
-    /// The bias states' gain (rows `[d_s, d_d, d_lambda]`; rows not estimated and unmeasured
-    /// columns zero).
-    pub fn disturbance_gain(&self) -> &SMatrix<f64, 3, 3> {
-        &self.ld
-    }
-
-    /// The estimated biases `[d_s (V), d_d (V), d_lambda (rad/s^2)]` (zeros when none is
-    /// estimated).
-    pub fn bias(&self) -> [f64; 3] {
-        [self.d_hat[0], self.d_hat[1], self.d_hat[2]]
-    }
-
     /// The estimated input bias `[d_s, d_d]`, V (zeros when none is estimated).
     pub fn input_bias_v(&self) -> [f64; 2] {
         [self.d_hat[0], self.d_hat[1]]
-    }
-
-    /// The nonlinear prediction in use, if any.
-    pub fn nonlinear_prediction(&self) -> Option<&NonlinearPrediction> {
-        self.nonlinear.as_ref()
     }
 
     /// The error dynamics of the state and the estimated biases together, 9x9 (states, then
@@ -759,6 +735,30 @@ mod tests {
             l4_over_j_lambda: d.l4 / d.j_lambda,
             dt_s: 1e-3,
         }
+    }
+
+    #[test]
+    fn the_input_lag_predicts_with_the_motors_first_order_response() {
+        // A pure integrator from V_d to p_dot (Ad = I + e_{p} T, Bd = K1 T on p_dot): the
+        // predicted rate after a step of V_d follows K1 V (t - tau (1 - exp(-t / tau))).
+        let (dt, tau, k1, v) = (1e-3, 0.03, 0.5, 2.0);
+        let mut ad = SMatrix::<f64, 6, 6>::identity();
+        ad[(idx::P, idx::P_DOT)] = dt;
+        let mut bd = SMatrix::<f64, 6, 2>::zeros();
+        bd[(idx::P_DOT, 1)] = k1 * dt;
+        let plain = LinearObserver::new(ad, bd, SMatrix::zeros(), [true; 3]).unwrap();
+        let mut lagged = plain.with_input_lag(tau, dt).unwrap();
+        let mut instant = plain;
+        for _ in 0..100 {
+            lagged.predict_only([0.0, v]);
+            instant.predict_only([0.0, v]);
+        }
+        let t = 0.1;
+        let want = k1 * v * (t - tau * (1.0 - (-t / tau).exp()));
+        let got = lagged.estimate()[idx::P_DOT];
+        assert!((got - want).abs() < 0.01 * want, "{got} against {want}");
+        assert!((instant.estimate()[idx::P_DOT] - k1 * v * t).abs() < 1e-9);
+        assert!(lagged.with_input_lag(0.0, dt).is_err());
     }
 
     #[test]

@@ -66,8 +66,8 @@ fn no_mode_or_estimator_allocates_per_tick() {
             .unwrap()
             .with_disturbances(
                 [true, true, false],
+                SMatrix::<f64, 6, 3>::from_element(1e-6),
                 SMatrix::<f64, 3, 3>::identity() * 1e-3,
-                DT_S,
             )
             .unwrap()
             .with_input_lag(0.03, DT_S)

@@ -113,7 +113,7 @@ fn model_based(
     let mut observer = observer;
     if g.disturbed.iter().any(|&d| d) {
         observer = observer
-            .with_disturbances(g.disturbed, g.ld, dt_s)
+            .with_disturbances(g.disturbed, g.gd, g.ld)
             .map_err(|e| refused(config, "observer.disturbances", &e))?;
     }
     if let Some(lag) = config.file.observer.motor_lag_s {
@@ -210,7 +210,15 @@ pub fn controller(config: &Config, gains: &Gains) -> Result<Controller, ConfigEr
             lead_s: shaping.feedforward_lead_s,
         });
     }
-    Controller::new(mode, settings).map_err(|e| refused(config, "control.mode", &e))
+    Controller::new(mode, settings).map_err(|e| {
+        // The shaping's own checks name their `[shaping]` key; the rest are the mode's.
+        let key = if e.field.starts_with("shaping.") {
+            e.field
+        } else {
+            "control.mode"
+        };
+        refused(config, key, &e)
+    })
 }
 
 /// The engine's control loop: conversion, estimator, controller; with the estimator's fastest

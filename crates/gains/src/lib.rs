@@ -383,6 +383,9 @@ pub struct DiscreteEstimatorGains {
     pub measured: [bool; 3],
     /// Which biases `[v_s, v_d, travel]` are estimated.
     pub disturbed: [bool; 3],
+    /// How each bias moves the state in one period, columns `[v_s, v_d, travel]` (zero for a
+    /// bias not estimated): `Bd`'s columns and the zero-order hold of a travel acceleration.
+    pub gd: SMatrix<f64, 6, 3>,
     /// The bias states' gain, rows `[d_s, d_d, d_lambda]` (zero for a bias not estimated),
     /// columns as `l`'s.
     pub ld: SMatrix<f64, 3, 3>,
@@ -434,6 +437,17 @@ fn augmented_discrete(
     augment(ad, &g, &output_matrix(&section.measured), true)
 }
 
+/// The key to change when a discrete estimator cannot see its state: the bias states when
+/// there are any (the six-state pair was checked observable with the continuous design), else
+/// the measured set.
+fn unobservable_key(config: &Config) -> &'static str {
+    if config.file.observer.disturbances.is_empty() {
+        "observer.measured"
+    } else {
+        "observer.disturbances"
+    }
+}
+
 fn finish_estimator(
     config: &Config,
     key: &str,
@@ -445,6 +459,7 @@ fn finish_estimator(
     let measured = &section.measured;
     let mut l3 = SMatrix::<f64, 6, 3>::zeros();
     let mut ld = SMatrix::<f64, 3, 3>::zeros();
+    let mut gd = SMatrix::<f64, 6, 3>::zeros();
     let mut disturbed = [false; 3];
     for (j, angle) in measured.iter().enumerate() {
         let col = output_column(*angle);
@@ -455,8 +470,11 @@ fn finish_estimator(
             ld[(d.index(), col)] = l[(6 + k, j)];
         }
     }
-    for d in &section.disturbances {
+    for (k, d) in section.disturbances.iter().enumerate() {
         disturbed[d.index()] = true;
+        for i in 0..6 {
+            gd[(i, d.index())] = ad_aug[(i, 6 + k)];
+        }
     }
     let n = ad_aug.nrows();
     let error = (DMatrix::identity(n, n) - l * c_aug) * ad_aug;
@@ -476,6 +494,7 @@ fn finish_estimator(
         l: l3,
         measured: mask(measured),
         disturbed,
+        gd,
         ld,
         poles_z,
     })
@@ -513,15 +532,10 @@ pub fn luenberger_discrete(
     let (ad, bd) = discretise(config, gains)?;
     let poles = discrete_observer_poles(config);
     let (ad_aug, c_aug) = augmented_discrete(config, &ad, &bd);
-    let key = if config.file.observer.disturbances.is_empty() {
-        "observer.measured"
-    } else {
-        "observer.disturbances"
-    };
     let l = place_observer_min_gain(&ad_aug, &(&c_aug * &ad_aug), &poles).map_err(|e| match e {
         DesignError::NotObservable { rank, n } => config.error(
-            key,
-            format!("the measured set is not observable with these biases (rank {rank} of {n})"),
+            unobservable_key(config),
+            format!("the measured set is not observable (rank {rank} of {n})"),
         ),
         other => config.error(
             "observer.poles",
@@ -555,15 +569,10 @@ pub fn kalman_discrete(
             .iter()
             .map(|d| config.file.kalman.q_disturbance[d.index()]),
     );
-    let key = if section.disturbances.is_empty() {
-        "observer.measured"
-    } else {
-        "observer.disturbances"
-    };
     let k = heli_design::kalman_gain_discrete(&ad_aug, &c_aug, &diagonal(&q), &diagonal(&r))
         .map_err(|e| match e {
             DesignError::NotDetectable | DesignError::NotObservable { .. } => config.error(
-                key,
+                unobservable_key(config),
                 format!("the Kalman filter cannot see every state with these measurements: {e}"),
             ),
             other => config.error(

@@ -23,8 +23,7 @@ fn observer(config: &Config) -> LinearObserver {
     .unwrap_or_else(|e| panic!("{e}"));
     let o = LinearObserver::new(g.ad, g.bd, g.l, g.measured).unwrap();
     if g.disturbed.iter().any(|&d| d) {
-        o.with_disturbances(g.disturbed, g.ld, heli_gains::loop_period_s(config))
-            .unwrap()
+        o.with_disturbances(g.disturbed, g.gd, g.ld).unwrap()
     } else {
         o
     }
