@@ -305,13 +305,30 @@ fn faults_in_the_config_reach_the_simulated_rig() {
         "{:?}",
         held.metrics.final_state
     );
-    // At 50 % it would need 7.3 V: beyond the limit, the arm pitches to its stop and falls to
-    // the table. (Landing it is the supervisor's job.)
+    // At 50 % it would need 7.3 V: beyond the limit, the arm falls to the table. With the
+    // pitch first (sim.toml's `saturation_priority`) it sinks level: the pitch torque is kept
+    // and the lift gives way.
     let (fell, _) = with_loss(0.5);
     assert!(
-        fell.metrics.final_state[2] < -0.45 && fell.metrics.max_abs_pitch > 0.5,
+        fell.metrics.final_state[2] < -0.45 && fell.metrics.max_abs_pitch < 0.2,
+        "{:?} max |pitch| {}",
+        fell.metrics.final_state,
+        fell.metrics.max_abs_pitch
+    );
+    // Clamped per motor (the lab's saturation blocks) the clipped motor takes the pitch torque
+    // with it: the arm pitches to its stop as it falls. (Landing it is the supervisor's job.)
+    let mut per_motor = config.clone();
+    per_motor.file.control.saturation_priority = heli_config::SaturationPriorityMode::PerMotor;
+    per_motor.file.sim.faults = vec![heli_config::SimFault::ThrustLoss {
+        at_s: 5.0,
+        motor: heli_config::MotorName::Back,
+        factor: 0.5,
+    }];
+    let (tumbled, _) = fly_logged(&per_motor, &hover, 12.0);
+    assert!(
+        tumbled.metrics.final_state[2] < -0.45 && tumbled.metrics.max_abs_pitch > 0.5,
         "{:?}",
-        fell.metrics.final_state
+        tumbled.metrics.final_state
     );
 }
 

@@ -5,10 +5,10 @@ mod common;
 
 use common::{heli, scratch, stderr, stdout, write_config};
 
-/// The largest pitch final error the test accepts over the 20 rigs, rad. The issue asks for
-/// 0.01; configs/sim.toml gives 0.049 (rig 19 of seed 1: `V_s_star` 8.7 V and a 5 % weaker
-/// motor, saturated 36 % of the time), so this holds what it does now (docs/tuning.md).
-const WORST_PITCH_FINAL_ERROR_RAD: f64 = 0.06;
+/// The largest pitch final error the test accepts over the 20 rigs, rad (the issue's figure;
+/// configs/sim.toml gives 0.0014, rig 16 of seed 1: `V_s_star` 8.5 V and a 7 % weaker motor,
+/// saturated 29 % of the time; 0.049 before the pitch-first saturation).
+const WORST_PITCH_FINAL_ERROR_RAD: f64 = 0.01;
 
 const FIGURES: [&str; 8] = [
     "pitch_rise_s",
@@ -42,6 +42,8 @@ fn twenty_rigs_fly_the_steps_within_the_envelope_the_same_on_any_number_of_worke
         "left_envelope",
         "median",
         "worst",
+        "beyond_motors",
+        "worst_within_motors",
         "jobs",
         "simulated_s",
         "wall_s",
@@ -74,9 +76,22 @@ fn twenty_rigs_fly_the_steps_within_the_envelope_the_same_on_any_number_of_worke
             "envelope",
             "exit_reason",
             "supervisor_state",
+            "hold_v",
+            "beyond_motors",
         ] {
             assert!(r.get(key).is_some(), "no {key} in rig {i}: {r}");
         }
+        // The weaker motor's voltage to hold 0.3 rad at level elevation.
+        let weaker = r["thrust_front"]
+            .as_f64()
+            .unwrap()
+            .min(r["thrust_back"].as_f64().unwrap());
+        let hold_v = r["v_s_star"].as_f64().unwrap() / (2.0 * weaker * 0.3f64.cos());
+        assert!(
+            (r["hold_v"].as_f64().unwrap() - hold_v).abs() < 1e-12,
+            "rig {i}"
+        );
+        assert_eq!(r["beyond_motors"], hold_v > 5.0, "rig {i}");
         for f in FIGURES {
             assert!(r["figures"][f].is_number(), "rig {i}: {f} in {r}");
         }
@@ -95,6 +110,9 @@ fn twenty_rigs_fly_the_steps_within_the_envelope_the_same_on_any_number_of_worke
             .fold(f64::NEG_INFINITY, f64::max);
         assert_eq!(w["value"].as_f64(), Some(most), "worst {f}");
     }
+    // No rig of these twenty is beyond its motors: the worst within them is the worst.
+    assert_eq!(s["beyond_motors"], serde_json::json!([]), "{s}");
+    assert_eq!(s["worst_within_motors"], s["worst"]);
     let worst_pitch = s["worst"]["pitch_final_error_rad"]["value"]
         .as_f64()
         .unwrap();
@@ -154,7 +172,10 @@ fn what_does_not_go_with_a_family_is_refused_before_anything_flies() {
             .replace("ideal = false ", "ideal = true "),
     );
     let ideal = ideal.to_str().unwrap();
-    let cases: [(&[&str], &str); 8] = [
+    let cases: [(&[&str], &str); 11] = [
+        (&["--rig", "1"], "--rig goes with --family"),
+        (&["--family", "2", "--rig", "2"], "rigs 0 to 1"),
+        (&["--family", "2", "--rig", "1", "--jobs", "2"], "--jobs"),
         (&["--family", "0"], "--family"),
         (&["--family", "x"], "--family"),
         (&["--family", "2", "--jobs", "0"], "--jobs"),
@@ -199,5 +220,59 @@ fn seed_also_seeds_a_single_flight() {
     assert_ne!(
         a["final_state"], b["final_state"],
         "another seed, the same noise"
+    );
+}
+
+#[test]
+fn one_rig_of_the_family_flies_alone_with_its_log_as_the_family_flew_it() {
+    let dir = scratch("family-rig");
+    let log = dir.join("rig16.cbor");
+    let family = family(&["20", "--jobs", "2"]);
+    let rig = &family["rigs"]["each"][16];
+    let out = heli(&[
+        "sim",
+        "--config",
+        "configs/sim.toml",
+        "--family",
+        "20",
+        "--rig",
+        "16",
+        "--json",
+        "--log",
+        log.to_str().unwrap(),
+    ]);
+    assert!(out.status.success(), "{}", stderr(&out));
+    // It says which rig it is.
+    let said = stderr(&out);
+    assert!(said.contains("rig 16: m_c "), "{said}");
+    assert!(
+        said.contains(&format!("seed {}", rig["seed"])),
+        "{said} for {rig}"
+    );
+    // The flight is the family's rig 16, to the bit.
+    let alone: serde_json::Value = serde_json::from_str(&stdout(&out)).unwrap();
+    assert_eq!(alone["scenario"], "steps");
+    assert_eq!(alone["max_abs_pitch"], rig["figures"]["max_abs_pitch_rad"]);
+    assert_eq!(
+        alone["saturated_fraction"],
+        rig["figures"]["saturated_fraction"]
+    );
+    let worst_pitch_final = alone["tracking"]["pitch"]["steps"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|s| s["final_error"].as_f64().unwrap())
+        .fold(0.0, f64::max);
+    assert_eq!(
+        Some(worst_pitch_final),
+        rig["figures"]["pitch_final_error_rad"].as_f64()
+    );
+    // Its log reads back, every tick of 30 s.
+    let summary = heli(&["log", "summary", log.to_str().unwrap()]);
+    assert!(summary.status.success(), "{}", stderr(&summary));
+    assert!(
+        stdout(&summary).contains("30000 ticks"),
+        "{}",
+        stdout(&summary)
     );
 }

@@ -105,7 +105,15 @@ fn the_lab_config_flies_the_report_scenario_through_the_stand_in_library() {
     assert_eq!(states, ["armed", "flying", "landing", "disarmed"], "{t:?}");
     let pitch = s["tracking"]["pitch"]["steps"].as_array().unwrap();
     let starts: Vec<f64> = pitch.iter().map(|p| p["t0"].as_f64().unwrap()).collect();
-    assert_eq!(starts[..2], [12.0, 16.0], "{}", s["tracking"]);
+    // A step starts on the first tick at or after its time: a late wake-up on a busy machine
+    // that skips that tick moves it by the periods skipped.
+    for (start, want) in starts[..2].iter().zip([12.0, 16.0]) {
+        assert!(
+            (want..want + 0.02).contains(start),
+            "{start} for {want}: {}",
+            s["tracking"]
+        );
+    }
     assert!(
         pitch[..2]
             .iter()

@@ -47,6 +47,11 @@ pub struct SimArgs {
     /// With --family: the workers (default: the machine's parallelism).
     #[arg(long, value_name = "J")]
     jobs: Option<usize>,
+    /// With --family N: fly only rig K (0 to N-1) of the family, drawn as the whole family
+    /// draws it, as `heli sim` flies (--log, --plot and --json as without --family): to look
+    /// into a rig the family reported.
+    #[arg(long, value_name = "K")]
+    rig: Option<usize>,
 }
 
 /// Runs `heli sim`.
@@ -55,14 +60,50 @@ pub fn run(args: &SimArgs) -> Result<(), Failure> {
     if let Some(seed) = args.seed {
         config.file.sim.seed = seed;
     }
-    if let Some(rigs) = args.family {
-        return family(args, &config, rigs);
+    let mut family_rig = None;
+    match (args.family, args.rig) {
+        (Some(rigs), None) => return family(args, &config, rigs),
+        (None, Some(_)) => return Err(Failure::usage("--rig goes with --family")),
+        (Some(rigs), Some(k)) => {
+            if k >= rigs {
+                return Err(Failure::usage(format!(
+                    "--rig {k}: the family of --family {rigs} has rigs 0 to {}",
+                    rigs.saturating_sub(1)
+                )));
+            }
+            if args.jobs.is_some() {
+                return Err(Failure::usage("--jobs goes with --family without --rig"));
+            }
+            family_rig = Some(k);
+        }
+        (None, None) => {}
     }
     if args.jobs.is_some() {
         return Err(Failure::usage("--jobs goes with --family"));
     }
+    if family_rig.is_some()
+        && let Some(scenario) = args.scenario.as_deref()
+        && scenario != "steps"
+    {
+        return Err(Failure::usage(format!(
+            "--family flies the steps scenario, got --scenario {scenario}"
+        )));
+    }
     // Refuse a config that cannot be flown before creating any file.
-    let preflight = heli_flight::preflight(&config, args.scenario.as_deref())?;
+    let preflight = heli_flight::preflight(
+        &config,
+        if family_rig.is_some() {
+            Some("steps")
+        } else {
+            args.scenario.as_deref()
+        },
+    )?;
+    let drawn = family_rig
+        .map(|k| heli_flight::family::draw_one(&preflight, k))
+        .transpose()?;
+    if let Some(rig) = &drawn {
+        eprintln!("heli sim: rig {}: {}", rig.index, rig.to_text());
+    }
     let duration_s = heli_flight::positive_seconds(
         "--duration",
         args.duration_s.or(Some(preflight.scenario.duration_s)),
@@ -96,15 +137,20 @@ pub fn run(args: &SimArgs) -> Result<(), Failure> {
     };
     let mut bar = Progress::new(duration_s);
     let mut tick = |fraction: f64| bar.update(fraction);
-    let summary = heli_flight::sim::simulate(
-        &preflight,
-        SimOptions {
-            duration_s,
-            land_at_end: args.land,
-            log: log.as_mut(),
-            progress: Some(&mut tick),
-        },
-    )?;
+    let options = SimOptions {
+        duration_s,
+        land_at_end: args.land,
+        log: log.as_mut(),
+        progress: Some(&mut tick),
+    };
+    let summary = match &drawn {
+        Some(rig) => heli_flight::sim::simulate_on(
+            &preflight,
+            heli_flight::family::simulated(&preflight, rig)?,
+            options,
+        )?,
+        None => heli_flight::sim::simulate(&preflight, options)?,
+    };
     bar.finish();
     let mut later = Vec::new();
     if let Some(Err(e)) = log.map(LogWriter::finish) {

@@ -361,6 +361,21 @@ pub struct ControlSection {
     /// The LQR modes hover at `V_s_star cos e / cos p`, the nonlinear model's equilibrium at
     /// the estimated attitude, instead of `V_s_star` (default false, the report's).
     pub attitude_trim: bool,
+    /// What gives way when a command does not fit the motors: `"per-motor"` (default, the
+    /// lab's saturation blocks: each motor clamped) or `"pitch"` (`V_d` kept, `V_s` moved to
+    /// fit: a rig short of lift sinks level instead of losing its pitch).
+    pub saturation_priority: SaturationPriorityMode,
+}
+
+/// What gives way when a command does not fit the motors' bounds.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum SaturationPriorityMode {
+    /// Each motor clamped on its own.
+    #[default]
+    PerMotor,
+    /// `V_d` kept, `V_s` moved into the range where both motors fit.
+    Pitch,
 }
 
 /// Anti-windup of the integrators.
@@ -386,6 +401,7 @@ impl Default for ControlSection {
             integrator_limit_v: 2.0,
             pitch_integral_band_rad: None,
             attitude_trim: false,
+            saturation_priority: SaturationPriorityMode::PerMotor,
         }
     }
 }
@@ -791,6 +807,10 @@ pub struct SupervisorSection {
     pub touchdown_margin_rad: f64,
     /// Touchdown: slower than this, rad/s (default 0.05).
     pub touchdown_rate_rad_per_s: f64,
+    /// Flying, an arm back on the table (0.01 rad from it) after it flew, with a motor at
+    /// `[control] motor_max_v` this long (added up), has lost its lift: it lands as out of the
+    /// envelope, s (default 2).
+    pub lift_lost_after_s: f64,
     /// Motor ramp to 0 after touchdown, s (default 1).
     pub motor_ramp_s: f64,
     /// Open-loop `V_s` ramp to 0 when the estimates cannot be trusted, s (default 3).
@@ -818,6 +838,7 @@ impl Default for SupervisorSection {
             landing_rate_rad_per_s: 0.15,
             touchdown_margin_rad: 0.04,
             touchdown_rate_rad_per_s: 0.05,
+            lift_lost_after_s: 2.0,
             motor_ramp_s: 1.0,
             blind_ramp_s: 3.0,
         }

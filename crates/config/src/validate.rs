@@ -411,6 +411,11 @@ fn supervisor(problems: &mut Problems, file: &ConfigFile) {
         "supervisor.touchdown_rate_rad_per_s",
         s.touchdown_rate_rad_per_s,
     );
+    positive(
+        problems,
+        "supervisor.lift_lost_after_s",
+        s.lift_lost_after_s,
+    );
     positive(problems, "supervisor.motor_ramp_s", s.motor_ramp_s);
     positive(problems, "supervisor.blind_ramp_s", s.blind_ramp_s);
 

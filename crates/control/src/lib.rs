@@ -45,7 +45,7 @@ pub use estimator::{
 };
 pub use imu::ImuMeasurement;
 pub use joystick::JoystickShaping;
-pub use mixer::{Mixed, Mixer, Saturation};
+pub use mixer::{Mixed, Mixer, Saturation, SaturationPriority};
 pub use reference::{
     ElevationHold, ElevationHoldConfig, ElevationRef, ReferenceShaper, References, Shaped,
     ShapingConfig,

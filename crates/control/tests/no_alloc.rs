@@ -6,7 +6,8 @@ mod common;
 use common::{DT_S, Sim, kalman_gain, lqr_i_reference, lqr3, plant, zoh};
 use heli_control::{
     Controller, ControllerConfig, DerivativeFilter, ElevationRef, Estimator, JoystickShaping,
-    LinearObserver, Measurement, Mode, NonlinearPrediction, PdGains, References, ShapingConfig,
+    LinearObserver, Measurement, Mode, NonlinearPrediction, PdGains, References,
+    SaturationPriority, ShapingConfig,
 };
 use heli_model::State;
 use nalgebra::SMatrix;
@@ -86,9 +87,11 @@ fn no_mode_or_estimator_allocates_per_tick() {
             Estimator::Kalman(LinearObserver::new(ad, bd, l_red, [false, true, true]).unwrap()),
             Estimator::Kalman(model_based),
         ]);
-        // Each mode plain, and with the reference shaping (a lead too) and the attitude trim.
+        // Each mode plain, and with the reference shaping (a lead too), the attitude trim and
+        // the pitch first in saturation.
         let mut shaped = ControllerConfig::new(DT_S, 7.3);
         shaped.attitude_trim = true;
+        shaped.mixer = shaped.mixer.with_priority(SaturationPriority::Pitch);
         shaped.shaping = Some(ShapingConfig {
             pitch_v_d_max_v: Some(1.9),
             elevation_v_s_max_v: Some(2.0),

@@ -6,7 +6,8 @@ use approx::assert_relative_eq;
 use common::{DT_S, feedforward, lqr_i_reference, lqr3, plant};
 use heli_control::{
     Controller, ControllerConfig, ElevationHold, ElevationHoldConfig, ElevationRef,
-    JoystickShaping, Mixer, Mode, PdGains, References, Saturation, SettingsError,
+    JoystickShaping, Mixer, Mode, PdGains, References, Saturation, SaturationPriority,
+    SettingsError,
 };
 use heli_model::{MotorVolts, State, idx};
 
@@ -253,4 +254,74 @@ fn construction_rejects_unusable_settings_and_names_the_field() {
     assert_eq!(field(Controller::new(pd, cfg)), "mixer.max_v");
     let err = Controller::new(pd, ControllerConfig::new(-1.0, 7.3)).unwrap_err();
     assert!(err.to_string().starts_with("dt_s: "));
+}
+
+#[test]
+fn mixer_with_the_pitch_first_keeps_v_d_and_moves_v_s() {
+    let mixer = Mixer::default().with_priority(SaturationPriority::Pitch);
+    // Within the bounds: the same as per motor.
+    let m = mixer.mix(7.0, 1.0);
+    assert_eq!(m.motors, Mixer::default().mix(7.0, 1.0).motors);
+    assert!(!m.saturated());
+    // The front motor would clip at 5 V: V_d = 2 is kept, V_s falls to 8.
+    let m = mixer.mix(9.0, 2.0);
+    assert_eq!(
+        m.motors,
+        MotorVolts {
+            front: 5.0,
+            back: 3.0
+        }
+    );
+    assert_eq!((m.sum, m.diff), (Saturation::High, Saturation::None));
+    assert_eq!(m.front, Saturation::High);
+    assert!(m.saturated());
+    assert_eq!(m.motors.diff(), 2.0);
+    // Per motor, the same command loses a quarter of V_d.
+    let per_motor = Mixer::default().mix(9.0, 2.0);
+    assert_eq!(per_motor.motors.diff(), 1.5);
+    // Anti-windup: more V_s is blocked, a change of V_d is not (it moves V_s, not the
+    // pitch); less V_s is fine.
+    assert!(m.blocks(0.1, 0.0));
+    assert!(!m.blocks(0.0, 0.1));
+    assert!(!m.blocks(0.0, -0.1));
+    assert!(!m.blocks(-0.1, 0.0));
+    // The back motor would go below -5 V: V_s rises to fit.
+    let m = mixer.mix(-9.0, 2.0);
+    assert_eq!(
+        m.motors,
+        MotorVolts {
+            front: -3.0,
+            back: -5.0
+        }
+    );
+    assert_eq!(m.sum, Saturation::Low);
+    // V_d beyond the motors' range (10 V) is clipped, and V_s is then the middle.
+    let m = mixer.mix(4.0, -14.0);
+    assert_eq!(
+        m.motors,
+        MotorVolts {
+            front: -5.0,
+            back: 5.0
+        }
+    );
+    assert_eq!((m.sum, m.diff), (Saturation::High, Saturation::Low));
+    assert!(m.blocks(0.0, -0.1));
+    assert!(!m.blocks(0.0, 0.1));
+    // Every output within the bounds, over a grid of commands.
+    for i in -40..=40 {
+        for j in -40..=40 {
+            let (v_s, v_d) = (0.5 * f64::from(i), 0.5 * f64::from(j));
+            let m = mixer.mix(v_s, v_d);
+            for v in [m.motors.front, m.motors.back] {
+                assert!((-5.0..=5.0).contains(&v), "{v_s} {v_d} -> {v}");
+            }
+            if v_d.abs() <= 10.0 {
+                assert!((m.motors.diff() - v_d).abs() < 1e-12, "{v_s} {v_d}");
+            }
+        }
+    }
+    // A non-finite command is 0 V, as per motor.
+    let m = mixer.mix(f64::NAN, 0.0);
+    assert!(m.non_finite);
+    assert_eq!(m.motors, MotorVolts::default());
 }

@@ -120,6 +120,7 @@ pub struct SupervisedLoop {
     period_index: u64,
     steps: u64,
     applied_v_s: f64,
+    motor_at_max: bool,
     non_finite: bool,
     rig_armed: bool,
     fault_detail: Option<&'static str>,
@@ -182,6 +183,7 @@ impl SupervisedLoop {
             period_index: 0,
             steps: 0,
             applied_v_s: 0.0,
+            motor_at_max: false,
             non_finite: false,
             rig_armed: false,
             fault_detail: None,
@@ -255,6 +257,7 @@ impl SupervisedLoop {
             hal_error: sensed.hal_error.map(|e| e.kind),
             non_finite: self.non_finite,
             applied_v_s: self.applied_v_s,
+            motor_at_max: self.motor_at_max,
             overrun_streak: inputs.overrun_streak,
             log_failed: inputs.log_failed,
             stop_requests: inputs.stop_requests,
@@ -320,6 +323,8 @@ impl SupervisedLoop {
             .control
             .act(rig, &sensed, &refs, time_s, decision.drive, clock);
         self.applied_v_s = outcome.record.v_f + outcome.record.v_b;
+        let max_v = self.control.controller().config().mixer.max_v;
+        self.motor_at_max = outcome.record.v_f >= max_v || outcome.record.v_b >= max_v;
         self.non_finite = outcome.output.non_finite;
         outcome.record.state = decision.state.code();
         if periods > 1 {

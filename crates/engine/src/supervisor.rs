@@ -245,6 +245,9 @@ pub struct SupervisorSettings {
     pub touchdown_margin_rad: f64,
     /// Touchdown rate bound, rad/s.
     pub touchdown_rate_rad_per_s: f64,
+    /// Flying, an arm back on the table ([`TABLE_CONTACT_RAD`]) after it flew, with a motor at
+    /// its upper bound for this long (added up), has lost its lift: land (the envelope), s.
+    pub lift_lost_after_s: f64,
     /// Motor ramp to 0 after touchdown, s.
     pub motor_ramp_s: f64,
     /// Open-loop `V_s` ramp to 0 when the estimates cannot be trusted, s.
@@ -311,6 +314,8 @@ pub struct SupervisorInputs {
     pub non_finite: bool,
     /// `V_s` actually applied last tick, V.
     pub applied_v_s: f64,
+    /// A motor was at its upper bound last tick (`[control] motor_max_v`).
+    pub motor_at_max: bool,
     /// Missed periods in a row (the periods consecutive late wake-ups skipped).
     pub overrun_streak: u32,
     /// The log could not be written.
@@ -417,7 +422,15 @@ pub struct Supervisor {
     stop_requests_seen: u32,
     /// Since when a rig error has been waited out while disarmed.
     rig_error_since_s: Option<f64>,
+    /// Flying, the arm has been above the table's touchdown margin since take-off.
+    airborne: bool,
+    /// Time on the table with a motor at its upper bound since the arm last flew, s.
+    lift_short_s: f64,
 }
+
+/// An arm this close to the table's elevation (the encoders' zero at rest), rad, rests on it:
+/// 6.5 counts of a 4096-count elevation encoder. A rig hovering low is above it.
+pub const TABLE_CONTACT_RAD: f64 = 0.01;
 
 /// The part of the consistency threshold a late tick's jump of the residual is taken for
 /// the estimate's noise (not carried into the model).
@@ -453,6 +466,8 @@ impl Supervisor {
             landing_checked: false,
             stop_requests_seen: 0,
             rig_error_since_s: None,
+            airborne: false,
+            lift_short_s: 0.0,
         }
     }
 
@@ -541,6 +556,24 @@ impl Supervisor {
             if !s.envelope().contains(&i.measured) {
                 raise(Failsafe::Land, Trigger::Envelope);
             }
+            // The table is the envelope's floor: an arm that flew and came back down onto the
+            // table, where a motor is at its upper bound, has lost its lift (a motor lost
+            // thrust, or the rig cannot hold what it is asked). Land it once its ticks at the
+            // bound there add up to `lift_lost_after_s` (added up, not in a row: on the table
+            // the command dithers about the bound). A descent the references ask for does not
+            // end so: its motors are not at their bound.
+            if self.state == SupervisorState::Flying {
+                let above_table = i.measured.e_rad - s.table_elevation_rad > TABLE_CONTACT_RAD;
+                if above_table {
+                    self.airborne = true;
+                    self.lift_short_s = 0.0;
+                } else if self.airborne && i.motor_at_max {
+                    self.lift_short_s += i.elapsed_s.max(s.dt_s);
+                    if self.lift_short_s >= s.lift_lost_after_s {
+                        raise(Failsafe::Land, Trigger::Envelope);
+                    }
+                }
+            }
         }
         if i.link_error_rate > s.max_link_error_rate {
             raise(Failsafe::Land, Trigger::LinkErrors);
@@ -619,6 +652,13 @@ impl Supervisor {
         }
     }
 
+    /// The pitch-travel check from scratch: its model starts at the estimated travel rate.
+    fn restart_consistency(&mut self, i: &SupervisorInputs) {
+        self.consistency.clear();
+        self.modelled_travel_rate = i.estimate[idx::LAMBDA_DOT];
+        self.last_residual = None;
+    }
+
     /// One tick: checks, state machine, what drives the motors.
     pub fn step(&mut self, i: &SupervisorInputs) -> Decision {
         let (failsafe, trigger) = self.failsafe(i);
@@ -633,18 +673,26 @@ impl Supervisor {
         // touchdown margin above the table (a frozen pitch encoder does not stop mattering
         // when the run's time is up: CI once landed one uncut, the pitch running into its
         // stop); the table's contact, not the pitch, then decides travel.
+        // The check's model is free travel: an arm on the table (within `TABLE_CONTACT_RAD`),
+        // which the table's contact friction holds, is not checked while flying (a rig short
+        // of lift may sink onto it), nor is a landing below the touchdown margin. The check
+        // starts again from the estimate when the arm lifts off.
+        let height = i.measured.e_rad - self.settings.table_elevation_rad;
+        let above_table = height > TABLE_CONTACT_RAD;
         let airborne_landing = self.state == SupervisorState::Landing
             && self.landing_checked
             && matches!(self.landing, LandingPhase::Descend { .. })
-            && i.measured.e_rad - self.settings.table_elevation_rad
-                > self.settings.touchdown_margin_rad;
+            && height > self.settings.touchdown_margin_rad;
         if flying
+            && above_table
             && (self.state == SupervisorState::Flying || airborne_landing)
             && failsafe < Failsafe::Cut
             && !self.consistent(i)
         {
             failsafe = Failsafe::Cut;
             trigger = Some(Trigger::EncoderImplausible);
+        } else if self.state == SupervisorState::Flying && !above_table {
+            self.restart_consistency(i);
         }
         // Disarmed and never flown, the motors are at 0 V: a rig error is waited out (the
         // backend may be reconnecting) for `rig_wait_s`, and a rig that comes back has to be
@@ -704,9 +752,9 @@ impl Supervisor {
                         transition = Some(self.go(SupervisorState::Disarmed, t, i.time_s));
                     }
                 } else if i.time_s - self.since_s >= self.settings.arm_delay_s {
-                    self.consistency.clear();
-                    self.modelled_travel_rate = i.estimate[idx::LAMBDA_DOT];
-                    self.last_residual = None;
+                    self.restart_consistency(i);
+                    self.airborne = false;
+                    self.lift_short_s = 0.0;
                     transition = Some(self.go(SupervisorState::Flying, Trigger::TakeOff, i.time_s));
                 }
             }

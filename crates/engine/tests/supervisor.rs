@@ -38,6 +38,7 @@ fn settings() -> SupervisorSettings {
         landing_rate_rad_per_s: 0.15,
         touchdown_margin_rad: 0.04,
         touchdown_rate_rad_per_s: 0.05,
+        lift_lost_after_s: 2.0,
         motor_ramp_s: 1.0,
         blind_ramp_s: 3.0,
         v_s_star_v: 7.3,
@@ -62,6 +63,7 @@ fn still(t: f64, e: f64) -> SupervisorInputs {
         hal_error: None,
         non_finite: false,
         applied_v_s: 7.3,
+        motor_at_max: false,
         overrun_streak: 0,
         log_failed: false,
         stop_requests: 0,
@@ -285,6 +287,129 @@ fn travel_accelerating_without_a_measured_pitch_is_a_frozen_encoder() {
         }
     }
     panic!("not detected");
+}
+
+#[test]
+fn the_pitch_travel_check_rests_while_the_arm_is_on_the_table_and_starts_again_off_it() {
+    let (mut s, mut t) = flying();
+    // Down to the table (at the encoders' rate limit's half), travel steady.
+    let mut e = 0.0;
+    let mut move_to = |s: &mut Supervisor, t: &mut f64, target: f64, rate: f64| {
+        while (e - target).abs() > 1e-9 {
+            e += (target - e).clamp(-0.005, 0.005);
+            *t += DT;
+            let mut i = still(*t, e);
+            i.estimate[5] = rate;
+            assert_eq!(s.step(&i).state, SupervisorState::Flying, "at {e} rad");
+        }
+    };
+    move_to(&mut s, &mut t, -0.495, 0.0);
+    // Flying, but down on the table (within 0.01 rad of it): the table's friction, not
+    // the pitch, decides travel, so travel that disagrees with the pitch is not a fault.
+    let accel = -0.0838 * 7.3 * 0.5f64.sin();
+    let mut rate = 0.0;
+    for _ in 0..3000 {
+        t += DT;
+        rate += accel * DT;
+        let mut i = still(t, -0.495);
+        i.estimate[5] = rate;
+        let d = s.step(&i);
+        assert_eq!(d.state, SupervisorState::Flying, "at {t} s");
+    }
+    // Off the table the same disagreement is a frozen encoder again, measured from where the
+    // travel rate is now (not from what built up on the table).
+    move_to(&mut s, &mut t, -0.3, rate);
+    let mut cut_after = None;
+    for k in 0..3000 {
+        t += DT;
+        rate += accel * DT;
+        let mut i = still(t, -0.3);
+        i.estimate[5] = rate;
+        let d = s.step(&i);
+        if d.state == SupervisorState::Fault {
+            assert_eq!(d.transition.unwrap().trigger, Trigger::EncoderImplausible);
+            cut_after = Some(k);
+            break;
+        }
+    }
+    // The residual grows by |accel| 0.31 rad/s per second: past 0.15 within the first
+    // window, not at once.
+    let k = cut_after.expect("not detected off the table");
+    assert!((400..1100).contains(&k), "{k} ticks");
+}
+
+#[test]
+fn an_arm_that_flew_and_is_back_on_the_table_at_full_thrust_has_lost_its_lift_and_lands() {
+    // Taking off: on the table with a motor at its bound is how a heavy rig lifts off, not a
+    // lost lift (it has not flown yet).
+    let mut s = Supervisor::new(settings());
+    let mut t = 0.0;
+    for _ in 0..5000 {
+        let mut i = still(t, -0.5);
+        i.motor_at_max = s.state() == SupervisorState::Flying;
+        let d = s.step(&i);
+        assert!(
+            d.transition
+                .is_none_or(|tr| tr.to != SupervisorState::Landing)
+        );
+        t += DT;
+    }
+    assert_eq!(s.state(), SupervisorState::Flying);
+
+    // Down from the air onto the table (at the encoders' rate limit's half).
+    let descend = |with_motor_at_max: bool| {
+        let (mut s, mut t) = flying();
+        let mut e = 0.0;
+        while e > -0.5 {
+            e = (e - 0.005f64).max(-0.5);
+            t += DT;
+            let mut i = still(t, e);
+            i.motor_at_max = with_motor_at_max;
+            assert_eq!(s.step(&i).state, SupervisorState::Flying, "at {e} rad");
+        }
+        (s, t)
+    };
+    // A descent the references asked for: the motors are below their bound; it flies on.
+    let (mut s, mut t) = descend(false);
+    for _ in 0..5000 {
+        t += DT;
+        assert_eq!(s.step(&still(t, -0.5)).state, SupervisorState::Flying);
+    }
+    // A lost lift: a motor at its bound on the table, every other tick (the command dithers
+    // about it there), adds up to the 2 s of `lift_lost_after_s` in 4 s: it lands, out of the
+    // envelope.
+    let (mut s, mut t) = descend(false);
+    let mut landed_after = None;
+    for k in 0..6000 {
+        t += DT;
+        let mut i = still(t, -0.5);
+        i.motor_at_max = k % 2 == 0;
+        let d = s.step(&i);
+        if let Some(tr) = d.transition {
+            assert_eq!(
+                (tr.to, tr.trigger),
+                (SupervisorState::Landing, Trigger::Envelope)
+            );
+            landed_after = Some(k);
+            break;
+        }
+    }
+    let k = landed_after.expect("a lost lift flew on");
+    assert!((3990..=4010).contains(&k), "landed after {k} ticks");
+    // A rig hovering low, above the table's contact (0.02 rad up), is flying, not resting.
+    let (mut s, mut t) = flying();
+    let mut e = 0.0;
+    while e > -0.48 {
+        e = (e - 0.005f64).max(-0.48);
+        t += DT;
+        assert_eq!(s.step(&still(t, e)).state, SupervisorState::Flying);
+    }
+    for _ in 0..5000 {
+        t += DT;
+        let mut i = still(t, -0.48);
+        i.motor_at_max = true;
+        assert_eq!(s.step(&i).state, SupervisorState::Flying);
+    }
 }
 
 #[test]

@@ -143,6 +143,14 @@ impl DrawnRig {
         )
     }
 
+    /// The weaker motor's voltage that holds pitch `pitch_rad` at level elevation, V: the
+    /// nonlinear model's equilibrium `V_s_star / cos p` shared so that both motors give the
+    /// same thrust (no pitch torque). Above the motors' bound the rig cannot hold that pitch
+    /// without sinking, whatever the controller does.
+    pub fn hold_v(&self, pitch_rad: f64) -> f64 {
+        self.v_s_star / (2.0 * self.thrust_front.min(self.thrust_back) * pitch_rad.cos())
+    }
+
     /// The rig's plant.
     ///
     /// # Errors
@@ -402,6 +410,11 @@ pub struct RigRun {
     pub supervisor_state: &'static str,
     /// Simulated time, s.
     pub duration_s: f64,
+    /// [`DrawnRig::hold_v`] at the scenario's largest pitch reference, V.
+    pub hold_v: f64,
+    /// `hold_v` above the motors' bound (`[control] motor_max_v`): the rig cannot hold the
+    /// scenario's pitch at level elevation.
+    pub beyond_motors: bool,
 }
 
 impl RigRun {
@@ -418,15 +431,7 @@ impl RigRun {
 /// # Errors
 /// Exit 2 when the rig's parameters make no physical sense.
 pub fn fly(preflight: &Preflight, rig: &DrawnRig) -> Result<RigRun, Failure> {
-    let config = &preflight.config;
-    let plant = rig.plant(preflight.gains.plant.params().g)?;
-    let mut sim = settings::sim_settings(config, preflight.scenario.start);
-    sim.thrust_front = rig.thrust_front;
-    sim.thrust_back = rig.thrust_back;
-    sim.motor_time_constant_s = rig.motor_time_constant_s;
-    sim.encoder_noise_counts = rig.encoder_noise_counts;
-    sim.seed = rig.seed;
-    let sim_rig: SimRig = sim_rig_of(preflight, Purpose::Flight, plant, sim);
+    let sim_rig = simulated(preflight, rig)?;
     let flight = preflight.flight(None, starts_in_flight(&sim_rig));
     let summary = heli_sim::run(
         flight,
@@ -477,7 +482,50 @@ pub fn fly(preflight: &Preflight, rig: &DrawnRig) -> Result<RigRun, Failure> {
         exit_reason: ending.exit_reason,
         supervisor_state: ending.supervisor_state,
         duration_s: summary.duration_s,
+        hold_v: rig.hold_v(largest_pitch_rad(preflight)),
+        beyond_motors: rig.hold_v(largest_pitch_rad(preflight))
+            > preflight.config.file.control.motor_max_v,
     })
+}
+
+/// The largest pitch reference of the preflight's scenario, rad.
+fn largest_pitch_rad(preflight: &Preflight) -> f64 {
+    preflight
+        .scenario
+        .segments
+        .iter()
+        .filter_map(|s| s.pitch_rad)
+        .fold(0.0, |m: f64, p| m.max(p.abs()))
+}
+
+/// Rig `index` of the family `heli sim --family` flies with `preflight` (the stated
+/// tolerances, `[sim] seed` as the family's seed): drawn as the whole family draws it.
+///
+/// # Errors
+/// Exit 2 when the tolerances cannot draw around the nominal plant.
+pub fn draw_one(preflight: &Preflight, index: usize) -> Result<DrawnRig, Failure> {
+    draw(
+        preflight.gains.plant.params(),
+        &Tolerances::STATED,
+        preflight.config.file.sim.seed,
+        index,
+    )
+}
+
+/// The simulated rig of `rig`: the configuration's `[sim]` with the rig's plant, thrust
+/// factors, lag, noise and seed.
+///
+/// # Errors
+/// Exit 2 when the rig's parameters make no physical sense.
+pub fn simulated(preflight: &Preflight, rig: &DrawnRig) -> Result<SimRig, Failure> {
+    let plant = rig.plant(preflight.gains.plant.params().g)?;
+    let mut sim = settings::sim_settings(&preflight.config, preflight.scenario.start);
+    sim.thrust_front = rig.thrust_front;
+    sim.thrust_back = rig.thrust_back;
+    sim.motor_time_constant_s = rig.motor_time_constant_s;
+    sim.encoder_noise_counts = rig.encoder_noise_counts;
+    sim.seed = rig.seed;
+    Ok(sim_rig_of(preflight, Purpose::Flight, plant, sim))
 }
 
 /// The workers to use when none are asked for: the machine's parallelism.
@@ -593,6 +641,12 @@ pub struct FamilySummary {
     pub median: PerFigure<Option<f64>>,
     /// Each figure's worst value and rig.
     pub worst: PerFigure<Worst>,
+    /// The rigs whose weaker motor cannot hold the scenario's largest pitch at level
+    /// elevation within the motors' bound ([`RigRun::beyond_motors`]).
+    pub beyond_motors: Vec<usize>,
+    /// Each figure's worst value and rig over the other rigs (`null` values when there are
+    /// none).
+    pub worst_within_motors: PerFigure<Worst>,
     /// The workers.
     pub jobs: usize,
     /// Simulated time over all rigs, s.
@@ -699,27 +753,12 @@ pub fn summarise(
             m.is_finite().then_some(m)
         })
         .collect();
-    let worst = Figure::ALL
+    let worst = worst_of(runs.iter());
+    let worst_within_motors = worst_of(runs.iter().filter(|r| !r.beyond_motors));
+    let beyond_motors: Vec<usize> = runs
         .iter()
-        .map(|&f| {
-            // The first rig with the largest value (ties: the lowest index).
-            let mut worst = Worst {
-                value: None,
-                rig: 0,
-            };
-            let mut most = f64::NEG_INFINITY;
-            for r in &runs {
-                let b = r.figures.badness(f);
-                if b > most {
-                    most = b;
-                    worst = Worst {
-                        value: r.figures.get(f),
-                        rig: r.rig.index,
-                    };
-                }
-            }
-            worst
-        })
+        .filter(|r| r.beyond_motors)
+        .map(|r| r.rig.index)
         .collect();
     let diverged: Vec<usize> = runs
         .iter()
@@ -745,7 +784,9 @@ pub fn summarise(
         diverged,
         left_envelope,
         median: PerFigure(median),
-        worst: PerFigure(worst),
+        worst,
+        beyond_motors,
+        worst_within_motors,
         jobs: options.jobs,
         simulated_s,
         wall_s,
@@ -755,6 +796,34 @@ pub fn summarise(
         },
         exit_code: if failed { crate::EXIT_RIG_FAULT } else { 0 },
     }
+}
+
+/// Each figure's worst value over `runs`, and the rig: the first with the largest value
+/// (ties: the lowest index).
+fn worst_of<'a>(runs: impl Iterator<Item = &'a RigRun> + Clone) -> PerFigure<Worst> {
+    PerFigure(
+        Figure::ALL
+            .iter()
+            .map(|&f| {
+                let mut worst = Worst {
+                    value: None,
+                    rig: 0,
+                };
+                let mut most = f64::NEG_INFINITY;
+                for r in runs.clone() {
+                    let b = r.figures.badness(f);
+                    if b > most {
+                        most = b;
+                        worst = Worst {
+                            value: r.figures.get(f),
+                            rig: r.rig.index,
+                        };
+                    }
+                }
+                worst
+            })
+            .collect(),
+    )
 }
 
 impl FamilySummary {
@@ -784,18 +853,39 @@ impl FamilySummary {
         );
         let _ = writeln!(
             out,
-            "{:<36} {:>16} {:>16}  worst rig",
-            "figure", "median", "worst"
+            "{:<36} {:>16} {:>16}  worst rig {:>16}  rig",
+            "figure", "median", "worst", "within motors"
         );
         for (i, f) in Figure::ALL.iter().enumerate() {
-            let w = self.worst.0[i];
+            let (w, m) = (self.worst.0[i], self.worst_within_motors.0[i]);
             let _ = writeln!(
                 out,
-                "{:<36} {:>16} {:>16}  rig {}",
+                "{:<36} {:>16} {:>16}  rig {:<5} {:>16}  rig {}",
                 f.label(),
                 f.format(self.median.0[i]),
                 f.format(w.value),
-                w.rig
+                w.rig,
+                f.format(m.value),
+                m.rig
+            );
+        }
+        if self.beyond_motors.is_empty() {
+            let _ = writeln!(
+                out,
+                "within motors: every rig's weaker motor holds the scenario's largest pitch at level elevation"
+            );
+        } else {
+            let most = self
+                .rigs
+                .each
+                .iter()
+                .map(|r| r.hold_v)
+                .fold(f64::NEG_INFINITY, f64::max);
+            let _ = writeln!(
+                out,
+                "beyond the motors: {} of {n} rigs need more than the motors' bound on the weaker motor to hold the scenario's largest pitch at level elevation (up to {most:.2} V), so they sink when they hold it: rigs {:?}",
+                self.beyond_motors.len(),
+                self.beyond_motors
             );
         }
         let failed: Vec<&RigRun> = self.rigs.each.iter().filter(|r| r.failed()).collect();

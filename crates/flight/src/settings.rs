@@ -8,12 +8,12 @@ use std::time::Duration;
 use heli_bringup::HoverIdSettings;
 use heli_config::{
     AntiWindupMode, AxisName, Config, ConfigError, ControlMode, EstimatorKind, LqrIFeedforward,
-    MotorName, Prediction, SimFault, SimStart,
+    MotorName, Prediction, SaturationPriorityMode, SimFault, SimStart,
 };
 use heli_control::{
     AntiWindup, Controller, ControllerConfig, DerivativeFilter, ElevationHoldConfig, Estimator,
     ImuKalman, JoystickShaping, LinearObserver, Mixer, Mode, NonlinearPrediction, PdGains,
-    SettingsError, ShapingConfig,
+    SaturationPriority, SettingsError, ShapingConfig,
 };
 use heli_emulators::{BoardFaults, CardFaults, CardSettings, CardWiring, EmulatedRigSettings};
 use heli_engine::supervisor::SupervisorSettings;
@@ -185,7 +185,11 @@ pub fn controller(config: &Config, gains: &Gains) -> Result<Controller, ConfigEr
     };
     let mut settings = ControllerConfig::new(loop_period_s(config), gains.plant.derived().v_s_star);
     settings.mixer = Mixer::new(f.control.motor_min_v, f.control.motor_max_v)
-        .map_err(|e| refused(config, "control.motor_max_v", &e))?;
+        .map_err(|e| refused(config, "control.motor_max_v", &e))?
+        .with_priority(match f.control.saturation_priority {
+            SaturationPriorityMode::PerMotor => SaturationPriority::PerMotor,
+            SaturationPriorityMode::Pitch => SaturationPriority::Pitch,
+        });
     settings.elevation_hold = ElevationHoldConfig {
         gain_per_s: f.elevation_hold.gain_per_s,
         max_rate_rad_per_s: f.elevation_hold.max_rate_rad_per_s,
@@ -263,6 +267,7 @@ pub fn supervisor_settings(config: &Config, gains: &Gains) -> SupervisorSettings
         landing_rate_rad_per_s: s.landing_rate_rad_per_s,
         touchdown_margin_rad: s.touchdown_margin_rad,
         touchdown_rate_rad_per_s: s.touchdown_rate_rad_per_s,
+        lift_lost_after_s: s.lift_lost_after_s,
         motor_ramp_s: s.motor_ramp_s,
         blind_ramp_s: s.blind_ramp_s,
         v_s_star_v: d.v_s_star,

@@ -55,7 +55,19 @@ pub fn simulate<W: Write + Send>(
     preflight: &Preflight,
     options: SimOptions<'_, W>,
 ) -> Result<Summary, Failure> {
-    let rig = sim_rig(preflight, Purpose::Flight);
+    simulate_on(preflight, sim_rig(preflight, Purpose::Flight), options)
+}
+
+/// [`simulate`] against another simulated rig than the configuration's (a rig of the
+/// robustness family, `heli sim --family N --rig K`).
+///
+/// # Errors
+/// The log could not be written (exit 4).
+pub fn simulate_on<W: Write + Send>(
+    preflight: &Preflight,
+    rig: heli_hal_sim::SimRig,
+    options: SimOptions<'_, W>,
+) -> Result<Summary, Failure> {
     let flight = preflight.flight(
         options.land_at_end.then_some(options.duration_s),
         starts_in_flight(&rig),

@@ -263,3 +263,39 @@ fn joystick_pitch_steps_are_shaped_too() {
         assert!(step.final_error < 0.003, "joystick {step:?}");
     }
 }
+
+/// Rig 24 of configs/sim.toml's family (seed 1): `V_s_star` 8.1 V (`K_f` 13 % low) and a
+/// 15 % weaker front motor, which needs 4.97 V of its 5 V to hold 0.3 rad at level. Clamped per
+/// motor, each pitch step's `V_d` comes out of the lift and the pitch is lost (0.30 rad off at
+/// the end of a hold); with the pitch first, `V_s` gives way and the rig holds every pitch.
+#[test]
+fn a_rig_near_its_motors_bound_holds_its_pitch_with_the_pitch_first() {
+    let fly_rig = |config: &Config| {
+        let preflight = heli_flight::preflight(config, Some("steps")).unwrap();
+        let rig = heli_flight::family::draw_one(&preflight, 24).unwrap();
+        let run = heli_flight::family::fly(&preflight, &rig).unwrap();
+        assert!(!run.beyond_motors, "{}", run.hold_v);
+        run
+    };
+    let pitch_first = fly_rig(&shipped("sim.toml", |_| {}));
+    let per_motor = fly_rig(&shipped("sim.toml", |t| {
+        set(t, "control", "saturation_priority", "per-motor".into());
+    }));
+    assert!(
+        (4.9..5.0).contains(&pitch_first.hold_v),
+        "{}",
+        pitch_first.hold_v
+    );
+    let final_error = |r: &heli_flight::family::RigRun| {
+        r.figures
+            .get(heli_flight::family::Figure::PitchFinalError)
+            .unwrap()
+    };
+    assert!(!pitch_first.failed(), "{:?}", pitch_first.envelope);
+    assert!(
+        final_error(&pitch_first) < 0.005,
+        "{}",
+        final_error(&pitch_first)
+    );
+    assert!(final_error(&per_motor) > 0.1, "{}", final_error(&per_motor));
+}
