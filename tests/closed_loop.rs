@@ -9,15 +9,10 @@ use heli_flight::sim::{SimOptions, Summary};
 use heli_scenario::Scenario;
 
 fn fly(config: &Config, scenario: &Scenario, duration_s: f64) -> Summary {
-    heli_flight::sim::run::<std::io::Sink>(
+    heli_flight::sim::run(
         config,
         scenario,
-        SimOptions {
-            duration_s,
-            land_at_end: false,
-            log: None,
-            progress: None,
-        },
+        SimOptions::<std::io::Sink>::for_duration(duration_s),
     )
     .unwrap_or_else(|e| panic!("{}: {e}", config.source))
 }

@@ -81,13 +81,8 @@ pub fn run(args: &SimArgs) -> Result<(), Failure> {
     if args.jobs.is_some() {
         return Err(Failure::usage("--jobs goes with --family"));
     }
-    if family_rig.is_some()
-        && let Some(scenario) = args.scenario.as_deref()
-        && scenario != "steps"
-    {
-        return Err(Failure::usage(format!(
-            "--family flies the steps scenario, got --scenario {scenario}"
-        )));
+    if family_rig.is_some() {
+        steps_only(args)?;
     }
     // Refuse a config that cannot be flown before creating any file.
     let preflight = heli_flight::preflight(
@@ -194,13 +189,7 @@ fn family(args: &SimArgs, config: &heli_config::Config, rigs: usize) -> Result<(
     if rigs == 0 {
         return Err(Failure::usage("--family must be at least 1 rig, got 0"));
     }
-    if let Some(scenario) = args.scenario.as_deref()
-        && scenario != "steps"
-    {
-        return Err(Failure::usage(format!(
-            "--family flies the steps scenario, got --scenario {scenario}"
-        )));
-    }
+    steps_only(args)?;
     let preflight = heli_flight::preflight(config, Some("steps"))?;
     let summary = heli_flight::family::fly_family(
         &preflight,
@@ -228,6 +217,16 @@ fn family(args: &SimArgs, config: &heli_config::Config, rigs: usize) -> Result<(
             summary.diverged,
             summary.left_envelope
         )))
+    }
+}
+
+/// A family flies the steps scenario: refuses `--scenario` naming another.
+fn steps_only(args: &SimArgs) -> Result<(), Failure> {
+    match args.scenario.as_deref() {
+        Some(scenario) if scenario != "steps" => Err(Failure::usage(format!(
+            "--family flies the steps scenario, got --scenario {scenario}"
+        ))),
+        _ => Ok(()),
     }
 }
 

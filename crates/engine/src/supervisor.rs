@@ -287,6 +287,12 @@ impl SupervisorSettings {
         }
     }
 
+    /// Whether an arm at elevation `e_rad` is off the table (farther from it than
+    /// [`TABLE_CONTACT_RAD`]).
+    pub fn off_the_table(&self, e_rad: f64) -> bool {
+        e_rad - self.table_elevation_rad > TABLE_CONTACT_RAD
+    }
+
     /// Time a landing from elevation `e_rad` needs, s: the descent, settling, the ramp.
     pub fn landing_time_s(&self, e_rad: f64) -> f64 {
         let descent = (e_rad - self.table_elevation_rad).max(0.0) / self.landing_rate_rad_per_s;
@@ -422,7 +428,7 @@ pub struct Supervisor {
     stop_requests_seen: u32,
     /// Since when a rig error has been waited out while disarmed.
     rig_error_since_s: Option<f64>,
-    /// Flying, the arm has been above the table's touchdown margin since take-off.
+    /// Flying, the arm has been off the table ([`TABLE_CONTACT_RAD`]) since take-off.
     airborne: bool,
     /// Time on the table with a motor at its upper bound since the arm last flew, s.
     lift_short_s: f64,
@@ -563,8 +569,7 @@ impl Supervisor {
             // the command dithers about the bound). A descent the references ask for does not
             // end so: its motors are not at their bound.
             if self.state == SupervisorState::Flying {
-                let above_table = i.measured.e_rad - s.table_elevation_rad > TABLE_CONTACT_RAD;
-                if above_table {
+                if s.off_the_table(i.measured.e_rad) {
                     self.airborne = true;
                     self.lift_short_s = 0.0;
                 } else if self.airborne && i.motor_at_max {
@@ -669,20 +674,19 @@ impl Supervisor {
         );
         let mut failsafe = failsafe;
         let mut trigger = trigger;
-        // The check runs while flying and while a sound rig's landing descends, until the
-        // touchdown margin above the table (a frozen pitch encoder does not stop mattering
-        // when the run's time is up: CI once landed one uncut, the pitch running into its
-        // stop); the table's contact, not the pitch, then decides travel.
-        // The check's model is free travel: an arm on the table (within `TABLE_CONTACT_RAD`),
-        // which the table's contact friction holds, is not checked while flying (a rig short
-        // of lift may sink onto it), nor is a landing below the touchdown margin. The check
-        // starts again from the estimate when the arm lifts off.
-        let height = i.measured.e_rad - self.settings.table_elevation_rad;
-        let above_table = height > TABLE_CONTACT_RAD;
+        // The check runs while flying and while a sound rig's landing descends (a frozen
+        // pitch encoder does not stop mattering when the run's time is up: CI once landed one
+        // uncut, the pitch running into its stop). Its model is free travel: the table's
+        // contact, not the pitch, decides travel on the table, so it does not run with the
+        // arm on the table (`TABLE_CONTACT_RAD`) while flying (a rig short of lift may sink
+        // onto it), nor below the touchdown margin while landing. It starts again from the
+        // estimate when the arm lifts off.
+        let above_table = self.settings.off_the_table(i.measured.e_rad);
         let airborne_landing = self.state == SupervisorState::Landing
             && self.landing_checked
             && matches!(self.landing, LandingPhase::Descend { .. })
-            && height > self.settings.touchdown_margin_rad;
+            && i.measured.e_rad - self.settings.table_elevation_rad
+                > self.settings.touchdown_margin_rad;
         if flying
             && above_table
             && (self.state == SupervisorState::Flying || airborne_landing)

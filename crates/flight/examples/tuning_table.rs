@@ -44,15 +44,10 @@ fn config(file: &str, edits: &[Edit], shaped: bool, back_motor: Option<f64>) -> 
 
 fn steps(config: &Config) -> Summary {
     let scenario = Scenario::steps();
-    heli_flight::sim::run::<std::io::Sink>(
+    heli_flight::sim::run(
         config,
         &scenario,
-        SimOptions {
-            duration_s: scenario.duration_s,
-            land_at_end: false,
-            log: None,
-            progress: None,
-        },
+        SimOptions::<std::io::Sink>::for_duration(scenario.duration_s),
     )
     .unwrap()
 }

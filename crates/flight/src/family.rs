@@ -432,6 +432,7 @@ impl RigRun {
 /// Exit 2 when the rig's parameters make no physical sense.
 pub fn fly(preflight: &Preflight, rig: &DrawnRig) -> Result<RigRun, Failure> {
     let sim_rig = simulated(preflight, rig)?;
+    let hold_v = rig.hold_v(largest_pitch_rad(preflight));
     let flight = preflight.flight(None, starts_in_flight(&sim_rig));
     let summary = heli_sim::run(
         flight,
@@ -482,9 +483,8 @@ pub fn fly(preflight: &Preflight, rig: &DrawnRig) -> Result<RigRun, Failure> {
         exit_reason: ending.exit_reason,
         supervisor_state: ending.supervisor_state,
         duration_s: summary.duration_s,
-        hold_v: rig.hold_v(largest_pitch_rad(preflight)),
-        beyond_motors: rig.hold_v(largest_pitch_rad(preflight))
-            > preflight.config.file.control.motor_max_v,
+        hold_v,
+        beyond_motors: hold_v > preflight.config.file.control.motor_max_v,
     })
 }
 

@@ -30,15 +30,10 @@ fn set(table: &mut toml::Table, section: &str, key: &str, value: toml::Value) {
 }
 
 fn fly(config: &Config, scenario: &Scenario, duration_s: f64) -> Summary {
-    heli_flight::sim::run::<std::io::Sink>(
+    heli_flight::sim::run(
         config,
         scenario,
-        SimOptions {
-            duration_s,
-            land_at_end: false,
-            log: None,
-            progress: None,
-        },
+        SimOptions::<std::io::Sink>::for_duration(duration_s),
     )
     .unwrap()
 }

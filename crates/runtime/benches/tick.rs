@@ -6,16 +6,15 @@
 //! too.
 
 use std::sync::Arc;
-use std::sync::atomic::{AtomicBool, AtomicU32};
+use std::sync::atomic::AtomicBool;
 
 use heli_config::Config;
 use heli_engine::supervisor::Supervisor;
 use heli_engine::{ReferenceSource, SupervisedLoop};
 use heli_hal_sim::{SimRig, SimSettings, Start};
 use heli_runtime::clock::MonotonicClock;
-use heli_runtime::control::{ControlThread, LoopBuffers};
+use heli_runtime::control::ControlThread;
 use heli_runtime::realtime::{RealtimeSettings, setup_current_thread};
-use heli_runtime::slot::StatusBoard;
 use heli_scenario::Scenario;
 
 fn main() {
@@ -44,29 +43,25 @@ fn main() {
         }
     });
     let thread = ControlThread {
-        rig,
-        flight: SupervisedLoop::new(
-            control,
-            supervisor,
-            ReferenceSource {
-                scenario: Scenario::steps(),
-                joystick_scale: [0.5, 0.3],
-            },
-            Some(10.0),
-        ),
-        clock: Arc::new(MonotonicClock),
-        ring: producer,
-        status: Arc::new(StatusBoard::default()),
-        stop_requests: Arc::new(AtomicU32::new(0)),
-        log_failed: Arc::new(AtomicBool::new(false)),
         done: Arc::clone(&done),
-        joystick: None,
-        advance_rig: Box::new(|rig: &mut SimRig, dt: f64| {
-            rig.advance(dt);
-            None
-        }),
-        status_window_ticks: 200,
-        buffers: LoopBuffers::default(),
+        ..ControlThread::new(
+            rig,
+            SupervisedLoop::new(
+                control,
+                supervisor,
+                ReferenceSource {
+                    scenario: Scenario::steps(),
+                    joystick_scale: [0.5, 0.3],
+                },
+                Some(10.0),
+            ),
+            Arc::new(MonotonicClock),
+            producer,
+            Box::new(|rig: &mut SimRig, dt: f64| {
+                rig.advance(dt);
+                None
+            }),
+        )
     };
     let report = std::thread::spawn(move || {
         let rt = setup_current_thread(&RealtimeSettings {

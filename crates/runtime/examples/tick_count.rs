@@ -11,14 +11,12 @@
 //! Prints the ticks run.
 
 use std::sync::Arc;
-use std::sync::atomic::{AtomicBool, AtomicU32};
 
 use heli_config::Config;
 use heli_flight::rig::{Purpose, sim_rig, starts_in_flight};
 use heli_hal_sim::SimRig;
 use heli_runtime::clock::ManualClock;
-use heli_runtime::control::{ControlThread, LoopBuffers};
-use heli_runtime::slot::StatusBoard;
+use heli_runtime::control::ControlThread;
 
 fn main() {
     let args: Vec<String> = std::env::args().skip(1).collect();
@@ -35,25 +33,18 @@ fn main() {
     let ticks = (duration_s * config.file.control_loop.rate_hz).ceil() as usize;
     // Room for every entry of a run that lands after its time (a short one does).
     let (producer, consumer) = rtrb::RingBuffer::new(2 * ticks + 20_000);
-    let thread = ControlThread {
+    let thread = ControlThread::new(
         rig,
         flight,
-        clock: Arc::new(ManualClock::new(1_000_000_000)),
-        ring: producer,
-        status: Arc::new(StatusBoard::default()),
-        stop_requests: Arc::new(AtomicU32::new(0)),
-        log_failed: Arc::new(AtomicBool::new(false)),
-        done: Arc::new(AtomicBool::new(false)),
-        joystick: None,
-        advance_rig: Box::new(|rig: &mut SimRig, dt_s: f64| {
+        Arc::new(ManualClock::new(1_000_000_000)),
+        producer,
+        Box::new(|rig: &mut SimRig, dt_s: f64| {
             rig.advance(dt_s);
             let mut x = [0.0; 6];
             x.copy_from_slice(rig.state().as_slice());
             Some(x)
         }),
-        status_window_ticks: 200,
-        buffers: LoopBuffers::default(),
-    };
+    );
     let report = thread.run();
     assert_eq!(report.dropped_records, 0, "the ring dropped records");
     println!("{}", report.ticks);

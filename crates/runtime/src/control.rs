@@ -120,6 +120,34 @@ pub struct ControlThread<R: Rig, C: Clock> {
     pub buffers: LoopBuffers,
 }
 
+impl<R: Rig, C: Clock> ControlThread<R, C> {
+    /// A loop with its own status board, stop, log-failure and done flags, no joystick, a
+    /// 200-tick status window (benchmarks, tests, tools; the daemon shares its flags with its
+    /// other threads and sets its own window).
+    pub fn new(
+        rig: R,
+        flight: SupervisedLoop,
+        clock: Arc<C>,
+        ring: rtrb::Producer<Entry>,
+        advance_rig: AdvanceRig<R>,
+    ) -> Self {
+        Self {
+            rig,
+            flight,
+            clock,
+            ring,
+            status: Arc::new(StatusBoard::default()),
+            stop_requests: Arc::new(AtomicU32::new(0)),
+            log_failed: Arc::new(AtomicBool::new(false)),
+            done: Arc::new(AtomicBool::new(false)),
+            joystick: None,
+            advance_rig,
+            status_window_ticks: 200,
+            buffers: LoopBuffers::default(),
+        }
+    }
+}
+
 impl<R: Rig, C: Clock> std::fmt::Debug for ControlThread<R, C> {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
         f.debug_struct("ControlThread")

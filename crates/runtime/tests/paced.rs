@@ -4,14 +4,12 @@
 mod common;
 
 use std::sync::Arc;
-use std::sync::atomic::{AtomicBool, AtomicU32};
 
 use heli_engine::supervisor::SupervisorState;
 use heli_hal::{HalError, MotorVolts, Rig, RigSample};
 use heli_hal_sim::SimRig;
 use heli_runtime::clock::{Clock, ManualClock};
-use heli_runtime::control::{ControlThread, LoopBuffers};
-use heli_runtime::slot::StatusBoard;
+use heli_runtime::control::ControlThread;
 
 /// The simulated rig behind a card clock: sample `k` is taken at `k` ms; the loop gets it at
 /// once until `behind_from`, and from then on 2 ms after the one before (the loop spends two
@@ -50,28 +48,21 @@ fn fly(behind_from: u64) -> heli_runtime::control::ControlReport {
     let clock = Arc::new(ManualClock::new(0));
     let parts = common::parts(20.0);
     let (ring, _consumer) = rtrb::RingBuffer::new(1 << 16);
-    ControlThread {
-        rig: CardClocked {
+    ControlThread::new(
+        CardClocked {
             rig: parts.rig,
             clock: Arc::clone(&clock),
             samples: 0,
             behind_from,
         },
-        flight: parts.flight,
+        parts.flight,
         clock,
         ring,
-        status: Arc::new(StatusBoard::default()),
-        stop_requests: Arc::new(AtomicU32::new(0)),
-        log_failed: Arc::new(AtomicBool::new(false)),
-        done: Arc::new(AtomicBool::new(false)),
-        joystick: None,
-        advance_rig: Box::new(|r: &mut CardClocked, dt: f64| {
+        Box::new(|r: &mut CardClocked, dt: f64| {
             r.rig.advance(dt);
             None
         }),
-        status_window_ticks: 200,
-        buffers: LoopBuffers::default(),
-    }
+    )
     .run()
 }
 

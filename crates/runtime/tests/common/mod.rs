@@ -3,15 +3,13 @@
 #![allow(dead_code)]
 
 use std::sync::Arc;
-use std::sync::atomic::{AtomicBool, AtomicU32};
 
 use heli_config::Config;
 use heli_engine::supervisor::Supervisor;
 use heli_engine::{ReferenceSource, SupervisedLoop};
 use heli_hal_sim::{SimRig, SimSettings, Start};
 use heli_runtime::clock::ManualClock;
-use heli_runtime::control::{ControlThread, LoopBuffers};
-use heli_runtime::slot::StatusBoard;
+use heli_runtime::control::ControlThread;
 use heli_scenario::Scenario;
 use heli_telemetry::Entry;
 
@@ -72,19 +70,6 @@ pub fn thread(
 ) -> (ControlThread<SimRig, ManualClock>, rtrb::Consumer<Entry>) {
     let p = parts(duration_s);
     let (producer, consumer) = rtrb::RingBuffer::new(capacity);
-    let t = ControlThread {
-        rig: p.rig,
-        flight: p.flight,
-        clock,
-        ring: producer,
-        status: Arc::new(StatusBoard::default()),
-        stop_requests: Arc::new(AtomicU32::new(0)),
-        log_failed: Arc::new(AtomicBool::new(false)),
-        done: Arc::new(AtomicBool::new(false)),
-        joystick: None,
-        advance_rig: advance_rig(),
-        status_window_ticks: 200,
-        buffers: LoopBuffers::default(),
-    };
+    let t = ControlThread::new(p.rig, p.flight, clock, producer, advance_rig());
     (t, consumer)
 }
