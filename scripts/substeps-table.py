@@ -63,7 +63,8 @@ def tolerance(ref):
 worst = {}
 print("| config | scenario | figure | 16 sub-steps | " + " | ".join(map(str, COUNTS[1:])) + " |")
 print("|---" * (len(COUNTS) + 3) + "|")
-for name in ("sim.toml", "report.toml"):
+# CONFIGS="sim.toml sim-e-lambda.toml" for others (files of configs/).
+for name in os.environ.get("CONFIGS", "sim.toml report.toml").split():
     for scenario in ("steps", "report"):
         runs = {n: fly(name, scenario, n) for n in COUNTS}
         for i, (label, ref) in enumerate(runs[16]):

@@ -696,7 +696,7 @@ pub struct SimSection {
     pub start: SimStart,
     /// Seed of the noise (default 1).
     pub seed: u64,
-    /// RK4 sub-steps per control period (default 4).
+    /// RK4 sub-steps per control period (default 1: docs/model.md has the accuracy table).
     pub substeps: u32,
     /// Elevation of the table, rad (default -0.5).
     pub rest_elevation_rad: f64,
@@ -726,7 +726,7 @@ impl Default for SimSection {
             ideal: false,
             start: SimStart::Rest,
             seed: 1,
-            substeps: 4,
+            substeps: 1,
             rest_elevation_rad: -0.5,
             rest_pitch_rad: 0.0,
             elevation_max_rad: 0.576,

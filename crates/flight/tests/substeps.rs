@@ -1,9 +1,8 @@
-//! The simulated rig's default of 4 RK4 sub-steps per control period flies the `steps`
-//! scenario as 16 sub-steps do: every step's rise time, overshoot and final error within 1 %
-//! (or 1e-4 absolute, whichever is larger), on the two shipped simulation configs
-//! (`scripts/substeps-table.py` prints the whole table, docs/model.md has it). The `report`
-//! scenario starts on the table, where the lift-off is resolved to one sub-step: it is in the
-//! table, not here.
+//! The simulated rig's default of one RK4 sub-step per control period flies the `steps` and
+//! `report` scenarios as 16 sub-steps do: every step's rise time, overshoot and final error
+//! within 1 % (or 1e-4 absolute, whichever is larger), on configs/sim.toml and
+//! configs/report.toml (`scripts/substeps-table.py` prints the whole table, docs/model.md has
+//! it).
 
 use heli_config::Config;
 use heli_flight::sim::SimOptions;
@@ -11,18 +10,18 @@ use heli_scenario::Scenario;
 use heli_sim::StepMetrics;
 
 fn config(text: &str, name: &str, substeps: u32) -> Config {
-    let line = "substeps = 4 ";
-    assert!(text.contains(line), "{name} sets substeps = 4");
+    let line = "substeps = 1 ";
+    assert!(text.contains(line), "{name} sets substeps = 1");
     let text = text.replace(line, &format!("substeps = {substeps} "));
     Config::parse(&text, name).expect("valid")
 }
 
 /// Every step's figures, named.
-fn figures(text: &str, name: &str, substeps: u32) -> Vec<(String, f64)> {
+fn figures(text: &str, name: &str, scenario: &Scenario, substeps: u32) -> Vec<(String, f64)> {
     let summary = heli_flight::sim::run(
         &config(text, name, substeps),
-        &Scenario::steps(),
-        SimOptions::<std::io::Sink>::for_duration(Scenario::steps().duration_s),
+        scenario,
+        SimOptions::<std::io::Sink>::for_duration(scenario.duration_s),
     )
     .expect("flies");
     let t = &summary.metrics.tracking;
@@ -36,7 +35,8 @@ fn figures(text: &str, name: &str, substeps: u32) -> Vec<(String, f64)> {
     };
     add("pitch", &t.pitch.steps);
     add("elevation rate", &t.elevation_rate.steps);
-    assert!(out.len() >= 18, "{name}: {} figures", out.len());
+    // `steps` has 3 pitch and 4 elevation-rate steps, `report` 3 and 2.
+    assert!(out.len() >= 15, "{name}: {} figures", out.len());
     out
 }
 
@@ -59,16 +59,19 @@ fn worst(reference: &[(String, f64)], got: &[(String, f64)]) -> (f64, String) {
 }
 
 #[test]
-fn four_substeps_fly_the_steps_as_sixteen_do() {
+fn one_substep_flies_the_steps_and_the_report_as_sixteen_do() {
     for (text, name) in [
         (include_str!("../../../configs/sim.toml"), "sim.toml"),
         (include_str!("../../../configs/report.toml"), "report.toml"),
     ] {
-        let reference = figures(text, name, 16);
-        let (dev, what) = worst(&reference, &figures(text, name, 4));
-        assert!(
-            dev <= 1.0,
-            "{name}, 4 sub-steps: {dev:.2} of the tolerance ({what})"
-        );
+        for scenario in [Scenario::steps(), Scenario::report()] {
+            let reference = figures(text, name, &scenario, 16);
+            let (dev, what) = worst(&reference, &figures(text, name, &scenario, 1));
+            assert!(
+                dev <= 1.0,
+                "{name}, {}, 1 sub-step: {dev:.2} of the tolerance ({what})",
+                scenario.name
+            );
+        }
     }
 }

@@ -206,7 +206,7 @@ pub const SIN_COS_POLY_RAD: f64 = core::f64::consts::FRAC_PI_4;
 #[inline]
 pub fn sin_cos(x: f64) -> (f64, f64) {
     if x.abs() > SIN_COS_POLY_RAD || x.is_nan() {
-        return x.sin_cos();
+        return libm_sin_cos(x);
     }
     // fdlibm's k_sin.c and k_cos.c coefficients, by their bits.
     let s1 = f64::from_bits(0xBFC5_5555_5555_5549);
@@ -232,6 +232,15 @@ pub fn sin_cos(x: f64) -> (f64, f64) {
     let one_minus = 1.0 - hz;
     let cos = one_minus + (((1.0 - one_minus) - hz) + z * r);
     (sin, cos)
+}
+
+/// `libm`'s `sin_cos`, out of line: `f64::sin_cos` inlined is two intrinsics the compiler may
+/// compute before the branch that needs them (they are speculatable), a library call on
+/// every [`sin_cos`] for the angles the polynomials cover.
+#[cold]
+#[inline(never)]
+fn libm_sin_cos(x: f64) -> (f64, f64) {
+    x.sin_cos()
 }
 
 impl Plant {

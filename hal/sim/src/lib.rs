@@ -161,7 +161,8 @@ pub struct SimSettings {
     pub start: Start,
     /// Seed of the encoder-noise generator.
     pub seed: u64,
-    /// RK4 sub-steps per [`SimRig::advance`] call (per control period). Default 4.
+    /// RK4 sub-steps per [`SimRig::advance`] call (per control period). Default 1 (docs/model.md
+    /// has the accuracy table that decides it).
     pub substeps: u32,
     /// Encoder counts per revolution `[travel, pitch, elevation]`, quadrature x4.
     /// Default `[8192, 4096, 4096]`.
@@ -200,7 +201,7 @@ impl Default for SimSettings {
             ideal: false,
             start: Start::Rest,
             seed: 0,
-            substeps: 4,
+            substeps: 1,
             counts_per_rev: [8192, 4096, 4096],
             count_sign: [1, 1, -1],
             rest_elevation_rad: -0.5,
@@ -276,6 +277,10 @@ impl StepConstants {
         settle: 0.0,
     };
 
+    // Out of line and cold: inlined, the compiler computed the `exp`s on every sub-step
+    // before testing whether they were needed (they are pure), which undid the caching.
+    #[cold]
+    #[inline(never)]
     fn new(h: f64, tau: f64) -> Self {
         let r = h / tau;
         Self {
