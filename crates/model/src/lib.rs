@@ -243,11 +243,50 @@ fn libm_sin_cos(x: f64) -> (f64, f64) {
     x.sin_cos()
 }
 
+/// Up to this magnitude (rad) an RK4 stage's angle offset from the step's start is short
+/// enough for [`offset_sin_cos`]'s series; a longer one evaluates [`sin_cos`] at the stage.
+/// At 1 kHz and one sub-step, 0.01 rad is a pitch rate of 10 rad/s.
+const STAGE_OFFSET_SERIES_RAD: f64 = 0.01;
+
+/// `(sin d, cos d)` for `|d| <= STAGE_OFFSET_SERIES_RAD` by their Taylor series to `d^5` and
+/// `d^6`: the first terms left out are below `d^7 / 5040 = 2e-18` and `d^8 / 40320`.
+#[inline]
+fn offset_sin_cos(d: f64) -> (f64, f64) {
+    let d2 = d * d;
+    let sin = d * (1.0 - d2 * (1.0 / 6.0 - d2 * (1.0 / 120.0)));
+    let cos = 1.0 - d2 * (0.5 - d2 * (1.0 / 24.0 - d2 * (1.0 / 720.0)));
+    (sin, cos)
+}
+
+/// The sines and cosines an RK4 stage needs, `(sin p, cos p, cos e)`, at `p0 + dp`, `e0 + de`:
+/// by the angle-addition formulas from those at the step's start, `(sin p0, cos p0)` and
+/// `(sin e0, cos e0)`, when both offsets are short (a few multiply-adds instead of the
+/// polynomials), else by [`sin_cos`] at the stage's angles. Within a few ulps of [`sin_cos`]
+/// either way.
+#[inline]
+fn stage_trig(start: &[f64; 4], p: f64, dp: f64, e: f64, de: f64) -> (f64, f64, f64) {
+    let [sin_p0, cos_p0, sin_e0, cos_e0] = *start;
+    if dp.abs() <= STAGE_OFFSET_SERIES_RAD && de.abs() <= STAGE_OFFSET_SERIES_RAD {
+        let (sin_dp, cos_dp) = offset_sin_cos(dp);
+        let (sin_de, cos_de) = offset_sin_cos(de);
+        (
+            sin_p0 * cos_dp + cos_p0 * sin_dp,
+            cos_p0 * cos_dp - sin_p0 * sin_dp,
+            cos_e0 * cos_de - sin_e0 * sin_de,
+        )
+    } else {
+        let (sin_p, cos_p) = sin_cos(p);
+        (sin_p, cos_p, sin_cos(e).1)
+    }
+}
+
 impl Plant {
     /// One RK4 step of `h` seconds with the lift held ([`Plant::held_lift`]) and viscous
     /// travel friction `travel_damping_per_s` (`lambda_ddot -= c lambda_dot`): the step
-    /// [`rk4_step_with`] takes with that derivative, the same arithmetic in the same order
-    /// (so the same numbers), on plain arrays the compiler keeps in registers.
+    /// [`rk4_step_with`] takes with that derivative, on plain arrays the compiler keeps in
+    /// registers. The first stage evaluates [`sin_cos`] at the step's start; the other three
+    /// reach their angles from there by the angle-addition formulas ([`stage_trig`]): the
+    /// same step to a few ulps per stage, far below RK4's own error.
     pub fn rk4_step_held(
         &self,
         x: &State,
@@ -256,9 +295,7 @@ impl Plant {
         travel_damping_per_s: f64,
     ) -> State {
         let g = self.accel.elevation_gravity;
-        let f = |s: &[f64; 6]| -> [f64; 6] {
-            let (sin_p, cos_p) = sin_cos(s[idx::P]);
-            let cos_e = sin_cos(s[idx::E]).1;
+        let f = |s: &[f64; 6], (sin_p, cos_p, cos_e): (f64, f64, f64)| -> [f64; 6] {
             [
                 s[idx::P_DOT],
                 lift.p_ddot,
@@ -272,10 +309,22 @@ impl Plant {
             core::array::from_fn(|i| x[i] + k[i] * a)
         };
         let x0: [f64; 6] = (*x).into();
-        let k1 = f(&x0);
-        let k2 = f(&along(&x0, &k1, 0.5 * h));
-        let k3 = f(&along(&x0, &k2, 0.5 * h));
-        let k4 = f(&along(&x0, &k3, h));
+        let (sin_p0, cos_p0) = sin_cos(x0[idx::P]);
+        let (sin_e0, cos_e0) = sin_cos(x0[idx::E]);
+        let start = [sin_p0, cos_p0, sin_e0, cos_e0];
+        // A stage at x0 + a k: its angles' offsets are a k[P] and a k[E].
+        let stage = |k: &[f64; 6], a: f64| -> ([f64; 6], (f64, f64, f64)) {
+            let s = along(&x0, k, a);
+            let trig = stage_trig(&start, s[idx::P], a * k[idx::P], s[idx::E], a * k[idx::E]);
+            (s, trig)
+        };
+        let k1 = f(&x0, (sin_p0, cos_p0, cos_e0));
+        let (s2, t2) = stage(&k1, 0.5 * h);
+        let k2 = f(&s2, t2);
+        let (s3, t3) = stage(&k2, 0.5 * h);
+        let k3 = f(&s3, t3);
+        let (s4, t4) = stage(&k3, h);
+        let k4 = f(&s4, t4);
         let sixth = h / 6.0;
         State::from(core::array::from_fn::<f64, 6, _>(|i| {
             x0[i] + (k1[i] + k2[i] * 2.0 + k3[i] * 2.0 + k4[i]) * sixth

@@ -1,7 +1,9 @@
 //! The model against `model.md`'s numbers, its own finite differences and its equilibrium.
 
 use approx::assert_relative_eq;
-use heli_model::{Geometry, MotorVolts, Params, Plant, Preset, State, Thrust, idx, rk4_step};
+use heli_model::{
+    Geometry, MotorVolts, Params, Plant, Preset, State, Thrust, idx, rk4_step, rk4_step_with,
+};
 
 fn report_plant() -> Plant {
     Plant::new(Params::new(Preset::Heli3To10.geometry(), Thrust::HoverVoltage(7.3)).unwrap())
@@ -270,4 +272,42 @@ fn the_derivative_is_the_written_equations() {
             );
         }
     }
+}
+
+#[test]
+fn the_held_rk4_step_is_the_generic_step_to_a_few_ulps() {
+    // `rk4_step_held` reaches its stages' sines and cosines by angle addition from the step's
+    // start (a series for short offsets, the polynomials beyond); the generic step evaluates
+    // them at every stage. They must agree to rounding, on slow and fast motion (offsets
+    // beyond the series' reach) and across the polynomials' range.
+    let plant = report_plant();
+    let held = plant.held_lift(2.1, 1.7);
+    let damping = 0.3;
+    let generic = |x: &State, h: f64| {
+        rk4_step_with(x, h, |s| {
+            let mut d = plant.derivative_held(s, &held);
+            d[idx::LAMBDA_DOT] -= damping * s[idx::LAMBDA_DOT];
+            d
+        })
+    };
+    let mut worst: f64 = 0.0;
+    let mut cases = 0;
+    for &p in &[-0.7, -0.3, -0.01, 0.0, 0.05, 0.3, 0.56, 0.9] {
+        for &e in &[-0.5, -0.1, 0.0, 0.2, 0.58, 1.0] {
+            for &rate in &[0.0, 0.3, -2.0, 8.0, -25.0] {
+                for &h in &[1e-3, 2.5e-4, 4e-3] {
+                    let x = State::new(p, rate, e, -0.7 * rate, 0.4, 1.5);
+                    let a = plant.rk4_step_held(&x, h, &held, damping);
+                    let b = generic(&x, h);
+                    for i in 0..6 {
+                        let scale = x[i].abs().max(1.0);
+                        worst = worst.max((a[i] - b[i]).abs() / (scale * f64::EPSILON));
+                    }
+                    cases += 1;
+                }
+            }
+        }
+    }
+    assert_eq!(cases, 720);
+    assert!(worst <= 2.0, "{worst} ulps");
 }
