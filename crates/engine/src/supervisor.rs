@@ -432,6 +432,11 @@ pub struct Supervisor {
     airborne: bool,
     /// Time on the table with a motor at its upper bound since the arm last flew, s.
     lift_short_s: f64,
+    /// The encoder-jump check's fastest rates in the measurement's order `[p, e, lambda]`,
+    /// rad/s (from the settings' `[travel, pitch, elevation]`).
+    jump_rate_rad_per_s: [f64; 3],
+    /// The check's allowance for quantisation, two counts per `[p, e, lambda]`, rad.
+    jump_slack_rad: [f64; 3],
 }
 
 /// An arm this close to the table's elevation (the encoders' zero at rest), rad, rests on it:
@@ -474,6 +479,16 @@ impl Supervisor {
             rig_error_since_s: None,
             airborne: false,
             lift_short_s: 0.0,
+            jump_rate_rad_per_s: [
+                settings.max_rate_rad_per_s[1],
+                settings.max_rate_rad_per_s[2],
+                settings.max_rate_rad_per_s[0],
+            ],
+            jump_slack_rad: [
+                2.0 * settings.count_rad[1],
+                2.0 * settings.count_rad[2],
+                2.0 * settings.count_rad[0],
+            ],
         }
     }
 
@@ -541,22 +556,15 @@ impl Supervisor {
         }
         if i.hal_error.is_none() {
             let m = i.measured.as_array();
-            // [p, e, lambda] against max rates [travel, pitch, elevation].
-            let limits = [
-                s.max_rate_rad_per_s[1],
-                s.max_rate_rad_per_s[2],
-                s.max_rate_rad_per_s[0],
-            ];
-            let counts = [s.count_rad[1], s.count_rad[2], s.count_rad[0]];
             if let Some(last) = self.last_measured {
                 let before = last.as_array();
                 let elapsed = i.elapsed_s.max(s.dt_s);
-                for k in 0..3 {
-                    if (m[k] - before[k]).abs() > limits[k] * elapsed + 2.0 * counts[k]
-                        || !m[k].is_finite()
-                    {
-                        raise(Failsafe::Cut, Trigger::EncoderJump);
-                    }
+                let (rates, slack) = (&self.jump_rate_rad_per_s, &self.jump_slack_rad);
+                let jumped = (0..3).any(|k| {
+                    (m[k] - before[k]).abs() > rates[k] * elapsed + slack[k] || !m[k].is_finite()
+                });
+                if jumped {
+                    raise(Failsafe::Cut, Trigger::EncoderJump);
                 }
             }
             if !s.envelope().contains(&i.measured) {
@@ -624,8 +632,11 @@ impl Supervisor {
     /// sin p`). A frozen pitch encoder breaks it within the window.
     fn consistent(&mut self, i: &SupervisorInputs) -> bool {
         let s = &self.settings;
-        let a =
-            s.travel_accel_per_v * i.applied_v_s * i.measured.e_rad.cos() * i.measured.p_rad.sin();
+        // The polynomial sin/cos on the rig's angles (libm's beyond), as the plant and the
+        // estimator evaluate them.
+        let cos_e = heli_model::sin_cos(i.measured.e_rad).1;
+        let sin_p = heli_model::sin_cos(i.measured.p_rad).0;
+        let a = s.travel_accel_per_v * i.applied_v_s * cos_e * sin_p;
         if !a.is_finite() {
             return true;
         }
