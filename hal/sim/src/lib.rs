@@ -562,7 +562,11 @@ impl Rig for SimRig {
                 "simulated state is not finite",
             ));
         }
-        self.latch_freezes(self.t);
+        // Without faults nothing freezes or jumps: the counts of the state and the noise alone.
+        let faulty = !self.settings.faults.is_empty();
+        if faulty {
+            self.latch_freezes(self.t);
+        }
         let sigma = if self.settings.ideal {
             0.0
         } else {
@@ -578,6 +582,10 @@ impl Rig for SimRig {
             } else {
                 0.0
             };
+            if !faulty {
+                c[i] = saturate(raw_count(&self.settings, axis, &self.x, noise));
+                continue;
+            }
             let mut raw =
                 self.frozen[i].unwrap_or_else(|| raw_count(&self.settings, axis, &self.x, noise));
             for fault in &self.settings.faults {
