@@ -4,6 +4,7 @@ use heli_model::{MotorVolts, State, idx};
 use nalgebra::{SMatrix, SVector, Vector2, Vector3};
 
 use crate::error::{SettingsError, all_finite, finite, positive};
+use crate::estimator::AttitudeTrig;
 use crate::mixer::{Mixed, Mixer};
 use crate::reference::{
     ElevationHold, ElevationHoldConfig, ElevationRef, ReferenceShaper, References, Shaped,
@@ -334,6 +335,24 @@ pub struct Controller {
     last_e_rad: f64,
     /// The LQR modes' reference shaping, if configured.
     shaper: Option<ReferenceShaper>,
+    /// LQR-I with anti-windup: the bound on each integrator `[gamma, zeta]` that keeps its
+    /// share of each output within [`ControllerConfig::integrator_limit_v`] (infinite where
+    /// the integrator has no gain), from the mode's gains.
+    lqr_integrator_bounds: [f64; 2],
+}
+
+/// The bounds of [`Controller::lqr_integrator_bounds`] for `mode`.
+fn lqr_integrator_bounds(mode: &Mode, config: &ControllerConfig) -> [f64; 2] {
+    let mut bounds = [f64::INFINITY; 2];
+    if let Mode::LqrI { k, .. } = mode {
+        for (j, bound) in bounds.iter_mut().enumerate() {
+            let gain = k[(0, 3 + j)].abs().max(k[(1, 3 + j)].abs());
+            if gain > 0.0 {
+                *bound = config.integrator_limit_v / gain;
+            }
+        }
+    }
+    bounds
 }
 
 impl Controller {
@@ -352,6 +371,7 @@ impl Controller {
         };
         Ok(Self {
             shaper,
+            lqr_integrator_bounds: lqr_integrator_bounds(&mode, &config),
             mode,
             config,
             hold,
@@ -379,6 +399,7 @@ impl Controller {
     pub fn set_mode(&mut self, mode: Mode, x_hat: &State) -> Result<(), SettingsError> {
         mode.validate()?;
         self.mode = mode;
+        self.lqr_integrator_bounds = lqr_integrator_bounds(&mode, &self.config);
         self.reset(x_hat);
         Ok(())
     }
@@ -431,6 +452,19 @@ impl Controller {
         refs: &References,
         input_bias_v: [f64; 2],
     ) -> ControlOutput {
+        self.step_with_trig(x_hat, None, refs, input_bias_v)
+    }
+
+    /// [`Controller::step_with_bias`] with the trigonometry of `x_hat`'s attitude, where the
+    /// estimator has it ([`crate::Estimator::attitude_trig`]; `None`: evaluated here if the
+    /// attitude trim needs it). It must be [`AttitudeTrig::of`] `x_hat`.
+    pub fn step_with_trig(
+        &mut self,
+        x_hat: &State,
+        trig: Option<AttitudeTrig>,
+        refs: &References,
+        input_bias_v: [f64; 2],
+    ) -> ControlOutput {
         match self.mode {
             Mode::Feedforward { gain_s_v, gain_d_v } => {
                 let v_s = self.config.v_s_star_v + gain_s_v * refs.joystick_xy[1];
@@ -456,7 +490,7 @@ impl Controller {
                 let u = p * r - k * x3
                     + k.column(1) * shaped.pitch_rate_rad_per_s
                     + Vector2::from(shaped.feedforward_u);
-                let v_s = self.hover_v_s(x_hat) + u[0] - input_bias_v[0];
+                let v_s = self.hover_v_s(x_hat, trig) + u[0] - input_bias_v[0];
                 let v_d = u[1] - input_bias_v[1];
                 let mixed = self.config.mixer.mix(v_s, v_d);
                 if !mixed.non_finite {
@@ -481,7 +515,7 @@ impl Controller {
                 let u = p * r - k * x5
                     + k.column(1) * shaped.pitch_rate_rad_per_s
                     + Vector2::from(shaped.feedforward_u);
-                let v_s = self.hover_v_s(x_hat) + u[0] - input_bias_v[0];
+                let v_s = self.hover_v_s(x_hat, trig) + u[0] - input_bias_v[0];
                 let v_d = u[1] - input_bias_v[1];
                 let mixed = self.config.mixer.mix(v_s, v_d);
                 if !mixed.non_finite {
@@ -513,12 +547,10 @@ impl Controller {
                         } || (j == 0 && approaching_pitch_ref);
                         let mut next = self.lqr_integrators[j] + d;
                         if self.config.anti_windup != AntiWindup::Off {
-                            // Bound the integrator's share of each output to the limit.
-                            let gain = k[(0, 3 + j)].abs().max(k[(1, 3 + j)].abs());
-                            if gain > 0.0 {
-                                let bound = self.config.integrator_limit_v / gain;
-                                next = next.clamp(-bound, bound);
-                            }
+                            // Bound the integrator's share of each output to the limit (an
+                            // integrator without gain is unbounded: its bound is infinite).
+                            let bound = self.lqr_integrator_bounds[j];
+                            next = next.clamp(-bound, bound);
                         }
                         if !blocked && next.is_finite() {
                             self.lqr_integrators[j] = next;
@@ -544,14 +576,14 @@ impl Controller {
     }
 
     /// The LQR modes' `V_s` at `V_s_tilde = 0`: `V_s_star`, or with the attitude trim the
-    /// nonlinear model's equilibrium `V_s_star cos e / cos p` at the estimate.
-    fn hover_v_s(&self, x_hat: &State) -> f64 {
+    /// nonlinear model's equilibrium `V_s_star cos e / cos p` at the estimate (`trig`, if
+    /// given, is its trigonometry).
+    fn hover_v_s(&self, x_hat: &State, trig: Option<AttitudeTrig>) -> f64 {
         let v_s_star = self.config.v_s_star_v;
         if !self.config.attitude_trim {
             return v_s_star;
         }
-        let (_, cos_e) = heli_model::sin_cos(x_hat[idx::E]);
-        let (_, cos_p) = heli_model::sin_cos(x_hat[idx::P]);
+        let AttitudeTrig { cos_p, cos_e, .. } = trig.unwrap_or_else(|| AttitudeTrig::of(x_hat));
         let ratio = cos_e / cos_p;
         let [lo, hi] = TRIM_RATIO_LIMITS;
         // NaN stays NaN (clamp keeps it): a non-finite estimate gives a non-finite output.

@@ -34,6 +34,34 @@ impl Measurement {
     }
 }
 
+/// The trigonometry of an estimate's attitude that the nonlinear prediction and the
+/// controller's attitude trim both evaluate: `sin p`, `cos p`, `cos e` (by
+/// [`heli_model::sin_cos`]). An observer with the nonlinear prediction keeps it for its
+/// estimate ([`Estimator::attitude_trig`]), so that it is evaluated once per estimate.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct AttitudeTrig {
+    /// `sin p`.
+    pub sin_p: f64,
+    /// `cos p`.
+    pub cos_p: f64,
+    /// `cos e`.
+    pub cos_e: f64,
+}
+
+impl AttitudeTrig {
+    /// The trigonometry of `x`'s pitch and elevation.
+    #[inline]
+    pub fn of(x: &State) -> Self {
+        let (sin_p, cos_p) = heli_model::sin_cos(x[idx::P]);
+        let (_, cos_e) = heli_model::sin_cos(x[idx::E]);
+        Self {
+            sin_p,
+            cos_p,
+            cos_e,
+        }
+    }
+}
+
 /// The state indices of `y = [p, e, lambda]`.
 const OUTPUT_STATE: [usize; 3] = [idx::P, idx::E, idx::LAMBDA];
 
@@ -151,6 +179,9 @@ pub struct LinearObserver {
     /// The estimated biases `[d_s (V), d_d (V), d_lambda (rad/s^2)]`.
     d_hat: Vector3<f64>,
     nonlinear: Option<NonlinearPrediction>,
+    /// [`AttitudeTrig::of`] the estimate, kept with it when the prediction is nonlinear
+    /// (zeros otherwise).
+    trig: AttitudeTrig,
     /// The motors' first-order lag as `1 - exp(-T / tau)` per period (`None`: no lag).
     input_lag: Option<f64>,
     /// The applied input after the motors' lag, `[V_s_tilde, V_d]`, V.
@@ -182,11 +213,14 @@ pub struct NonlinearPrediction {
 }
 
 impl NonlinearPrediction {
-    /// `[e_ddot, lambda_ddot]` of the nonlinear model minus the linear model's, at `x` with
-    /// the input `[V_s_tilde, V_d]`.
-    fn residual(&self, x: &State, u: &Vector2<f64>) -> [f64; 2] {
-        let (sin_p, cos_p) = heli_model::sin_cos(x[idx::P]);
-        let (_, cos_e) = heli_model::sin_cos(x[idx::E]);
+    /// `[e_ddot, lambda_ddot]` of the nonlinear model minus the linear model's, at `x` (whose
+    /// trigonometry is `trig`) with the input `[V_s_tilde, V_d]`.
+    fn residual(&self, x: &State, trig: &AttitudeTrig, u: &Vector2<f64>) -> [f64; 2] {
+        let AttitudeTrig {
+            sin_p,
+            cos_p,
+            cos_e,
+        } = *trig;
         let v_s = self.v_s_star_v + u[0];
         let e_ddot = self.l2_over_j_e * cos_e + self.l3_over_j_e * v_s * cos_p;
         let e_ddot_linear = self.l3_over_j_e * u[0];
@@ -236,6 +270,7 @@ impl LinearObserver {
             ld: SMatrix::zeros(),
             d_hat: Vector3::zeros(),
             nonlinear: None,
+            trig: AttitudeTrig::default(),
             input_lag: None,
             u_lagged: Vector2::zeros(),
             rejected: 0,
@@ -314,6 +349,7 @@ impl LinearObserver {
         )?;
         positive("dt_s", model.dt_s)?;
         self.nonlinear = Some(model);
+        self.refresh_trig();
         Ok(self)
     }
 
@@ -385,6 +421,7 @@ impl LinearObserver {
                 self.x_hat[state] = y;
             }
         }
+        self.refresh_trig();
     }
 
     /// Overwrites the estimate (e.g. to hand over from another estimator); ignored unless
@@ -392,12 +429,27 @@ impl LinearObserver {
     pub fn set_estimate(&mut self, x_hat: &State) {
         if x_hat.iter().all(|v| v.is_finite()) {
             self.x_hat = *x_hat;
+            self.refresh_trig();
         }
     }
 
     /// The current estimate.
     pub fn estimate(&self) -> State {
         self.x_hat
+    }
+
+    /// [`AttitudeTrig::of`] `x`, if the observer keeps it and `x` has the estimate's pitch
+    /// and elevation (`None` otherwise: the caller evaluates it).
+    pub fn attitude_trig(&self, x: &State) -> Option<AttitudeTrig> {
+        let same = |i: usize| x[i].to_bits() == self.x_hat[i].to_bits();
+        (self.nonlinear.is_some() && same(idx::P) && same(idx::E)).then_some(self.trig)
+    }
+
+    /// Keeps [`LinearObserver::trig`] with the estimate (the nonlinear prediction's).
+    fn refresh_trig(&mut self) {
+        if self.nonlinear.is_some() {
+            self.trig = AttitudeTrig::of(&self.x_hat);
+        }
     }
 
     /// Count of skipped non-finite measurements and inputs since construction.
@@ -444,7 +496,7 @@ impl LinearObserver {
         };
         if let Some(model) = &self.nonlinear {
             let u_true = u + Vector2::new(self.d_hat[0], self.d_hat[1]);
-            let [e_ddot, lambda_ddot] = model.residual(&self.x_hat, &u_true);
+            let [e_ddot, lambda_ddot] = model.residual(&self.x_hat, &self.trig, &u_true);
             let dt = model.dt_s;
             let half_dt2 = 0.5 * dt * dt;
             x_bar[idx::E] += half_dt2 * e_ddot;
@@ -487,6 +539,7 @@ impl LinearObserver {
         if next.iter().chain(d_next.iter()).all(|v| v.is_finite()) {
             self.x_hat = *next;
             self.d_hat = *d_next;
+            self.refresh_trig();
         } else {
             self.rejected += 1;
         }
@@ -711,6 +764,16 @@ impl Estimator {
         }
     }
 
+    /// [`AttitudeTrig::of`] `x` where the estimator keeps it for its estimate and `x` has the
+    /// estimate's attitude (an observer with the nonlinear prediction); `None` otherwise.
+    pub fn attitude_trig(&self, x: &State) -> Option<AttitudeTrig> {
+        match self {
+            Estimator::FilteredDerivative(_) => None,
+            Estimator::Luenberger(o) | Estimator::Kalman(o) => o.attitude_trig(x),
+            Estimator::KalmanImu(k) => k.observer.attitude_trig(x),
+        }
+    }
+
     /// The current estimate.
     pub fn estimate(&self) -> State {
         match self {
@@ -762,6 +825,54 @@ mod tests {
     }
 
     #[test]
+    fn the_kept_trigonometry_is_that_of_the_estimate() {
+        let plant = Plant::new(
+            Params::new(Preset::Heli3To10.geometry(), Thrust::HoverVoltage(7.3)).unwrap(),
+        );
+        let linear = plant.linearize();
+        let dt = 1e-3;
+        let ad = SMatrix::<f64, 6, 6>::identity() + linear.a * dt;
+        let bd = linear.b * dt;
+        let l = SMatrix::<f64, 6, 3>::from_element(0.05);
+        let plain = LinearObserver::new(ad, bd, l, [true; 3]).unwrap();
+        // A linear prediction keeps none: the controller evaluates its own.
+        assert_eq!(plain.attitude_trig(&plain.estimate()), None);
+        let mut o = plain.with_nonlinear_prediction(prediction(&plant)).unwrap();
+        let check = |o: &LinearObserver| {
+            let x = o.estimate();
+            assert_eq!(o.attitude_trig(&x), Some(AttitudeTrig::of(&x)));
+            let mut other = x;
+            other[idx::E] += 1e-9;
+            assert_eq!(o.attitude_trig(&other), None, "another attitude");
+        };
+        check(&o);
+        o.reset(&Measurement {
+            p_rad: 0.2,
+            e_rad: -0.1,
+            lambda_rad: 0.5,
+        });
+        check(&o);
+        for k in 0..200 {
+            let t = f64::from(k) * dt;
+            let y = Measurement {
+                p_rad: 0.2 + 0.1 * t,
+                e_rad: -0.1 + 0.2 * t,
+                lambda_rad: 0.5,
+            };
+            o.update(&y, [0.3, -0.2]);
+            check(&o);
+        }
+        o.predict_only([0.1, 0.1]);
+        check(&o);
+        o.set_estimate(&State::new(0.3, 0.0, 0.2, 0.0, 1.0, 0.0));
+        check(&o);
+        // A refused estimate keeps the old one and its trigonometry.
+        o.set_estimate(&State::from_element(f64::NAN));
+        assert_eq!(o.estimate()[idx::P], 0.3);
+        check(&o);
+    }
+
+    #[test]
     fn the_nonlinear_residual_is_the_plants_difference_from_its_linearisation() {
         let plant = Plant::new(
             Params::new(Preset::Heli3To10.geometry(), Thrust::HoverVoltage(7.3)).unwrap(),
@@ -769,7 +880,8 @@ mod tests {
         let model = prediction(&plant);
         let linear = plant.linearize();
         // At hover the two agree.
-        let [e, l] = model.residual(&State::zeros(), &Vector2::zeros());
+        let zero = State::zeros();
+        let [e, l] = model.residual(&zero, &AttitudeTrig::of(&zero), &Vector2::zeros());
         assert!(e.abs() < 1e-12 && l.abs() < 1e-12, "{e} {l}");
         // Away from it the residual is exactly what the linear model misses.
         let x = State::new(0.3, 0.1, 0.25, -0.05, 1.0, 0.2);
@@ -777,7 +889,7 @@ mod tests {
         let v_s = plant.derived().v_s_star + u[0];
         let f = plant.derivative(&x, MotorVolts::from_sum_diff(v_s, u[1]));
         let f_linear = linear.a * x + linear.b * u;
-        let [e, l] = model.residual(&x, &u);
+        let [e, l] = model.residual(&x, &AttitudeTrig::of(&x), &u);
         assert!((e - (f[idx::E_DOT] - f_linear[idx::E_DOT])).abs() < 1e-12);
         assert!((l - (f[idx::LAMBDA_DOT] - f_linear[idx::LAMBDA_DOT])).abs() < 1e-12);
         // The rows the residual leaves alone are linear in the model.

@@ -41,7 +41,8 @@ mod reference;
 pub use controller::{AntiWindup, ControlOutput, Controller, ControllerConfig, Mode, PdGains};
 pub use error::SettingsError;
 pub use estimator::{
-    DerivativeFilter, Estimator, ImuKalman, LinearObserver, Measurement, NonlinearPrediction,
+    AttitudeTrig, DerivativeFilter, Estimator, ImuKalman, LinearObserver, Measurement,
+    NonlinearPrediction,
 };
 pub use imu::ImuMeasurement;
 pub use joystick::JoystickShaping;

@@ -337,7 +337,10 @@ impl ReferenceShaper {
                 out.elevation_rate_rad_per_s,
             ];
             let [p, p_dot, e_dot] = std::mem::replace(&mut self.history[self.next], now);
-            self.next = (self.next + 1) % self.lead_ticks;
+            self.next += 1;
+            if self.next == self.lead_ticks {
+                self.next = 0;
+            }
             if self.config.pitch_v_d_max_v.is_some() {
                 out.pitch_rad = p;
                 out.pitch_rate_rad_per_s = p_dot;

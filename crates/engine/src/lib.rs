@@ -357,10 +357,12 @@ impl ControlLoop {
         }
         self.was_flying = flying;
         let bias = self.estimator.input_bias_v();
+        // The estimator's own trigonometry of its estimate, where it keeps it (evaluated once).
+        let trig = self.estimator.attitude_trig(&x_hat);
         let output = match drive {
-            Drive::Fly => self.controller.step_with_bias(&x_hat, refs, bias),
+            Drive::Fly => self.controller.step_with_trig(&x_hat, trig, refs, bias),
             Drive::Scaled(factor) => {
-                let mut out = self.controller.step_with_bias(&x_hat, refs, bias);
+                let mut out = self.controller.step_with_trig(&x_hat, trig, refs, bias);
                 let factor = if factor.is_finite() {
                     factor.clamp(0.0, 1.0)
                 } else {
