@@ -321,3 +321,59 @@ fn blocks_close_before_an_entry_that_would_overflow_them_as_before() {
     assert!(!log.truncated && log.damage.is_empty());
     assert_eq!((log.ticks.len(), log.events.len()), (200, 7));
 }
+
+/// Length and CRC-32 of the log of [`edge_log`] as the writer at commit 506ada2 wrote it.
+const EDGE_LOG: (usize, u32) = (3_147_550, 0x6c08_9607);
+
+/// Events sized so that the block's payload is a tick short of [`MAX_PAYLOAD`]: a tick that
+/// fits exactly stays in the block, one byte more closes it first.
+fn edge_log() -> Vec<u8> {
+    // The bytes of an entry: what a block of it alone adds to a log.
+    let size = |e: &Entry| {
+        let log = |entries: &[Entry]| write(entries, &[]).len();
+        log(std::slice::from_ref(e)) - log(&[]) - heli_telemetry::FRAME_LEN
+    };
+    let event = |len: usize| {
+        Entry::Event(Event {
+            tick: 1,
+            time_s: 1e-3,
+            kind: EventKind::Fault,
+            detail: "y".repeat(len).leak(),
+            value: 0.5,
+        })
+    };
+    // Past 65535 bytes of text an event grows by one byte per byte of detail.
+    let fixed = size(&event(100_000)) - 100_000;
+    let tick = Entry::Tick(record(9));
+    let tick_len = size(&tick);
+    let mut w = LogWriter::new(Vec::new(), &info(), &config()).unwrap();
+    for slack in [1, 2, 3] {
+        // This event and the tick: MAX_PAYLOAD + slack - 1 bytes (the first time, exactly a block).
+        w.write(&event(MAX_PAYLOAD - tick_len - fixed + slack - 1))
+            .unwrap();
+        w.write(&tick).unwrap();
+        w.write(&tick).unwrap();
+        w.flush().unwrap();
+    }
+    w.finish().unwrap()
+}
+
+#[test]
+fn a_tick_closes_a_block_it_would_overflow_as_before() {
+    let bytes = edge_log();
+    let crc = crc::Crc::<u32>::new(&crc::CRC_32_ISO_HDLC).checksum(&bytes);
+    assert_eq!((bytes.len(), crc), EDGE_LOG, "{:#010x}", crc);
+    let log = read_log_from(&bytes[..]).unwrap();
+    assert!(!log.truncated && log.damage.is_empty());
+    assert_eq!((log.ticks.len(), log.events.len()), (6, 3));
+    // The payloads: the first block full to the byte, then event and tick apart.
+    let mut payloads = Vec::new();
+    let mut at = 0;
+    while at < bytes.len() {
+        let len = u32::from_le_bytes(bytes[at + 12..at + 16].try_into().unwrap()) as usize;
+        payloads.push(len);
+        at += heli_telemetry::FRAME_LEN + len;
+    }
+    assert_eq!(payloads[1], MAX_PAYLOAD, "{payloads:?}");
+    assert_eq!(payloads.len(), 1 + 2 * 3, "{payloads:?}");
+}
