@@ -381,13 +381,18 @@ pub struct FlightInfo {
 /// entries, on [`LogWriter::flush`] and on [`LogWriter::finish`]. The header is written and
 /// flushed by [`LogWriter::new`]. A dropped writer writes its open block best-effort.
 ///
-/// The block buffer is kept and reused, so writing allocates nothing in steady state.
+/// The block buffer is kept and reused, so writing allocates nothing in steady state. Tick
+/// records are encoded straight into it.
 #[derive(Debug)]
 pub struct LogWriter<W: Write> {
     /// `None` only once [`LogWriter::finish`] has taken it.
     out: Option<W>,
-    /// The open block: [`FRAME_LEN`] bytes for its frame header, then its entries.
+    /// The open block: [`FRAME_LEN`] bytes for its frame header, then its entries, `len`
+    /// bytes in all; past them at least [`encode::TICK_ROOM`] bytes of room for the next
+    /// tick record (initialised once, so that a record is encoded in place).
     block: Vec<u8>,
+    /// Bytes of `block` in use.
+    len: usize,
     /// One event's encoding, before it goes into the block.
     scratch: Vec<u8>,
     /// Ticks and events in the open block.
@@ -424,9 +429,6 @@ impl LogWriter<std::fs::File> {
         Self::new(std::fs::File::create(path)?, info, config)
     }
 }
-
-/// The largest tick record (9 bytes per item) or event worth reserving for in a block.
-const TICK_MAX: usize = 9 * (COLUMNS.len() + 1);
 
 impl<W: Write> LogWriter<W> {
     /// Starts a log on any writer: writes its header frame and flushes it, so a writer that
@@ -471,11 +473,10 @@ impl<W: Write> LogWriter<W> {
         bytes[..FRAME_LEN].copy_from_slice(&frame.encode());
         writer.write_all(&bytes)?;
         writer.flush()?;
-        let mut block = Vec::with_capacity(FRAME_LEN + BLOCK_ENTRIES * TICK_MAX);
-        block.resize(FRAME_LEN, 0);
         Ok(Self {
             out: Some(writer),
-            block,
+            block: vec![0; FRAME_LEN + (BLOCK_ENTRIES - 1) * encode::TICK_MAX + encode::TICK_ROOM],
+            len: FRAME_LEN,
             scratch: Vec::with_capacity(256),
             ticks: 0,
             events: 0,
@@ -500,10 +501,23 @@ impl<W: Write> LogWriter<W> {
     /// # Errors
     /// Writing a block fails.
     pub fn write_tick(&mut self, t: &TickRecord) -> io::Result<()> {
-        // One record is encoded into a stack buffer and copied into the block once.
-        let mut buf = TickBuf::new();
-        buf.record(t);
-        self.push(true, buf.bytes())
+        let at = self.len;
+        // Only after events larger than ticks can the room run short.
+        if self.block.len() < at + encode::TICK_ROOM {
+            self.block.resize(at + encode::TICK_ROOM, 0);
+        }
+        let room = (&mut self.block[at..at + encode::TICK_ROOM])
+            .try_into()
+            .expect("the room is TICK_ROOM bytes");
+        let n = encode::tick(room, t);
+        if at - FRAME_LEN + n > MAX_PAYLOAD {
+            // The block closes without it, and it moves to the start of the next.
+            self.close_block()?;
+            self.block.copy_within(at..at + n, FRAME_LEN);
+        }
+        self.len += n;
+        self.ticks += 1;
+        self.close_if_full()
     }
 
     /// Appends an event.
@@ -514,29 +528,36 @@ impl<W: Write> LogWriter<W> {
         let mut scratch = std::mem::take(&mut self.scratch);
         scratch.clear();
         let encoded = encode_event(&mut scratch, ev);
-        let r = encoded.and_then(|()| self.push(false, &scratch));
+        let r = encoded.and_then(|()| self.push_event(&scratch));
         self.scratch = scratch;
         r
     }
 
     /// Adds one encoded entry to the open block, closing it first if it would grow past
     /// [`MAX_PAYLOAD`] and after it when it holds [`BLOCK_ENTRIES`].
-    fn push(&mut self, tick: bool, bytes: &[u8]) -> io::Result<()> {
+    fn push_event(&mut self, bytes: &[u8]) -> io::Result<()> {
         if bytes.len() > MAX_PAYLOAD {
             return Err(io::Error::new(
                 io::ErrorKind::InvalidInput,
                 format!("a log entry of {} bytes does not fit a block", bytes.len()),
             ));
         }
-        if self.block.len() - FRAME_LEN + bytes.len() > MAX_PAYLOAD {
+        if self.len - FRAME_LEN + bytes.len() > MAX_PAYLOAD {
             self.close_block()?;
         }
-        self.block.extend_from_slice(bytes);
-        if tick {
-            self.ticks += 1;
-        } else {
-            self.events += 1;
+        let at = self.len;
+        self.len += bytes.len();
+        // Room for the next tick record past it.
+        if self.block.len() < self.len + encode::TICK_ROOM {
+            self.block.resize(self.len + encode::TICK_ROOM, 0);
         }
+        self.block[at..self.len].copy_from_slice(bytes);
+        self.events += 1;
+        self.close_if_full()
+    }
+
+    /// Closes the block when it holds [`BLOCK_ENTRIES`].
+    fn close_if_full(&mut self) -> io::Result<()> {
         if usize::from(self.ticks) + usize::from(self.events) >= BLOCK_ENTRIES {
             self.close_block()?;
         }
@@ -550,7 +571,7 @@ impl<W: Write> LogWriter<W> {
         if self.ticks == 0 && self.events == 0 {
             return Ok(());
         }
-        let payload = &self.block[FRAME_LEN..];
+        let payload = &self.block[FRAME_LEN..self.len];
         let frame = block::Frame {
             kind: block::KIND_BLOCK,
             ticks: self.ticks,
@@ -567,10 +588,10 @@ impl<W: Write> LogWriter<W> {
         self.ticks = 0;
         self.events = 0;
         let r = match self.out.as_mut() {
-            Some(out) => out.write_all(&self.block),
+            Some(out) => out.write_all(&self.block[..self.len]),
             None => Ok(()),
         };
-        self.block.truncate(FRAME_LEN);
+        self.len = FRAME_LEN;
         r
     }
 
@@ -629,161 +650,170 @@ fn encode_event(out: &mut Vec<u8>, ev: &Event) -> io::Result<()> {
     Ok(())
 }
 
-/// A tick record's CBOR bytes: at most 9 bytes per item, the array's header and
-/// `COLUMNS.len()` items.
-struct TickBuf {
-    bytes: [u8; TICK_MAX],
-    len: usize,
-}
+#[cfg(test)]
+mod old_encoder {
+    //! The tick encoder at commit 506ada2, before [`encode`] (each float narrowed to a single
+    //! by a conversion, then tried as a half on the single's bits), kept as a reference.
 
-impl TickBuf {
-    fn new() -> Self {
-        Self {
-            bytes: [0; TICK_MAX],
-            len: 0,
+    use super::*;
+
+    /// A tick record's CBOR bytes: at most 9 bytes per item, the array's header and
+    /// `COLUMNS.len()` items.
+    pub(super) struct TickBuf {
+        bytes: [u8; encode::TICK_MAX],
+        len: usize,
+    }
+
+    impl TickBuf {
+        pub(super) fn new() -> Self {
+            Self {
+                bytes: [0; encode::TICK_MAX],
+                len: 0,
+            }
         }
-    }
 
-    fn bytes(&self) -> &[u8] {
-        &self.bytes[..self.len]
-    }
-
-    /// The record as a CBOR array in [`COLUMNS`] order: the layout of
-    /// [`TickRecord::fields`], written field by field (no array of fields in between; the
-    /// tests check the two agree byte for byte).
-    fn record(&mut self, t: &TickRecord) {
-        self.header(4, COLUMNS.len() as u64);
-        self.uint(t.tick);
-        self.float(t.time_s);
-        for c in t.counts {
-            self.int(i64::from(c));
+        pub(super) fn bytes(&self) -> &[u8] {
+            &self.bytes[..self.len]
         }
-        self.floats(&t.measured);
-        self.floats(&t.estimate);
-        self.floats(&t.truth);
-        self.floats(&t.reference);
-        self.floats(&t.integrators);
-        self.floats(&[t.v_s, t.v_d, t.v_f, t.v_b]);
-        self.uint(u64::from(t.flags));
-        self.uint(u64::from(t.state));
-        for ns in t.timing_ns {
-            self.uint(u64::from(ns));
+
+        /// The record as a CBOR array in [`COLUMNS`] order: the layout of
+        /// [`TickRecord::fields`], written field by field (no array of fields in between; the
+        /// tests check the two agree byte for byte).
+        pub(super) fn record(&mut self, t: &TickRecord) {
+            self.header(4, COLUMNS.len() as u64);
+            self.uint(t.tick);
+            self.float(t.time_s);
+            for c in t.counts {
+                self.int(i64::from(c));
+            }
+            self.floats(&t.measured);
+            self.floats(&t.estimate);
+            self.floats(&t.truth);
+            self.floats(&t.reference);
+            self.floats(&t.integrators);
+            self.floats(&[t.v_s, t.v_d, t.v_f, t.v_b]);
+            self.uint(u64::from(t.flags));
+            self.uint(u64::from(t.state));
+            for ns in t.timing_ns {
+                self.uint(u64::from(ns));
+            }
+            let n = &t.inputs;
+            self.uint(u64::from(n.periods));
+            self.uint(u64::from(n.overrun_streak));
+            self.uint(u64::from(n.stop_requests));
+            self.uint(u64::from(n.flags));
+            self.floats(&n.joystick_xy);
+            self.uint(u64::from(n.joystick_buttons));
+            self.float(n.joystick_silence_s);
+            self.uint(u64::from(n.board_elapsed_us));
+            for v in n.imu_accel_m_per_s2.iter().chain(&n.imu_gyro_rad_per_s) {
+                self.float(f64::from(*v));
+            }
+            self.uint(u64::from(n.read_error));
+            self.uint(u64::from(n.write_error));
+            self.float(n.link_error_rate);
+            // The reserved columns: integer 0, one byte each.
+            for _ in fields::DATA_COLUMNS..COLUMNS.len() {
+                self.put1(0);
+            }
         }
-        let n = &t.inputs;
-        self.uint(u64::from(n.periods));
-        self.uint(u64::from(n.overrun_streak));
-        self.uint(u64::from(n.stop_requests));
-        self.uint(u64::from(n.flags));
-        self.floats(&n.joystick_xy);
-        self.uint(u64::from(n.joystick_buttons));
-        self.float(n.joystick_silence_s);
-        self.uint(u64::from(n.board_elapsed_us));
-        for v in n.imu_accel_m_per_s2.iter().chain(&n.imu_gyro_rad_per_s) {
-            self.float(f64::from(*v));
+
+        fn put1(&mut self, b: u8) {
+            self.bytes[self.len] = b;
+            self.len += 1;
         }
-        self.uint(u64::from(n.read_error));
-        self.uint(u64::from(n.write_error));
-        self.float(n.link_error_rate);
-        // The reserved columns: integer 0, one byte each.
-        for _ in fields::DATA_COLUMNS..COLUMNS.len() {
-            self.put1(0);
+
+        fn put(&mut self, b: &[u8]) {
+            self.bytes[self.len..self.len + b.len()].copy_from_slice(b);
+            self.len += b.len();
         }
-    }
 
-    fn put1(&mut self, b: u8) {
-        self.bytes[self.len] = b;
-        self.len += 1;
-    }
-
-    fn put(&mut self, b: &[u8]) {
-        self.bytes[self.len..self.len + b.len()].copy_from_slice(b);
-        self.len += b.len();
-    }
-
-    /// A major type with its argument, in the shortest form (RFC 8949 section 3).
-    fn header(&mut self, major: u8, v: u64) {
-        let m = major << 5;
-        if v < 24 {
-            self.put1(m | v as u8);
-        } else if let Ok(v) = u8::try_from(v) {
-            self.put(&[m | 24, v]);
-        } else if let Ok(v) = u16::try_from(v) {
-            let [a, b] = v.to_be_bytes();
-            self.put(&[m | 25, a, b]);
-        } else if let Ok(v) = u32::try_from(v) {
-            let [a, b, c, d] = v.to_be_bytes();
-            self.put(&[m | 26, a, b, c, d]);
-        } else {
-            self.put1(m | 27);
-            self.put(&v.to_be_bytes());
-        }
-    }
-
-    fn uint(&mut self, v: u64) {
-        self.header(0, v);
-    }
-
-    fn int(&mut self, v: i64) {
-        if v >= 0 {
-            self.header(0, v as u64);
-        } else {
-            // -1 - v, without overflow for i64::MIN.
-            self.header(1, !(v as u64));
-        }
-    }
-
-    fn floats(&mut self, v: &[f64]) {
-        for &x in v {
-            self.float(x);
-        }
-    }
-
-    /// The shortest of half, single and double precision that holds `v` bit for bit (as
-    /// ciborium writes floats), so the reader gets back exactly what was written. Decided on
-    /// the bits alone: a value that is not exactly a single is not exactly a half either, and
-    /// a single is a half when its exponent is in the half's range and the mantissa bits the
-    /// half lacks are zero.
-    fn float(&mut self, v: f64) {
-        let s = v as f32;
-        if f64::from(s).to_bits() != v.to_bits() {
-            self.put1(0xfb);
-            self.put(&v.to_be_bytes());
-        } else if let Some(h) = f16_bits(s) {
-            let [a, b] = h.to_be_bytes();
-            self.put(&[0xf9, a, b]);
-        } else {
-            let [a, b, c, d] = s.to_bits().to_be_bytes();
-            self.put(&[0xfa, a, b, c, d]);
-        }
-    }
-}
-
-/// The half-precision bits of `s` if it is exactly a half (NaN: a quiet one whose payload
-/// fits the half's 10 mantissa bits, as a conversion through `half` gives back bit for bit).
-fn f16_bits(s: f32) -> Option<u16> {
-    let bits = s.to_bits();
-    let sign = ((bits >> 16) & 0x8000) as u16;
-    let exp = ((bits >> 23) & 0xff) as i32;
-    let man = bits & 0x007f_ffff;
-    match exp {
-        // Zero (a single's subnormals are far below the half's smallest, 2^-24).
-        0 => (man == 0).then_some(sign),
-        // Infinities and NaNs: the top 10 mantissa bits, the quiet bit set.
-        0xff => (man & 0x1fff == 0 && (man == 0 || man & 0x0040_0000 != 0))
-            .then_some(sign | 0x7c00 | (man >> 13) as u16),
-        _ => {
-            let e = exp - 127;
-            if (-14..=15).contains(&e) {
-                // A normal half: 10 mantissa bits.
-                (man & 0x1fff == 0).then(|| sign | (((e + 15) as u16) << 10) | (man >> 13) as u16)
-            } else if (-24..-14).contains(&e) {
-                // A subnormal half, a multiple of 2^-24: the significand (with its leading
-                // one) shifted right by -1 - e loses no bits.
-                let sig = man | 0x0080_0000;
-                let shift = (-1 - e) as u32;
-                (sig & ((1 << shift) - 1) == 0).then(|| sign | (sig >> shift) as u16)
+        /// A major type with its argument, in the shortest form (RFC 8949 section 3).
+        fn header(&mut self, major: u8, v: u64) {
+            let m = major << 5;
+            if v < 24 {
+                self.put1(m | v as u8);
+            } else if let Ok(v) = u8::try_from(v) {
+                self.put(&[m | 24, v]);
+            } else if let Ok(v) = u16::try_from(v) {
+                let [a, b] = v.to_be_bytes();
+                self.put(&[m | 25, a, b]);
+            } else if let Ok(v) = u32::try_from(v) {
+                let [a, b, c, d] = v.to_be_bytes();
+                self.put(&[m | 26, a, b, c, d]);
             } else {
-                None
+                self.put1(m | 27);
+                self.put(&v.to_be_bytes());
+            }
+        }
+
+        fn uint(&mut self, v: u64) {
+            self.header(0, v);
+        }
+
+        fn int(&mut self, v: i64) {
+            if v >= 0 {
+                self.header(0, v as u64);
+            } else {
+                // -1 - v, without overflow for i64::MIN.
+                self.header(1, !(v as u64));
+            }
+        }
+
+        fn floats(&mut self, v: &[f64]) {
+            for &x in v {
+                self.float(x);
+            }
+        }
+
+        /// The shortest of half, single and double precision that holds `v` bit for bit (as
+        /// ciborium writes floats), so the reader gets back exactly what was written. Decided on
+        /// the bits alone: a value that is not exactly a single is not exactly a half either, and
+        /// a single is a half when its exponent is in the half's range and the mantissa bits the
+        /// half lacks are zero.
+        pub(super) fn float(&mut self, v: f64) {
+            let s = v as f32;
+            if f64::from(s).to_bits() != v.to_bits() {
+                self.put1(0xfb);
+                self.put(&v.to_be_bytes());
+            } else if let Some(h) = f16_bits(s) {
+                let [a, b] = h.to_be_bytes();
+                self.put(&[0xf9, a, b]);
+            } else {
+                let [a, b, c, d] = s.to_bits().to_be_bytes();
+                self.put(&[0xfa, a, b, c, d]);
+            }
+        }
+    }
+
+    /// The half-precision bits of `s` if it is exactly a half (NaN: a quiet one whose payload
+    /// fits the half's 10 mantissa bits, as a conversion through `half` gives back bit for bit).
+    fn f16_bits(s: f32) -> Option<u16> {
+        let bits = s.to_bits();
+        let sign = ((bits >> 16) & 0x8000) as u16;
+        let exp = ((bits >> 23) & 0xff) as i32;
+        let man = bits & 0x007f_ffff;
+        match exp {
+            // Zero (a single's subnormals are far below the half's smallest, 2^-24).
+            0 => (man == 0).then_some(sign),
+            // Infinities and NaNs: the top 10 mantissa bits, the quiet bit set.
+            0xff => (man & 0x1fff == 0 && (man == 0 || man & 0x0040_0000 != 0))
+                .then_some(sign | 0x7c00 | (man >> 13) as u16),
+            _ => {
+                let e = exp - 127;
+                if (-14..=15).contains(&e) {
+                    // A normal half: 10 mantissa bits.
+                    (man & 0x1fff == 0)
+                        .then(|| sign | (((e + 15) as u16) << 10) | (man >> 13) as u16)
+                } else if (-24..-14).contains(&e) {
+                    // A subnormal half, a multiple of 2^-24: the significand (with its leading
+                    // one) shifted right by -1 - e loses no bits.
+                    let sig = man | 0x0080_0000;
+                    let shift = (-1 - e) as u32;
+                    (sig & ((1 << shift) - 1) == 0).then(|| sign | (sig >> shift) as u16)
+                } else {
+                    None
+                }
             }
         }
     }
@@ -848,8 +878,23 @@ mod encoder_tests {
         out
     }
 
+    /// The encoder, into room whose every byte is `fill` before (what lies past a record
+    /// must not matter).
+    fn encode_over(t: &TickRecord, fill: u8) -> Vec<u8> {
+        let mut room = [fill; encode::TICK_ROOM];
+        let n = encode::tick(&mut room, t);
+        room[..n].to_vec()
+    }
+
     fn encode(t: &TickRecord) -> Vec<u8> {
-        let mut buf = TickBuf::new();
+        let bytes = encode_over(t, 0);
+        assert_eq!(bytes, encode_over(t, 0xff));
+        bytes
+    }
+
+    /// The encoder at 506ada2.
+    fn old(t: &TickRecord) -> Vec<u8> {
+        let mut buf = old_encoder::TickBuf::new();
         buf.record(t);
         buf.bytes().to_vec()
     }
@@ -924,7 +969,42 @@ mod encoder_tests {
             v.push(f64::from_bits(state));
             v.push(f64::from(f32::from_bits(state as u32)));
         }
+        v.extend(narrow_candidates(200_000));
         v
+    }
+
+    /// Doubles that may be singles or halves (uniform random bits almost never are): a
+    /// random sign, an exponent near one of the narrow formats' edges (or anywhere, or the
+    /// special ones) and a random mantissa with a random number of trailing zeros.
+    fn narrow_candidates(n: usize) -> Vec<f64> {
+        let mut state = 0x2545_f491_4f6c_dd1du64;
+        let mut next = || {
+            state ^= state << 13;
+            state ^= state >> 7;
+            state ^= state << 17;
+            state
+        };
+        (0..n)
+            .map(|_| {
+                let r = next();
+                let exp = match r % 10 {
+                    0 => 1023 - 14 + (r >> 8) % 30,  // the half's normals and just past
+                    1 => 1023 - 26 + (r >> 8) % 14,  // the half's subnormals
+                    2 => 1023 - 151 + (r >> 8) % 28, // the single's subnormals
+                    3 => 1023 + 125 + (r >> 8) % 6,  // the single's largest
+                    4 => [0, 0x7ff][((r >> 8) & 1) as usize],
+                    5 => 1023 - 30 + (r >> 8) % 60,
+                    _ => (r >> 8) % 0x800,
+                };
+                let zeros = next() % 54;
+                let man = if zeros == 53 {
+                    0
+                } else {
+                    (next() & ((1 << 52) - 1)) >> zeros << zeros
+                };
+                f64::from_bits((r & (1 << 63)) | exp << 52 | man)
+            })
+            .collect()
     }
 
     #[test]
@@ -984,20 +1064,77 @@ mod encoder_tests {
                     link_error_rate: f(16),
                 },
             };
-            assert_eq!(encode(&t), reference(&t), "record {k}: {t:?}");
+            let bytes = encode(&t);
+            assert_eq!(bytes, reference(&t), "record {k}: {t:?}");
+            assert_eq!(bytes, old(&t), "record {k}: {t:?}");
+            assert!(bytes.len() <= encode::TICK_MAX);
             records += 1;
         }
         assert!(records > 10_000, "{records} records");
         let t = TickRecord::default();
         assert_eq!(encode(&t), reference(&t));
+        assert_eq!(encode(&t), old(&t));
     }
 
     #[test]
-    fn every_half_and_single_class_matches() {
+    fn the_longest_record_is_tick_max() {
+        let t = TickRecord {
+            tick: u64::MAX,
+            time_s: 0.1,
+            counts: [i32::MIN; 3],
+            measured: [0.1; 3],
+            estimate: [0.1; 6],
+            truth: [0.1; 6],
+            reference: [0.1; 4],
+            integrators: [0.1; 2],
+            v_s: 0.1,
+            v_d: 0.1,
+            v_f: 0.1,
+            v_b: 0.1,
+            flags: u32::MAX,
+            state: u8::MAX,
+            timing_ns: [u32::MAX; 5],
+            inputs: TickInputs {
+                periods: u32::MAX,
+                overrun_streak: u32::MAX,
+                stop_requests: u32::MAX,
+                flags: u32::MAX,
+                joystick_xy: [0.1; 2],
+                joystick_buttons: u32::MAX,
+                joystick_silence_s: 0.1,
+                board_elapsed_us: u32::MAX,
+                imu_accel_m_per_s2: [0.1; 3],
+                imu_gyro_rad_per_s: [0.1; 3],
+                read_error: u8::MAX,
+                write_error: u8::MAX,
+                link_error_rate: 0.1,
+            },
+        };
+        let bytes = encode(&t);
+        assert_eq!(bytes, old(&t));
+        // 30 doubles, 6 singles, the tick's 9 bytes, 15 integers of 5 and 3 of 2, 4 zeros.
+        assert_eq!(bytes.len(), 2 + 30 * 9 + 6 * 5 + 9 + 15 * 5 + 3 * 2 + 4);
+        assert!(bytes.len() <= encode::TICK_MAX);
+    }
+
+    #[test]
+    fn every_float_is_written_in_the_shortest_width_that_holds_it() {
         // The float encoding alone, value by value (a record mixes up where a mismatch is).
+        let mut classes = [0usize; 3];
         for v in floats() {
-            let mut buf = TickBuf::new();
+            let ours = encode::float_bytes(v);
+            classes[usize::from(ours[0] - 0xf9)] += 1;
+            // The encoder at 506ada2.
+            let mut buf = old_encoder::TickBuf::new();
             buf.float(v);
+            assert_eq!(ours, buf.bytes(), "{v:e} ({:#018x})", v.to_bits());
+            // ciborium's (as the events' floats are written).
+            let mut theirs = Vec::new();
+            ciborium_ll::Encoder::from(&mut theirs)
+                .push(Header::Float(v))
+                .unwrap();
+            assert_eq!(ours, theirs, "{v:e} ({:#018x})", v.to_bits());
+            // The rule itself: the shortest width that gives the bits back.
             let h = half::f16::from_f64(v);
             let expected: Vec<u8> = if f64::from(h).to_bits() == v.to_bits() {
                 [&[0xf9][..], &h.to_be_bytes()].concat()
@@ -1006,13 +1143,16 @@ mod encoder_tests {
             } else {
                 [&[0xfb][..], &v.to_be_bytes()].concat()
             };
-            assert_eq!(buf.bytes(), &expected[..], "{v:e} ({:#018x})", v.to_bits());
+            assert_eq!(ours, expected, "{v:e} ({:#018x})", v.to_bits());
         }
+        // Every width many times over (halves, singles, doubles).
+        assert!(classes.iter().all(|&n| n > 50_000), "{classes:?}");
     }
 }
 
 pub mod block;
 pub mod channels;
+mod encode;
 mod fields;
 pub mod noise;
 mod read;
