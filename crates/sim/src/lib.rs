@@ -25,7 +25,7 @@ use std::time::{Duration, Instant};
 use heli_control::Mode;
 use heli_engine::{FlightOutcome, NoClock, StepInputs, SupervisedLoop};
 use heli_hal_sim::SimRig;
-use heli_telemetry::{Entry, FlightStats, LogWriter};
+use heli_telemetry::{BLOCK_ENTRIES, Entry, FlightStats, LogWriter};
 
 pub use heli_telemetry::{FlightMetrics, StepMetrics, Tracking, TrackingSummary, tracking};
 
@@ -204,8 +204,17 @@ fn drain<W: Write>(
         // Read before draining: entries pushed before `done` are then all seen.
         let finished = done.load(Ordering::Acquire);
         let mut any = false;
-        while let Ok(entry) = ring.pop() {
-            log.write(&entry)?;
+        // Read in place (no copy out of the ring), a block's worth at a time so that the
+        // flight gets the room back as the log goes.
+        while let Ok(chunk) = ring.read_chunk(ring.slots().clamp(1, BLOCK_ENTRIES)) {
+            let (first, second) = chunk.as_slices();
+            for entry in first {
+                log.write(entry)?;
+            }
+            for entry in second {
+                log.write(entry)?;
+            }
+            chunk.commit_all();
             any = true;
         }
         if finished {
