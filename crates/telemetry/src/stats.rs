@@ -60,8 +60,9 @@ impl FlightMetrics {
 /// for days. Not for the real-time thread (a step's window allocates a little).
 #[derive(Debug, Clone)]
 pub struct FlightStats {
-    /// Pitch with steps analysed, and with none (`pd-travel`: a loop's output).
-    pitch: [TrackingAccumulator; 2],
+    /// Pitch, its steps analysed (without them, for `pd-travel` whose pitch reference is a
+    /// loop's output, the same rms).
+    pitch: TrackingAccumulator,
     elevation_rate: TrackingAccumulator,
     travel_rate: TrackingAccumulator,
     ticks: u64,
@@ -94,10 +95,7 @@ impl FlightStats {
     /// No record yet.
     pub fn new() -> Self {
         Self {
-            pitch: [
-                TrackingAccumulator::new(STEP_JUMP),
-                TrackingAccumulator::new(f64::INFINITY),
-            ],
+            pitch: TrackingAccumulator::new(STEP_JUMP),
             elevation_rate: TrackingAccumulator::new(STEP_JUMP),
             travel_rate: TrackingAccumulator::new(STEP_JUMP),
             ticks: 0,
@@ -117,16 +115,11 @@ impl FlightStats {
 
     /// Adds one record.
     pub fn push(&mut self, r: &TickRecord) {
-        let x = if r.truth.iter().all(|v| v.is_finite()) {
-            r.truth
-        } else {
-            r.estimate
-        };
+        let truth_known = r.truth.iter().all(|v| v.is_finite());
+        let x = if truth_known { &r.truth } else { &r.estimate };
         let t = r.time_s;
         let (p, e, e_dot, lambda_dot) = (x[0], x[2], x[3], x[5]);
-        for acc in &mut self.pitch {
-            acc.push(t, r.reference[0], p);
-        }
+        self.pitch.push(t, r.reference[0], p);
         self.elevation_rate.push(t, r.reference[1], e_dot);
         self.travel_rate.push(t, r.reference[3], lambda_dot);
         self.ticks += 1;
@@ -154,10 +147,10 @@ impl FlightStats {
         if r.flags & flags::NON_FINITE != 0 {
             self.non_finite += 1;
         }
-        if !x.iter().all(|v| v.is_finite()) || e.abs() > 1.5 {
+        if !(truth_known || x.iter().all(|v| v.is_finite())) || e.abs() > 1.5 {
             self.diverged = true;
         }
-        self.last = x;
+        self.last = *x;
     }
 
     /// Records so far.
@@ -182,7 +175,11 @@ impl FlightStats {
         };
         FlightMetrics {
             tracking: TrackingSummary {
-                pitch: self.pitch[usize::from(!pitch_steps)].finish(),
+                pitch: if pitch_steps {
+                    self.pitch.finish()
+                } else {
+                    self.pitch.finish_rms()
+                },
                 elevation_rate: self.elevation_rate.finish(),
                 travel_rate: self.travel_rate.finish(),
             },

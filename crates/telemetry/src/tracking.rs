@@ -164,6 +164,7 @@ impl TrackingAccumulator {
     }
 
     /// The sample at time `t`: reference `r`, response `y`.
+    #[inline]
     pub fn push(&mut self, t: f64, r: f64, y: f64) {
         let e = y - r;
         if e.is_finite() {
@@ -177,27 +178,34 @@ impl TrackingAccumulator {
                 .open
                 .as_ref()
                 .is_some_and(|step| (r - step.target).abs() > self.jump);
-            if (change || drifted)
-                && let Some(step) = self.open.take()
-            {
-                self.steps.push(step.close(t));
-            }
-            if change {
-                self.open = Some(OpenStep {
-                    t0: t,
-                    from: r_prev,
-                    target: r,
-                    t10: None,
-                    t90: None,
-                    overshoot: 0.0,
-                    recent: VecDeque::new(),
-                });
+            if change || drifted {
+                self.step_changed(t, r_prev, r, change);
             }
         }
         if let Some(step) = self.open.as_mut() {
             step.observe(t, y);
         }
         self.previous = Some((t, r));
+    }
+
+    /// The reference jumped (`change`: a new step from `r_prev` to `r` at `t`) or drifted
+    /// from the open step's target: the open step closes. Out of line (a step is rare).
+    #[inline(never)]
+    fn step_changed(&mut self, t: f64, r_prev: f64, r: f64, change: bool) {
+        if let Some(step) = self.open.take() {
+            self.steps.push(step.close(t));
+        }
+        if change {
+            self.open = Some(OpenStep {
+                t0: t,
+                from: r_prev,
+                target: r,
+                t10: None,
+                t90: None,
+                overshoot: 0.0,
+                recent: VecDeque::new(),
+            });
+        }
     }
 
     /// The analysis of the samples so far (a step still open ends one sample period after
@@ -208,12 +216,25 @@ impl TrackingAccumulator {
             steps.push(step.close(t_last + self.last_dt));
         }
         Tracking {
-            rms: if self.count > 0 {
-                (self.sum_sq / self.count as f64).sqrt()
-            } else {
-                f64::NAN
-            },
+            rms: self.rms(),
             steps,
+        }
+    }
+
+    /// The rms alone, no step analysed: what an accumulator with an infinite `jump` would
+    /// finish with (the rms does not depend on `jump`).
+    pub fn finish_rms(&self) -> Tracking {
+        Tracking {
+            rms: self.rms(),
+            steps: Vec::new(),
+        }
+    }
+
+    fn rms(&self) -> f64 {
+        if self.count > 0 {
+            (self.sum_sq / self.count as f64).sqrt()
+        } else {
+            f64::NAN
         }
     }
 }
@@ -297,5 +318,52 @@ mod window_tests {
         assert_eq!(m.steps.len(), 1);
         assert!((m.steps[0].hold_s - 1.02).abs() < 0.01, "{:?}", m.steps[0]);
         assert!(m.steps[0].final_error < 0.011, "{:?}", m.steps[0]);
+    }
+}
+
+#[cfg(test)]
+mod rms_tests {
+    use super::*;
+
+    #[test]
+    fn the_rms_alone_is_an_infinite_jumps_analysis() {
+        // Steps, a ramp, non-finite samples: the rms does not depend on `jump`.
+        let t: Vec<f64> = (0..3000).map(|i| f64::from(i) * 1e-3).collect();
+        let r: Vec<f64> = t
+            .iter()
+            .map(|&t| {
+                if t < 1.0 {
+                    0.0
+                } else if t < 2.0 {
+                    0.4
+                } else {
+                    0.4 - t
+                }
+            })
+            .collect();
+        let y: Vec<f64> = t
+            .iter()
+            .enumerate()
+            .map(|(i, &t)| {
+                if i % 97 == 0 {
+                    f64::NAN
+                } else {
+                    (3.0 * t).sin()
+                }
+            })
+            .collect();
+        let mut stepped = TrackingAccumulator::new(0.01);
+        let mut infinite = TrackingAccumulator::new(f64::INFINITY);
+        for i in 0..t.len() {
+            stepped.push(t[i], r[i], y[i]);
+            infinite.push(t[i], r[i], y[i]);
+        }
+        assert!(!stepped.finish().steps.is_empty());
+        assert_eq!(stepped.finish_rms(), infinite.finish());
+        assert_eq!(
+            stepped.finish_rms().rms.to_bits(),
+            stepped.finish().rms.to_bits()
+        );
+        assert!(TrackingAccumulator::new(0.01).finish_rms().rms.is_nan());
     }
 }
