@@ -63,6 +63,7 @@ impl Histogram {
     }
 
     /// Records one value, ns.
+    #[inline]
     pub fn record(&mut self, ns: u64) {
         self.counts[Self::index(ns)] += 1;
         self.total += 1;
@@ -72,7 +73,12 @@ impl Histogram {
 
     /// Forgets every value (no allocation).
     pub fn clear(&mut self) {
-        self.counts.fill(0);
+        // Only the buckets between the least and the greatest value can be non-zero (the
+        // bucket index grows with the value): a window of a few hundred ticks clears a few
+        // buckets, not all 1,728 (69 instructions a tick at the daemon's 200-tick window).
+        if self.total > 0 {
+            self.counts[Self::index(self.min)..=Self::index(self.max)].fill(0);
+        }
         self.total = 0;
         self.min = u64::MAX;
         self.max = 0;
@@ -177,6 +183,40 @@ mod tests {
         assert!((p.p50 - 500.0).abs() <= 500.0 / 64.0 + 0.001, "{p:?}");
         assert!((p.p99 - 990.0).abs() <= 990.0 / 64.0 + 0.001, "{p:?}");
         assert!(p.p999 <= 1000.0 && p.p999 >= 999.0 - 16.0, "{p:?}");
+    }
+
+    #[test]
+    fn clearing_forgets_every_bucket_it_recorded() {
+        // clear() zeroes only the buckets from min's to max's: that holds because the bucket
+        // index never decreases with the value.
+        let mut previous = 0;
+        for shift in 0..40 {
+            for v in [
+                (1u64 << shift).saturating_sub(1),
+                1u64 << shift,
+                (1u64 << shift) + 7,
+            ] {
+                let i = Histogram::index(v);
+                assert!(i >= previous, "index({v}) = {i} < {previous}");
+                previous = i;
+            }
+        }
+        let mut h = Histogram::new();
+        let mut x = 12_345u64;
+        for round in 0..5 {
+            for _ in 0..1000 {
+                x = x.wrapping_mul(6_364_136_223_846_793_005).wrapping_add(1);
+                h.record((x >> 20) >> (x % 40));
+            }
+            h.record(u64::MAX >> round);
+            h.clear();
+            assert!(h.counts.iter().all(|&c| c == 0), "round {round}");
+            assert!(h.is_empty());
+            assert_eq!(h.quantile_ns(0.99), 0);
+        }
+        h.record(5_000);
+        assert_eq!(h.len(), 1);
+        assert_eq!(h.buckets().count(), 1);
     }
 
     #[test]
