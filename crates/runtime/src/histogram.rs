@@ -47,8 +47,10 @@ impl Histogram {
         if octave >= 10 + OCTAVES {
             return BUCKETS - 1;
         }
-        let base = 1u64 << octave;
-        let sub = ((v - base) * SUB_BUCKETS as u64 / base) as usize;
+        // `(v - 2^octave) * 64 / 2^octave` as a shift: a division by a power of two the
+        // compiler cannot see is one (a divide on the tick path).
+        let sub =
+            ((v - (1u64 << octave)) >> (octave - SUB_BUCKETS.trailing_zeros() as usize)) as usize;
         SUB_BUCKETS * (octave - 9) + sub
     }
 
@@ -183,6 +185,34 @@ mod tests {
         assert!((p.p50 - 500.0).abs() <= 500.0 / 64.0 + 0.001, "{p:?}");
         assert!((p.p99 - 990.0).abs() <= 990.0 / 64.0 + 0.001, "{p:?}");
         assert!(p.p999 <= 1000.0 && p.p999 >= 999.0 - 16.0, "{p:?}");
+    }
+
+    #[test]
+    fn the_bucket_index_is_the_log_linear_formula() {
+        let formula = |v: u64| -> usize {
+            if v < LINEAR_LIMIT_NS {
+                return (v / LINEAR_WIDTH_NS) as usize;
+            }
+            let octave = (63 - v.leading_zeros()) as usize;
+            if octave >= 10 + OCTAVES {
+                return BUCKETS - 1;
+            }
+            let base = 1u64 << octave;
+            SUB_BUCKETS * (octave - 9) + ((v - base) * SUB_BUCKETS as u64 / base) as usize
+        };
+        let mut x = 99u64;
+        for _ in 0..200_000 {
+            x = x
+                .wrapping_mul(6_364_136_223_846_793_005)
+                .wrapping_add(1_442_695_040_888_963_407);
+            let v = (x >> 24) >> (x % 41);
+            assert_eq!(Histogram::index(v), formula(v), "{v}");
+        }
+        for shift in 0..64 {
+            for v in [(1u64 << shift) - 1, 1u64 << shift, (1u64 << shift) | 1] {
+                assert_eq!(Histogram::index(v), formula(v), "{v}");
+            }
+        }
     }
 
     #[test]
