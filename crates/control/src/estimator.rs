@@ -187,6 +187,55 @@ pub struct LinearObserver {
     /// The applied input after the motors' lag, `[V_s_tilde, V_d]`, V.
     u_lagged: Vector2<f64>,
     rejected: u64,
+    /// `Ad`, `Bd` and `Gd` are zero outside [`AD_COLS`], [`BD_COLS`], [`GD_COLS`]: the
+    /// prediction skips those terms ([`LinearObserver::linear_prediction_sparse`]).
+    sparse_predict: bool,
+}
+
+/// The columns of `Ad` (6x6) that may be nonzero, per row, in the helicopter's chain
+/// structure: `p <- p_dot`, `e <- e_dot`, `lambda <- lambda_dot <- p`, nothing else.
+const AD_COLS: [&[usize]; 6] = [
+    &[idx::P, idx::P_DOT],
+    &[idx::P_DOT],
+    &[idx::E, idx::E_DOT],
+    &[idx::E_DOT],
+    &[idx::P, idx::P_DOT, idx::LAMBDA, idx::LAMBDA_DOT],
+    &[idx::P, idx::P_DOT, idx::LAMBDA_DOT],
+];
+/// The columns `[V_s_tilde, V_d]` of `Bd` (6x2) that may be nonzero, per row.
+const BD_COLS: [&[usize]; 6] = [&[1], &[1], &[0], &[0], &[1], &[1]];
+/// The columns `[d_s, d_d, d_lambda]` of `Gd` (6x3) that may be nonzero, per row.
+const GD_COLS: [&[usize]; 6] = [&[1], &[1], &[0], &[0], &[1, 2], &[1, 2]];
+
+/// Whether every entry of `m` outside the columns `cols` of its row is zero (either sign).
+fn within<const R: usize, const C: usize>(m: &SMatrix<f64, R, C>, cols: &[&[usize]; R]) -> bool {
+    (0..R).all(|i| (0..C).all(|j| cols[i].contains(&j) || m[(i, j)] == 0.0))
+}
+
+/// Row `i` of `m x` over the listed columns only, in nalgebra's order (column by column, the
+/// first product first): the dense product's sum with the terms of the other columns left
+/// out. Written out (a macro, not a loop over the column lists) so that it compiles to
+/// straight-line code.
+///
+/// Leaving out a term `0 * x_j` (zero coefficient, finite `x_j`: a signed zero) does not
+/// change a sum of IEEE additions unless the sum is `-0`: adding a signed zero to a nonzero
+/// value gives the value, and a sum is `-0` only when every term is `-0`. So with finite
+/// inputs where the coefficients are zero, a sum of such sums equals the dense one bit for
+/// bit whenever it is not `-0` ([`none_zero`]); the callers fall back to the dense product
+/// then.
+macro_rules! dot {
+    ($m:expr, $i:expr, $x:expr; $c0:expr $(, $c:expr)*) => {
+        $m[($i, $c0)] * $x[$c0] $(+ $m[($i, $c)] * $x[$c])*
+    };
+}
+
+/// Whether none of `v` is zero (of either sign; nor NaN), by their product: a zero or NaN
+/// product says one might be (or the product underflowed), and the caller falls back to the
+/// dense product. Fewer instructions than testing each.
+#[inline(always)]
+fn none_zero(v: &State) -> bool {
+    let pairs = [v[0] * v[2] * v[4], v[1] * v[3] * v[5]];
+    (pairs[0] * pairs[1]).abs() > 0.0
 }
 
 /// The part of the helicopter's nonlinear model a linear observer's prediction adds, so that
@@ -274,6 +323,7 @@ impl LinearObserver {
             input_lag: None,
             u_lagged: Vector2::zeros(),
             rejected: 0,
+            sparse_predict: within(&ad, &AD_COLS) && within(&bd, &BD_COLS),
         })
     }
 
@@ -324,6 +374,7 @@ impl LinearObserver {
             }
         }
         self.disturbed = disturbed;
+        self.sparse_predict &= within(&gd, &GD_COLS);
         self.gd = gd;
         self.ld = ld;
         Ok(self)
@@ -489,10 +540,9 @@ impl LinearObserver {
             self.u_lagged += (u - self.u_lagged) * alpha;
             u = self.u_lagged;
         }
-        let mut x_bar = if self.disturbed == [false; 3] {
-            self.ad * self.x_hat + self.bd * u
-        } else {
-            self.ad * self.x_hat + self.bd * u + self.gd * self.d_hat
+        let mut x_bar = match self.linear_prediction_sparse(&u) {
+            Some(x_bar) => x_bar,
+            None => self.linear_prediction_dense(&u),
         };
         if let Some(model) = &self.nonlinear {
             let u_true = u + Vector2::new(self.d_hat[0], self.d_hat[1]);
@@ -505,6 +555,47 @@ impl LinearObserver {
             x_bar[idx::LAMBDA_DOT] += dt * lambda_ddot;
         }
         x_bar
+    }
+
+    /// `Ad x_hat + Bd u (+ Gd d_hat with bias states)`.
+    fn linear_prediction_dense(&self, u: &Vector2<f64>) -> State {
+        if self.disturbed == [false; 3] {
+            self.ad * self.x_hat + self.bd * u
+        } else {
+            self.ad * self.x_hat + self.bd * u + self.gd * self.d_hat
+        }
+    }
+
+    /// [`LinearObserver::linear_prediction_dense`] over the columns of [`AD_COLS`],
+    /// [`BD_COLS`] and [`GD_COLS`] only, where the matrices are zero elsewhere; `None` where
+    /// it might differ from the dense one (see `dot!`: a non-finite input or a `-0`
+    /// result). `x_hat` and `d_hat` are always finite (only finite values are taken).
+    #[inline]
+    fn linear_prediction_sparse(&self, u: &Vector2<f64>) -> Option<State> {
+        if !(self.sparse_predict && u[0].is_finite() && u[1].is_finite()) {
+            return None;
+        }
+        // The rows and columns of `AD_COLS`, `BD_COLS` and `GD_COLS`.
+        use idx::{E, E_DOT, LAMBDA, LAMBDA_DOT, P, P_DOT};
+        let (ad, x, bd) = (&self.ad, &self.x_hat, &self.bd);
+        let mut x_bar = State::new(
+            dot!(ad, 0, x; P, P_DOT) + dot!(bd, 0, u; 1),
+            dot!(ad, 1, x; P_DOT) + dot!(bd, 1, u; 1),
+            dot!(ad, 2, x; E, E_DOT) + dot!(bd, 2, u; 0),
+            dot!(ad, 3, x; E_DOT) + dot!(bd, 3, u; 0),
+            dot!(ad, 4, x; P, P_DOT, LAMBDA, LAMBDA_DOT) + dot!(bd, 4, u; 1),
+            dot!(ad, 5, x; P, P_DOT, LAMBDA_DOT) + dot!(bd, 5, u; 1),
+        );
+        if self.disturbed != [false; 3] {
+            let (gd, d) = (&self.gd, &self.d_hat);
+            x_bar[0] += dot!(gd, 0, d; 1);
+            x_bar[1] += dot!(gd, 1, d; 1);
+            x_bar[2] += dot!(gd, 2, d; 0);
+            x_bar[3] += dot!(gd, 3, d; 0);
+            x_bar[4] += dot!(gd, 4, d; 1, 2);
+            x_bar[5] += dot!(gd, 5, d; 1, 2);
+        }
+        none_zero(&x_bar).then_some(x_bar)
     }
 
     /// `d_hat + Ld innovation` (the estimate as it is when no bias is estimated).
@@ -798,6 +889,161 @@ mod tests {
             l4_over_j_lambda: d.l4 / d.j_lambda,
             dt_s: 1e-3,
         }
+    }
+
+    /// A small deterministic generator (xorshift) for the bit-for-bit comparisons.
+    struct Rng(u64);
+
+    impl Rng {
+        fn next(&mut self) -> u64 {
+            self.0 ^= self.0 << 13;
+            self.0 ^= self.0 >> 7;
+            self.0 ^= self.0 << 17;
+            self.0
+        }
+
+        /// Mostly ordinary values of either sign, sometimes a signed zero, a tiny or a huge one.
+        fn value(&mut self) -> f64 {
+            let r = self.next();
+            let x = (r >> 11) as f64 / (1u64 << 53) as f64 * 2.0 - 1.0;
+            match r % 16 {
+                0 => 0.0,
+                1 => -0.0,
+                2 => x * 1e-300,
+                3 => x * 1e300,
+                _ => x,
+            }
+        }
+
+        /// A matrix with random entries where `cols` allows them (sometimes zero) and zeros
+        /// elsewhere.
+        fn within<const R: usize, const C: usize>(
+            &mut self,
+            cols: &[&[usize]; R],
+        ) -> SMatrix<f64, R, C> {
+            SMatrix::from_fn(|i, j| {
+                if cols[i].contains(&j) {
+                    self.value()
+                } else if self.next().is_multiple_of(2) {
+                    0.0
+                } else {
+                    -0.0
+                }
+            })
+        }
+    }
+
+    #[test]
+    fn the_sparse_prediction_is_the_dense_one_bit_for_bit() {
+        let mut rng = Rng(0x9e37_79b9_7f4a_7c15);
+        let bits = |x: &State| x.map(f64::to_bits);
+        let mut sparse_ticks = 0;
+        for case in 0..400 {
+            let ad = rng.within::<6, 6>(&AD_COLS);
+            let bd = rng.within::<6, 2>(&BD_COLS);
+            let gd = rng.within::<6, 3>(&GD_COLS);
+            let mut o = LinearObserver::new(ad, bd, SMatrix::zeros(), [true; 3]).unwrap();
+            assert!(o.sparse_predict);
+            if case % 2 == 0 {
+                let disturbed = [true, case % 4 == 0, case % 8 == 0];
+                o = o
+                    .with_disturbances(disturbed, gd, SMatrix::zeros())
+                    .unwrap();
+                assert!(o.sparse_predict);
+            }
+            for tick in 0..50 {
+                o.x_hat = State::from_fn(|_, _| rng.value());
+                o.d_hat = Vector3::from_fn(|_, _| rng.value());
+                if tick == 0 {
+                    o.x_hat = State::zeros();
+                }
+                let mut u = Vector2::from_fn(|_, _| rng.value());
+                match rng.next() % 32 {
+                    0 => u[0] = f64::NAN,
+                    1 => u[1] = f64::INFINITY,
+                    _ => {}
+                }
+                let dense = o.linear_prediction_dense(&u);
+                if let Some(sparse) = o.linear_prediction_sparse(&u) {
+                    sparse_ticks += 1;
+                    assert_eq!(bits(&sparse), bits(&dense), "case {case} tick {tick}");
+                }
+            }
+        }
+        assert!(
+            sparse_ticks > 10_000,
+            "the sparse path ran {sparse_ticks} times"
+        );
+        // A dense matrix: the prediction is the dense one.
+        let ad = SMatrix::<f64, 6, 6>::from_fn(|i, j| 1.0 + (i * 6 + j) as f64 * 0.01);
+        let o = LinearObserver::new(ad, SMatrix::zeros(), SMatrix::zeros(), [true; 3]).unwrap();
+        assert!(!o.sparse_predict);
+        let mut a = o;
+        a.set_estimate(&State::new(0.1, 0.2, 0.3, 0.4, 0.5, 0.6));
+        let mut b = a;
+        let x = a.predict_only([0.1, 0.2]);
+        assert_eq!(bits(&x), bits(&(ad * b.estimate())));
+        b.sparse_predict = false;
+        assert_eq!(bits(&b.predict_only([0.1, 0.2])), bits(&x));
+    }
+
+    #[test]
+    fn an_observer_updates_as_with_dense_products() {
+        // Whole ticks of the heli's own model, with bias states and the nonlinear prediction,
+        // against the same observer forced onto the dense products.
+        let plant = Plant::new(
+            Params::new(Preset::Heli3To10.geometry(), Thrust::HoverVoltage(7.3)).unwrap(),
+        );
+        let linear = plant.linearize();
+        let dt = 1e-3;
+        let ad = SMatrix::<f64, 6, 6>::identity() + linear.a * dt;
+        let bd = linear.b * dt;
+        let mut l = SMatrix::<f64, 6, 3>::zeros();
+        for (j, &state) in OUTPUT_STATE.iter().enumerate() {
+            l[(state, j)] = 0.1;
+            l[(state + 1, j)] = 2.0;
+        }
+        let gd = SMatrix::<f64, 6, 3>::from_fn(|i, j| if j < 2 { bd[(i, j)] } else { 0.0 });
+        let ld = SMatrix::<f64, 3, 3>::from_element(0.01);
+        let mut fast = LinearObserver::new(ad, bd, l, [true; 3])
+            .unwrap()
+            .with_disturbances([true, true, false], gd, ld)
+            .unwrap()
+            .with_nonlinear_prediction(prediction(&plant))
+            .unwrap();
+        assert!(fast.sparse_predict);
+        let mut dense = fast;
+        dense.sparse_predict = false;
+        let mut rng = Rng(12345);
+        for k in 0..5000 {
+            let t = f64::from(k) * dt;
+            let mut y = Measurement {
+                p_rad: 0.2 * (3.0 * t).sin(),
+                e_rad: 0.1 * t.cos(),
+                lambda_rad: 0.5 * t,
+            };
+            let mut u = [0.3 * (7.0 * t).sin(), -0.2 * t.cos()];
+            match rng.next() % 64 {
+                0 => y.e_rad = f64::NAN,
+                1 => u[1] = f64::INFINITY,
+                2 => u = [0.0, -0.0],
+                _ => {}
+            }
+            let (a, b) = if k % 100 == 7 {
+                (fast.predict_only(u), dense.predict_only(u))
+            } else {
+                (fast.update(&y, u), dense.update(&y, u))
+            };
+            assert_eq!(a.map(f64::to_bits), b.map(f64::to_bits), "tick {k}");
+            assert_eq!(fast, dense_but_sparse(&dense), "tick {k}");
+        }
+    }
+
+    /// `o` with the sparse prediction flag set (to compare the rest of the state).
+    fn dense_but_sparse(o: &LinearObserver) -> LinearObserver {
+        let mut o = *o;
+        o.sparse_predict = true;
+        o
     }
 
     #[test]
