@@ -498,10 +498,14 @@ impl Controller {
                 }
                 self.output(v_s, v_d, &mixed, refs.pitch_rad, e_dot_c, e_ref)
             }
-            Mode::LqrI { k, p } => {
+            Mode::LqrI { .. } => {
                 let (e_dot_c, e_ref) = self.lqr_elevation_rate(x_hat, refs.elevation);
                 let p_c = refs.pitch_rad;
                 let shaped = self.shape(p_c, e_dot_c, refs.elevation);
+                // The gains by reference (not a copy of the mode's 112 bytes each tick).
+                let Mode::LqrI { k, p } = &self.mode else {
+                    unreachable!("matched above")
+                };
                 let (p_r, e_dot_r) = (shaped.pitch_rad, shaped.elevation_rate_rad_per_s);
                 let [gamma, zeta] = self.lqr_integrators;
                 let x5 = SVector::<f64, 5>::from([
@@ -578,6 +582,7 @@ impl Controller {
     /// The LQR modes' `V_s` at `V_s_tilde = 0`: `V_s_star`, or with the attitude trim the
     /// nonlinear model's equilibrium `V_s_star cos e / cos p` at the estimate (`trig`, if
     /// given, is its trigonometry).
+    #[inline]
     fn hover_v_s(&self, x_hat: &State, trig: Option<AttitudeTrig>) -> f64 {
         let v_s_star = self.config.v_s_star_v;
         if !self.config.attitude_trim {

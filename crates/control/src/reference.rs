@@ -234,6 +234,70 @@ pub struct ReferenceShaper {
     /// The last `lead_ticks` trajectory points `[p, p_dot, e_dot]`, oldest at `next`.
     history: [[f64; 3]; MAX_LEAD_TICKS],
     next: usize,
+    /// The pitch tracker's constants, from the bound and the period (`None`: unshaped).
+    pitch: Option<Fhan>,
+    /// The elevation-rate slew limit per period, `K2 elevation_v_s_max_v dt` (`None`:
+    /// unshaped).
+    elevation_max_step: Option<f64>,
+}
+
+/// `fhan`'s constants for a bound `r` and period `h`, computed once (as `fhan` computes
+/// them, so the same bits).
+#[derive(Debug, Clone, Copy, PartialEq)]
+struct Fhan {
+    h: f64,
+    r: f64,
+    /// `-r`.
+    neg_r: f64,
+    /// `r h`.
+    d: f64,
+    /// `h d`.
+    d0: f64,
+    /// `d d`.
+    d_squared: f64,
+    /// `8 r`.
+    eight_r: f64,
+}
+
+impl Fhan {
+    fn new(r: f64, h: f64) -> Self {
+        let d = r * h;
+        Self {
+            h,
+            r,
+            neg_r: -r,
+            d,
+            d0: h * d,
+            d_squared: d * d,
+            eight_r: 8.0 * r,
+        }
+    }
+
+    /// `fhan(x1, x2, r, h)`, bit for bit.
+    #[inline]
+    fn eval(&self, x1: f64, x2: f64) -> f64 {
+        let Self {
+            h,
+            neg_r,
+            d,
+            d0,
+            d_squared,
+            eight_r,
+            ..
+        } = *self;
+        let y = x1 + h * x2;
+        let a0 = (d_squared + eight_r * y.abs()).sqrt();
+        let a = if y.abs() > d0 {
+            x2 + 0.5 * (a0 - d) * y.signum()
+        } else {
+            x2 + y / h
+        };
+        if a.abs() > d {
+            neg_r * a.signum()
+        } else {
+            neg_r * a / d
+        }
+    }
 }
 
 impl ReferenceShaper {
@@ -260,6 +324,12 @@ impl ReferenceShaper {
             lead_ticks: lead as usize,
             history: [[0.0; 3]; MAX_LEAD_TICKS],
             next: 0,
+            pitch: config
+                .pitch_v_d_max_v
+                .map(|v_d_max| Fhan::new(config.k1 * v_d_max, dt_s)),
+            elevation_max_step: config
+                .elevation_v_s_max_v
+                .map(|v_s_max| config.k2 * v_s_max * dt_s),
         })
     }
 
@@ -297,9 +367,8 @@ impl ReferenceShaper {
             elevation_rate_rad_per_s: e_dot_c,
             ..Shaped::default()
         };
-        if let Some(v_d_max) = self.config.pitch_v_d_max_v {
-            let r = self.config.k1 * v_d_max;
-            let accel = fhan(self.pitch_rad - p_c, self.pitch_rate_rad_per_s, r, h);
+        if let Some(tracker) = &self.pitch {
+            let accel = tracker.eval(self.pitch_rad - p_c, self.pitch_rate_rad_per_s);
             let rate = self.pitch_rate_rad_per_s + h * accel;
             let pitch = self.pitch_rad + h * self.pitch_rate_rad_per_s;
             if accel.is_finite() && rate.is_finite() && pitch.is_finite() {
@@ -314,12 +383,11 @@ impl ReferenceShaper {
                 f64::NAN
             };
         }
-        let shape_elevation = elevation_is_command && self.config.elevation_v_s_max_v.is_some();
+        let shape_elevation = elevation_is_command && self.elevation_max_step.is_some();
         if !shape_elevation && e_dot_c.is_finite() {
             self.elevation_rate_rad_per_s = e_dot_c;
         }
-        if let (true, Some(v_s_max)) = (shape_elevation, self.config.elevation_v_s_max_v) {
-            let max_step = self.config.k2 * v_s_max * h;
+        if let (true, Some(max_step)) = (shape_elevation, self.elevation_max_step) {
             let delta = (e_dot_c - self.elevation_rate_rad_per_s).clamp(-max_step, max_step);
             if delta.is_finite() {
                 self.elevation_rate_rad_per_s += delta;
@@ -341,7 +409,7 @@ impl ReferenceShaper {
             if self.next == self.lead_ticks {
                 self.next = 0;
             }
-            if self.config.pitch_v_d_max_v.is_some() {
+            if self.pitch.is_some() {
                 out.pitch_rad = p;
                 out.pitch_rate_rad_per_s = p_dot;
             }
@@ -355,7 +423,8 @@ impl ReferenceShaper {
 
 /// Han's discrete time-optimal control of the double integrator `x1' = x2`, `x2' = u`,
 /// `|u| <= r`, sampled at `h`: the `u` that brings `(x1, x2)` to rest at 0 fastest, without
-/// chattering near the end.
+/// chattering near the end. ([`Fhan::eval`] is it with the constants computed once.)
+#[cfg(test)]
 fn fhan(x1: f64, x2: f64, r: f64, h: f64) -> f64 {
     let d = r * h;
     let d0 = h * d;
@@ -389,6 +458,39 @@ mod tests {
             1e-3,
         )
         .unwrap()
+    }
+
+    #[test]
+    fn the_precomputed_tracker_is_fhan_bit_for_bit() {
+        let mut state = 0x2545_f491_4f6c_dd1d_u64;
+        let mut value = || {
+            state ^= state << 13;
+            state ^= state >> 7;
+            state ^= state << 17;
+            let x = (state >> 11) as f64 / (1u64 << 53) as f64 * 2.0 - 1.0;
+            match state % 8 {
+                0 => 0.0,
+                1 => -0.0,
+                2 => x * 1e-6,
+                3 => x * 100.0,
+                _ => x,
+            }
+        };
+        for (r, h) in [(1.03, 1e-3), (0.5, 2e-3), (3.7, 1e-4)] {
+            let tracker = Fhan::new(r, h);
+            for _ in 0..20_000 {
+                let (x1, x2) = (value(), value());
+                assert_eq!(
+                    tracker.eval(x1, x2).to_bits(),
+                    fhan(x1, x2, r, h).to_bits(),
+                    "fhan({x1}, {x2}, {r}, {h})"
+                );
+            }
+            for x in [f64::NAN, f64::INFINITY, f64::NEG_INFINITY] {
+                assert_eq!(tracker.eval(x, 0.1).is_nan(), fhan(x, 0.1, r, h).is_nan());
+                assert_eq!(tracker.eval(0.1, x).is_nan(), fhan(0.1, x, r, h).is_nan());
+            }
+        }
     }
 
     #[test]
