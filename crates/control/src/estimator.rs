@@ -238,6 +238,17 @@ fn none_zero(v: &State) -> bool {
     (pairs[0] * pairs[1]).abs() > 0.0
 }
 
+/// Whether every entry of `x` and `d` is finite, without a test per entry: `v * 0` is a signed
+/// zero for a finite `v` and NaN otherwise, and a sum of signed zeros is a zero.
+#[inline(always)]
+fn all_finite_9(x: &State, d: &Vector3<f64>) -> bool {
+    let lanes = [
+        x[0] * 0.0 + x[2] * 0.0 + x[4] * 0.0 + d[0] * 0.0,
+        x[1] * 0.0 + x[3] * 0.0 + x[5] * 0.0 + d[1] * 0.0,
+    ];
+    lanes[0] + lanes[1] + d[2] * 0.0 == 0.0
+}
+
 /// The part of the helicopter's nonlinear model a linear observer's prediction adds, so that
 /// the estimate is not biased where the linear model is off (away from `p = e = 0`).
 ///
@@ -627,7 +638,7 @@ impl LinearObserver {
     /// Takes `next` and `d_next` as the estimate if they are finite (else keeps the old ones
     /// and counts it).
     fn commit(&mut self, next: &State, d_next: &Vector3<f64>) -> State {
-        if next.iter().chain(d_next.iter()).all(|v| v.is_finite()) {
+        if all_finite_9(next, d_next) {
             self.x_hat = *next;
             self.d_hat = *d_next;
             self.refresh_trig();
@@ -985,6 +996,25 @@ mod tests {
         assert_eq!(bits(&x), bits(&(ad * b.estimate())));
         b.sparse_predict = false;
         assert_eq!(bits(&b.predict_only([0.1, 0.2])), bits(&x));
+    }
+
+    #[test]
+    fn the_finiteness_test_is_that_of_each_entry() {
+        let mut rng = Rng(777);
+        for _ in 0..20_000 {
+            let mut x = State::from_fn(|_, _| rng.value());
+            let mut d = Vector3::from_fn(|_, _| rng.value());
+            let bad = [f64::NAN, f64::INFINITY, f64::NEG_INFINITY, f64::MAX];
+            for _ in 0..rng.next() % 3 {
+                let v = bad[(rng.next() % 4) as usize];
+                match (rng.next() % 9) as usize {
+                    i @ 0..6 => x[i] = v,
+                    i => d[i - 6] = v,
+                }
+            }
+            let want = x.iter().chain(d.iter()).all(|v| v.is_finite());
+            assert_eq!(all_finite_9(&x, &d), want, "{x} {d}");
+        }
     }
 
     #[test]
