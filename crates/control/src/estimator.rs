@@ -583,7 +583,8 @@ impl LinearObserver {
     /// result). `x_hat` and `d_hat` are always finite (only finite values are taken).
     #[inline]
     fn linear_prediction_sparse(&self, u: &Vector2<f64>) -> Option<State> {
-        if !(self.sparse_predict && u[0].is_finite() && u[1].is_finite()) {
+        // `u` finite (`v * 0` is NaN for a non-finite `v`, else a signed zero).
+        if !(self.sparse_predict && u[0] * 0.0 + u[1] * 0.0 == 0.0) {
             return None;
         }
         // The rows and columns of `AD_COLS`, `BD_COLS` and `GD_COLS`.
