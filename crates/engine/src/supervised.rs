@@ -12,7 +12,7 @@
 
 use heli_control::{ElevationRef, References};
 use heli_hal::{JoystickSample, Rig};
-use heli_scenario::Scenario;
+use heli_scenario::{Scenario, ScenarioCursor};
 use heli_telemetry::{Event, EventKind, TickInputs, TickRecord, flags, input_flags};
 
 use crate::supervisor::{Supervisor, SupervisorInputs, SupervisorState, Transition, Trigger};
@@ -115,6 +115,8 @@ pub struct SupervisedLoop {
     control: ControlLoop,
     supervisor: Supervisor,
     references: ReferenceSource,
+    /// The scenario's references, looked up by a cursor that follows the loop's time.
+    scenario: ScenarioCursor,
     duration_s: Option<f64>,
     /// Loop periods from the first step to the current one.
     period_index: u64,
@@ -178,6 +180,7 @@ impl SupervisedLoop {
         Self {
             control,
             supervisor,
+            scenario: ScenarioCursor::new(&references.scenario),
             references,
             duration_s,
             period_index: 0,
@@ -317,7 +320,7 @@ impl SupervisedLoop {
                         joystick_xy: [j.x, j.y],
                     }
                 }
-                None => self.references.scenario.references_at(time_s),
+                None => self.scenario.references_at(time_s),
             });
         let mut outcome = self
             .control

@@ -284,15 +284,21 @@ impl Scenario {
         Ok(())
     }
 
-    /// The references at time `t_s` (pure: the same time gives the same references).
-    pub fn references_at(&self, t_s: f64) -> References {
-        let mut r = References {
+    /// The references outside every segment.
+    fn default_references(&self) -> References {
+        References {
             elevation: match self.elevation {
                 DefaultElevation::Level => ElevationRef::Angle(0.0),
                 DefaultElevation::Rate => ElevationRef::Rate(0.0),
             },
             ..References::default()
-        };
+        }
+    }
+
+    /// The references at time `t_s` (pure: the same time gives the same references).
+    /// [`ScenarioCursor`] gives the same, faster, for times that mostly go forward.
+    pub fn references_at(&self, t_s: f64) -> References {
+        let mut r = self.default_references();
         for s in self.segments.iter().filter(|s| s.contains(t_s)) {
             if let Some(p) = s.pitch_rad {
                 r.pitch_rad = p;
@@ -308,5 +314,89 @@ impl Scenario {
             }
         }
         r
+    }
+}
+
+/// A scenario's references as a table of the intervals between its segments' ends, with a
+/// cursor at the interval of the latest lookup: [`Scenario::references_at`], bit for bit, in
+/// a few comparisons per lookup while time goes forward (a jump, or time going back, looks
+/// the interval up again). Built once (it allocates); lookups allocate nothing.
+///
+/// Between two neighbouring ends (every segment's `from_s` and `to_s`, sorted) the set of
+/// segments that contain a time does not change, so neither do the references: the table
+/// holds them as [`Scenario::references_at`] gives them at the interval's start.
+#[derive(Debug, Clone, PartialEq)]
+pub struct ScenarioCursor {
+    /// The segments' ends, ascending, each once (empty without segments).
+    bounds: Box<[f64]>,
+    /// `refs[k]`: the references on `[bounds[k - 1], bounds[k])` (`refs[0]` before the
+    /// first end, the last after the last end: the defaults).
+    refs: Box<[References]>,
+    /// The interval of the latest lookup.
+    cursor: usize,
+    /// A segment's end is not a number: no table, every lookup asks the scenario.
+    fallback: Option<Scenario>,
+}
+
+impl ScenarioCursor {
+    /// The table of `scenario`, its cursor before the first segment.
+    pub fn new(scenario: &Scenario) -> Self {
+        let defaults = scenario.default_references();
+        if scenario
+            .segments
+            .iter()
+            .any(|s| s.from_s.is_nan() || s.to_s.is_nan())
+        {
+            return Self {
+                bounds: Box::new([]),
+                refs: Box::new([defaults]),
+                cursor: 0,
+                fallback: Some(scenario.clone()),
+            };
+        }
+        let mut bounds: Vec<f64> = scenario
+            .segments
+            .iter()
+            .flat_map(|s| [s.from_s, s.to_s])
+            .collect();
+        bounds.sort_by(f64::total_cmp);
+        // -0 and +0 are the same end (the comparisons of `contains` do not tell them apart).
+        bounds.dedup_by(|a, b| a == b);
+        let refs: Vec<References> = std::iter::once(defaults)
+            .chain(bounds.iter().map(|&b| scenario.references_at(b)))
+            .collect();
+        Self {
+            bounds: bounds.into_boxed_slice(),
+            refs: refs.into_boxed_slice(),
+            cursor: 0,
+            fallback: None,
+        }
+    }
+
+    /// The references at time `t_s`: [`Scenario::references_at`] of the scenario the cursor
+    /// was built from.
+    #[inline]
+    pub fn references_at(&mut self, t_s: f64) -> References {
+        let k = self.cursor;
+        let after_start = k == 0 || self.bounds[k - 1] <= t_s;
+        let before_end = k == self.bounds.len() || t_s < self.bounds[k];
+        if !(after_start && before_end) {
+            self.seek(t_s);
+        }
+        match &self.fallback {
+            None => self.refs[self.cursor],
+            Some(scenario) => scenario.references_at(t_s),
+        }
+    }
+
+    /// Moves the cursor to the interval of `t_s` (NaN: before the first end, where no
+    /// segment contains it either).
+    #[inline(never)]
+    fn seek(&mut self, t_s: f64) {
+        self.cursor = if t_s.is_nan() {
+            0
+        } else {
+            self.bounds.partition_point(|&b| b <= t_s)
+        };
     }
 }
