@@ -332,15 +332,39 @@ impl ControlLoop {
         drive: Drive,
         clock: &mut C,
     ) -> TickOutcome {
-        let mut record = TickRecord {
-            tick: self.tick,
-            time_s,
-            ..TickRecord::default()
-        };
+        let mut record = TickRecord::default();
+        let (output, hal_error) =
+            self.act_into(rig, sensed, refs, time_s, drive, clock, &mut record);
+        TickOutcome {
+            record,
+            output,
+            hal_error,
+        }
+    }
+
+    /// [`ControlLoop::act`] with the record filled in place: `record` is a default
+    /// [`TickRecord`] (only what differs from it is written), in the caller's outcome, so that
+    /// the record is not copied on the way out. Returns the control output and the rig's
+    /// error, as [`TickOutcome`] has them.
+    #[allow(clippy::too_many_arguments)]
+    #[inline]
+    pub(crate) fn act_into<R: Rig + ?Sized, C: StageClock>(
+        &mut self,
+        rig: &mut R,
+        sensed: &Sensed,
+        refs: &References,
+        time_s: f64,
+        drive: Drive,
+        clock: &mut C,
+        record: &mut TickRecord,
+    ) -> (ControlOutput, Option<HalError>) {
+        record.tick = self.tick;
+        record.time_s = time_s;
         self.tick += 1;
         if let Some(e) = sensed.hal_error {
             record.timing_ns[1] = sensed.stage_ns[0];
-            return self.fail(rig, record, e);
+            self.fail(rig, record);
+            return (ControlOutput::default(), Some(e));
         }
         let mut x_hat = sensed.estimate;
         // Control time runs from the end of sensing: in the daemon it includes the supervisor.
@@ -428,12 +452,11 @@ impl ControlLoop {
             elapsed(t3, t4),
         ];
         match written {
-            Ok(()) => TickOutcome {
-                record,
-                output,
-                hal_error: None,
-            },
-            Err(e) => self.fail(rig, record, e),
+            Ok(()) => (output, None),
+            Err(e) => {
+                self.fail(rig, record);
+                (ControlOutput::default(), Some(e))
+            }
         }
     }
 
@@ -442,12 +465,10 @@ impl ControlLoop {
         out.applied_v_d = out.motors.front - out.motors.back;
     }
 
-    fn fail<R: Rig + ?Sized>(
-        &mut self,
-        rig: &mut R,
-        mut record: TickRecord,
-        e: HalError,
-    ) -> TickOutcome {
+    /// The rig failed: motors stopped (best effort), the record flagged; the outcome's
+    /// output is then the default one.
+    #[inline(never)]
+    fn fail<R: Rig + ?Sized>(&mut self, rig: &mut R, record: &mut TickRecord) {
         // Best effort: the link may be the thing that failed.
         let _ = rig.stop_motors();
         self.applied_u = [-self.v_s_star_v, 0.0];
@@ -457,11 +478,6 @@ impl ControlLoop {
             .copy_from_slice(self.estimator.estimate().as_slice());
         record.v_f = 0.0;
         record.v_b = 0.0;
-        TickOutcome {
-            record,
-            output: ControlOutput::default(),
-            hal_error: Some(e),
-        }
     }
 }
 

@@ -130,16 +130,14 @@ pub struct SupervisedLoop {
     transitions: Vec<TimedTransition>,
 }
 
-/// What a step was told and what the rig said, as the record keeps it for a replay.
-fn recorded_inputs(inputs: &StepInputs, sensed: &Sensed, link_error_rate: f64) -> TickInputs {
-    let mut r = TickInputs {
-        periods: inputs.periods,
-        overrun_streak: inputs.overrun_streak,
-        stop_requests: inputs.stop_requests,
-        link_error_rate,
-        read_error: sensed.hal_error.map_or(0, |e| e.kind.code()),
-        ..TickInputs::default()
-    };
+/// What a step was told and what the rig said, as the record keeps it for a replay, into
+/// `r`: a default record's inputs (only what differs from the default is written).
+fn record_inputs(r: &mut TickInputs, inputs: &StepInputs, sensed: &Sensed, link_error_rate: f64) {
+    r.periods = inputs.periods;
+    r.overrun_streak = inputs.overrun_streak;
+    r.stop_requests = inputs.stop_requests;
+    r.link_error_rate = link_error_rate;
+    r.read_error = sensed.hal_error.map_or(0, |e| e.kind.code());
     if inputs.log_failed {
         r.flags |= input_flags::LOG_FAILED;
     }
@@ -152,7 +150,7 @@ fn recorded_inputs(inputs: &StepInputs, sensed: &Sensed, link_error_rate: f64) -
             r.joystick_buttons = s.buttons;
         }
     }
-    let (imu, board_elapsed_us) = sensed.rig_extras;
+    let (imu, board_elapsed_us) = &sensed.rig_extras;
     if let Some(imu) = imu {
         r.flags |= input_flags::IMU;
         if imu.fresh {
@@ -161,11 +159,10 @@ fn recorded_inputs(inputs: &StepInputs, sensed: &Sensed, link_error_rate: f64) -
         r.imu_accel_m_per_s2 = imu.accel_m_per_s2;
         r.imu_gyro_rad_per_s = imu.gyro_rad_per_s;
     }
-    if let Some(us) = board_elapsed_us {
+    if let Some(us) = *board_elapsed_us {
         r.flags |= input_flags::BOARD_TIME;
         r.board_elapsed_us = us;
     }
-    r
 }
 
 impl SupervisedLoop {
@@ -322,33 +319,37 @@ impl SupervisedLoop {
                 }
                 None => self.scenario.references_at(time_s),
             });
-        let mut outcome = self
-            .control
-            .act(rig, &sensed, &refs, time_s, decision.drive, clock);
-        self.applied_v_s = outcome.record.v_f + outcome.record.v_b;
-        let max_v = self.control.controller().config().mixer.max_v;
-        self.motor_at_max = outcome.record.v_f >= max_v || outcome.record.v_b >= max_v;
-        self.non_finite = outcome.output.non_finite;
-        outcome.record.state = decision.state.code();
-        if periods > 1 {
-            outcome.record.flags |= flags::DEADLINE_MISSED;
-        }
-        if let Some(truth) = inputs.truth {
-            outcome.record.truth = truth;
-        }
-        outcome.record.inputs = recorded_inputs(inputs, &sensed, link_error_rate);
-        if sensed.hal_error.is_none()
-            && let Some(e) = outcome.hal_error
-        {
-            outcome.record.inputs.write_error = e.kind.code();
-        }
-        self.steps += 1;
-        StepOutcome {
-            record: outcome.record,
+        // The record is filled in place, in the outcome that is returned (no copies of it).
+        let mut outcome = StepOutcome {
+            record: TickRecord::default(),
             event,
             state: decision.state,
-            done: self.run_over(time_s),
+            done: false,
+        };
+        let record = &mut outcome.record;
+        let (output, hal_error) =
+            self.control
+                .act_into(rig, &sensed, &refs, time_s, decision.drive, clock, record);
+        self.applied_v_s = record.v_f + record.v_b;
+        let max_v = self.control.controller().config().mixer.max_v;
+        self.motor_at_max = record.v_f >= max_v || record.v_b >= max_v;
+        self.non_finite = output.non_finite;
+        record.state = decision.state.code();
+        if periods > 1 {
+            record.flags |= flags::DEADLINE_MISSED;
         }
+        if let Some(truth) = inputs.truth {
+            record.truth = truth;
+        }
+        record_inputs(&mut record.inputs, inputs, &sensed, link_error_rate);
+        if sensed.hal_error.is_none()
+            && let Some(e) = hal_error
+        {
+            record.inputs.write_error = e.kind.code();
+        }
+        self.steps += 1;
+        outcome.done = self.run_over(time_s);
+        outcome
     }
 
     /// Whether the run ends after the step at `time_s`, once the supervisor is done with
