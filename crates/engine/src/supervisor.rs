@@ -437,6 +437,9 @@ pub struct Supervisor {
     jump_rate_rad_per_s: [f64; 3],
     /// The check's allowance for quantisation, two counts per `[p, e, lambda]`, rad.
     jump_slack_rad: [f64; 3],
+    /// A tick later than this after the previous one skipped periods (three or more: a
+    /// stall, not jitter), s: 3.5 periods.
+    late_after_s: f64,
 }
 
 /// An arm this close to the table's elevation (the encoders' zero at rest), rad, rests on it:
@@ -489,6 +492,7 @@ impl Supervisor {
                 2.0 * settings.count_rad[2],
                 2.0 * settings.count_rad[0],
             ],
+            late_after_s: 3.5 * settings.dt_s,
         }
     }
 
@@ -535,7 +539,8 @@ impl Supervisor {
     }
 
     /// The active failsafe and its trigger, most severe first.
-    fn failsafe(&mut self, i: &SupervisorInputs) -> (Failsafe, Option<Trigger>) {
+    /// `elapsed`: `i.elapsed_s` at least one period.
+    fn failsafe(&mut self, i: &SupervisorInputs, elapsed: f64) -> (Failsafe, Option<Trigger>) {
         let s = &self.settings;
         let mut worst = (Failsafe::None, None);
         let mut raise = |f: Failsafe, t: Trigger| {
@@ -558,7 +563,6 @@ impl Supervisor {
             let m = i.measured.as_array();
             if let Some(last) = self.last_measured {
                 let before = last.as_array();
-                let elapsed = i.elapsed_s.max(s.dt_s);
                 let (rates, slack) = (&self.jump_rate_rad_per_s, &self.jump_slack_rad);
                 let jumped = (0..3).any(|k| {
                     (m[k] - before[k]).abs() > rates[k] * elapsed + slack[k] || !m[k].is_finite()
@@ -581,7 +585,7 @@ impl Supervisor {
                     self.airborne = true;
                     self.lift_short_s = 0.0;
                 } else if self.airborne && i.motor_at_max {
-                    self.lift_short_s += i.elapsed_s.max(s.dt_s);
+                    self.lift_short_s += elapsed;
                     if self.lift_short_s >= s.lift_lost_after_s {
                         raise(Failsafe::Land, Trigger::Envelope);
                     }
@@ -630,7 +634,8 @@ impl Supervisor {
     /// Pitch-travel consistency while flying: travel's acceleration must be what the measured
     /// pitch and elevation and the applied `V_s` give (`lambda_ddot = L4/J_lambda V_s cos e
     /// sin p`). A frozen pitch encoder breaks it within the window.
-    fn consistent(&mut self, i: &SupervisorInputs) -> bool {
+    /// `elapsed`: `i.elapsed_s` at least one period.
+    fn consistent(&mut self, i: &SupervisorInputs, elapsed: f64) -> bool {
         let s = &self.settings;
         // The polynomial sin/cos on the rig's angles (libm's beyond), as the plant and the
         // estimator evaluate them.
@@ -640,7 +645,7 @@ impl Supervisor {
         if !a.is_finite() {
             return true;
         }
-        self.modelled_travel_rate += a * i.elapsed_s.max(s.dt_s);
+        self.modelled_travel_rate += a * elapsed;
         let mut residual = i.estimate[idx::LAMBDA_DOT] - self.modelled_travel_rate;
         // A tick that skipped periods (three or more: a stall, not jitter) and the one after
         // it, which may read what the stall held back, step the estimator through periods it
@@ -650,7 +655,7 @@ impl Supervisor {
         // estimate's tick-to-tick noise is carried: carrying the noise too would add it up
         // into the model, one random step per late tick, and a busy machine's many late
         // ticks would walk the residual past the threshold with nothing wrong.
-        let late = i.elapsed_s > 3.5 * s.dt_s;
+        let late = i.elapsed_s > self.late_after_s;
         if (late || self.late_before)
             && let Some(before) = self.last_residual
         {
@@ -677,7 +682,9 @@ impl Supervisor {
 
     /// One tick: checks, state machine, what drives the motors.
     pub fn step(&mut self, i: &SupervisorInputs) -> Decision {
-        let (failsafe, trigger) = self.failsafe(i);
+        // The time the rig moved for, at least one period (the checks' and the model's).
+        let elapsed = i.elapsed_s.max(self.settings.dt_s);
+        let (failsafe, trigger) = self.failsafe(i, elapsed);
         let mut transition = None;
         let flying = matches!(
             self.state,
@@ -702,7 +709,7 @@ impl Supervisor {
             && above_table
             && (self.state == SupervisorState::Flying || airborne_landing)
             && failsafe < Failsafe::Cut
-            && !self.consistent(i)
+            && !self.consistent(i, elapsed)
         {
             failsafe = Failsafe::Cut;
             trigger = Some(Trigger::EncoderImplausible);
