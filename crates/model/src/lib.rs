@@ -132,6 +132,15 @@ impl Plant {
         )
     }
 
+    /// The elevation acceleration of [`Plant::derivative_held`] at pitch `p` (rad), given
+    /// `cos e` (the same numbers, bit for bit, when `cos_e` is `sin_cos(e).1`): for a caller
+    /// that knows `cos e` already (the table's, a constant) and needs only this component.
+    #[inline]
+    pub fn elevation_accel_held(&self, p: f64, cos_e: f64, lift: &HeldLift) -> f64 {
+        let cos_p = sin_cos(p).1;
+        self.accel.elevation_gravity * cos_e + lift.elevation * cos_p
+    }
+
     /// Nonlinear state derivative for motor voltages `u` (V).
     pub fn derivative(&self, x: &State, u: MotorVolts) -> State {
         let k_f = self.params.k_f;
@@ -262,8 +271,8 @@ fn offset_sin_cos(d: f64) -> (f64, f64) {
 /// by the angle-addition formulas from those at the step's start, `(sin p0, cos p0)` and
 /// `(sin e0, cos e0)`, when both offsets are short (a few multiply-adds instead of the
 /// polynomials), else by [`sin_cos`] at the stage's angles. Within a few ulps of [`sin_cos`]
-/// either way.
-#[inline]
+/// either way. Inlined (it is a few multiply-adds), the long offsets out of line.
+#[inline(always)]
 fn stage_trig(start: &[f64; 4], p: f64, dp: f64, e: f64, de: f64) -> (f64, f64, f64) {
     let [sin_p0, cos_p0, sin_e0, cos_e0] = *start;
     if dp.abs() <= STAGE_OFFSET_SERIES_RAD && de.abs() <= STAGE_OFFSET_SERIES_RAD {
@@ -275,9 +284,16 @@ fn stage_trig(start: &[f64; 4], p: f64, dp: f64, e: f64, de: f64) -> (f64, f64, 
             cos_e0 * cos_de - sin_e0 * sin_de,
         )
     } else {
-        let (sin_p, cos_p) = sin_cos(p);
-        (sin_p, cos_p, sin_cos(e).1)
+        stage_trig_long(p, e)
     }
+}
+
+/// [`stage_trig`] for long offsets: [`sin_cos`] at the stage's angles.
+#[cold]
+#[inline(never)]
+fn stage_trig_long(p: f64, e: f64) -> (f64, f64, f64) {
+    let (sin_p, cos_p) = sin_cos(p);
+    (sin_p, cos_p, sin_cos(e).1)
 }
 
 impl Plant {

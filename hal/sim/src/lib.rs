@@ -253,6 +253,58 @@ pub struct SimRig {
     imu: Option<imu::SimImu>,
     /// The sub-step's constants, for the sub-step length they were computed for.
     step: StepConstants,
+    /// What the settings imply, computed once (the settings do not change).
+    fixed: Fixed,
+}
+
+/// What the per-tick code needs from the settings, computed once in [`SimRig::new`]: the same
+/// values the settings give on every call, so the same numbers bit for bit.
+#[derive(Debug, Clone, Copy)]
+struct Fixed {
+    /// Per axis `[travel, pitch, elevation]`: `f64::from(count_sign)`.
+    sign: [f64; 3],
+    /// Per axis: `f64::from(counts_per_rev)`.
+    cpr: [f64; 3],
+    /// Per axis: the angle of count 0 (0, `rest_pitch_rad`, `rest_elevation_rad`).
+    zero: [f64; 3],
+    /// The encoder noise's standard deviation, counts (0 when ideal).
+    sigma: f64,
+    /// Whether the motors lag (not ideal, and a positive time constant).
+    lag: bool,
+    /// The thrust factors (front, back): 1 when ideal.
+    thrust: (f64, f64),
+    /// The travel damping, 1/s (0 when ideal).
+    damping: f64,
+    /// `cos e` at the table, `sin_cos(rest_elevation_rad).1`.
+    table_cos_e: f64,
+}
+
+impl Fixed {
+    fn new(s: &SimSettings) -> Self {
+        let tau = s.motor_time_constant_s;
+        Self {
+            sign: s.count_sign.map(f64::from),
+            cpr: s.counts_per_rev.map(f64::from),
+            zero: [0.0, s.rest_pitch_rad, s.rest_elevation_rad],
+            sigma: if s.ideal { 0.0 } else { s.encoder_noise_counts },
+            lag: !(s.ideal || tau.is_nan() || tau <= 0.0),
+            thrust: if s.ideal {
+                (1.0, 1.0)
+            } else {
+                (s.thrust_front, s.thrust_back)
+            },
+            damping: if s.ideal { 0.0 } else { s.travel_damping_per_s },
+            table_cos_e: heli_model::sin_cos(s.rest_elevation_rad).1,
+        }
+    }
+
+    /// [`raw_count`] saturated to `i32` (the same number) for the axis of index `i` at
+    /// `angle`, without faults.
+    #[inline(always)]
+    fn count(&self, i: usize, angle: f64, noise_counts: f64) -> i32 {
+        let counts = self.sign[i] * (angle - self.zero[i]) * self.cpr[i] / TAU;
+        round_count(counts + noise_counts)
+    }
 }
 
 /// What a sub-step of length `h` needs that depends only on `h` and the settings: computed
@@ -306,6 +358,7 @@ impl SimRig {
             }
             Start::Hover => plant.equilibrium(),
         };
+        let fixed = Fixed::new(&settings);
         Self {
             rng: Rng::new(settings.seed),
             plant,
@@ -318,6 +371,7 @@ impl SimRig {
             on_table: false,
             imu: None,
             step: StepConstants::NONE,
+            fixed,
         }
     }
 
@@ -341,12 +395,21 @@ impl SimRig {
     ///
     /// A non-finite or non-positive `dt_s` does nothing.
     pub fn advance(&mut self, dt_s: f64) {
-        if !(dt_s.is_finite() && dt_s > 0.0) {
+        // Finite and positive (NaN fails both).
+        if !(dt_s > 0.0 && dt_s < f64::INFINITY) {
             return;
         }
         let n = self.settings.substeps.max(1);
-        let h = dt_s / f64::from(n);
         let t0 = self.t;
+        if n == 1 {
+            // The loop below with one sub-step, written out (dt_s / 1 is dt_s, t0 + 0 h is
+            // t0, t0 + 1 h is t0 + dt_s): the same numbers, without the loop's set-up.
+            self.substep(t0, dt_s);
+            self.latch_freezes(t0 + dt_s);
+            self.t = t0 + dt_s;
+            return;
+        }
+        let h = dt_s / f64::from(n);
         for i in 0..n {
             self.substep(t0 + f64::from(i) * h, h);
             self.latch_freezes(t0 + f64::from(i + 1) * h);
@@ -418,8 +481,7 @@ impl SimRig {
     /// Motor lifts (N) held over one sub-step starting at `t_s`, advancing the motor lag.
     fn lifts_and_lag(&mut self, t_s: f64, c: &StepConstants) -> (f64, f64) {
         let s = &self.settings;
-        let tau = s.motor_time_constant_s;
-        let (v_front, v_back) = if s.ideal || tau.is_nan() || tau <= 0.0 {
+        let (v_front, v_back) = if !self.fixed.lag {
             self.applied = self.cmd;
             (self.cmd.front, self.cmd.back)
         } else {
@@ -432,11 +494,7 @@ impl SimRig {
             self.applied = MotorVolts { front, back };
             (mean_front, mean_back)
         };
-        let (mut f_front, mut f_back) = if s.ideal {
-            (1.0, 1.0)
-        } else {
-            (s.thrust_front, s.thrust_back)
-        };
+        let (mut f_front, mut f_back) = self.fixed.thrust;
         for fault in &s.faults {
             if let FaultKind::ThrustLoss { motor, factor } = fault.kind
                 && active(fault.at_s, t_s)
@@ -451,14 +509,11 @@ impl SimRig {
         (k_f * v_front * f_front, k_f * v_back * f_back)
     }
 
+    #[inline(always)]
     fn substep(&mut self, t_s: f64, h: f64) {
         let constants = self.step_constants(h);
         let (lift_front, lift_back) = self.lifts_and_lag(t_s, &constants);
-        let damping = if self.settings.ideal {
-            0.0
-        } else {
-            self.settings.travel_damping_per_s
-        };
+        let damping = self.fixed.damping;
         // Borrowed, not copied. The lift is held over the sub-step: its terms are computed
         // once, not on every RK4 stage.
         let plant = &self.plant;
@@ -485,7 +540,11 @@ impl SimRig {
             if x[idx::E] <= s.rest_elevation_rad {
                 x[idx::E] = s.rest_elevation_rad;
                 x[idx::E_DOT] = x[idx::E_DOT].max(0.0);
-                if x[idx::E_DOT] <= 0.0 && plant.derivative_held(&x, &held)[idx::E_DOT] <= 0.0 {
+                // The net elevation acceleration there, `derivative_held`'s (whose `cos e` is
+                // the table's: `e` is at it).
+                if x[idx::E_DOT] <= 0.0
+                    && plant.elevation_accel_held(x[idx::P], self.fixed.table_cos_e, &held) <= 0.0
+                {
                     if self.on_table {
                         // Already resting through the whole sub-step: friction held the
                         // positions (the landing sub-step keeps its integrated motion).
@@ -502,6 +561,55 @@ impl SimRig {
         }
         self.x = x;
         self.on_table = on_table;
+    }
+
+    /// The encoder noise of one axis, counts (drawn on every read for every axis).
+    #[inline(always)]
+    fn noise(&mut self) -> f64 {
+        let sigma = self.fixed.sigma;
+        if sigma > 0.0 {
+            sigma * self.rng.gaussian()
+        } else {
+            0.0
+        }
+    }
+
+    /// The counts `[travel, pitch, elevation]` of a read without faults: the state's and the
+    /// noise's.
+    #[inline(always)]
+    fn clean_counts(&mut self) -> [i32; 3] {
+        let travel = self.noise();
+        let travel = self.fixed.count(0, self.x[idx::LAMBDA], travel);
+        let pitch = self.noise();
+        let pitch = self.fixed.count(1, self.x[idx::P], pitch);
+        let elevation = self.noise();
+        let elevation = self.fixed.count(2, self.x[idx::E], elevation);
+        [travel, pitch, elevation]
+    }
+
+    /// The counts of a read with faults: frozen encoders hold, jumps add.
+    #[inline(never)]
+    fn faulty_counts(&mut self) -> [i32; 3] {
+        self.latch_freezes(self.t);
+        let mut c = [0i32; 3];
+        for axis in Axis::ALL {
+            let i = axis.index();
+            // Noise is drawn for every axis on every read, frozen or not, so that faults do not
+            // shift the noise stream of the other axes.
+            let noise = self.noise();
+            let mut raw =
+                self.frozen[i].unwrap_or_else(|| raw_count(&self.settings, axis, &self.x, noise));
+            for fault in &self.settings.faults {
+                if let FaultKind::EncoderJump { axis: a, counts } = fault.kind
+                    && a == axis
+                    && active(fault.at_s, self.t)
+                {
+                    raw = raw.saturating_add(i64::from(counts));
+                }
+            }
+            c[i] = saturate(raw);
+        }
+        c
     }
 
     /// Latches the count of every encoder whose freeze fault is active at `t_s`.
@@ -550,6 +658,26 @@ fn round_to_i64(x: f64) -> i64 {
     }
 }
 
+/// `saturate(round_to_i64(x))`, the count of `x`, with fewer instructions: below 2^30 in
+/// magnitude, `|x| + 1.5 * 2^52` rounds `|x|` to an integer (to even on a tie) in the
+/// mantissa's low bits, the exact remainder says whether a tie went down (then it goes up:
+/// halves away from zero), and the sign is put back; beyond, the library's way.
+#[inline(always)]
+fn round_count(x: f64) -> i32 {
+    const MAGIC: f64 = 6_755_399_441_055_744.0;
+    let a = x.abs();
+    if a < 1_073_741_824.0 {
+        let r = a + MAGIC;
+        // r is in [2^52, 2^53), where the spacing is 1: its bits count the integers.
+        let k = (r.to_bits() - MAGIC.to_bits()) as i32;
+        // Both exact: r - MAGIC is the integer k, a - k the rounding's remainder.
+        let k = k + i32::from(a - (r - MAGIC) == 0.5);
+        if x.is_sign_negative() { -k } else { k }
+    } else {
+        saturate(round_to_i64(x))
+    }
+}
+
 fn saturate(c: i64) -> i32 {
     c.clamp(i64::from(i32::MIN), i64::from(i32::MAX)) as i32
 }
@@ -568,49 +696,23 @@ impl Rig for SimRig {
             ));
         }
         // Without faults nothing freezes or jumps: the counts of the state and the noise alone.
-        let faulty = !self.settings.faults.is_empty();
-        if faulty {
-            self.latch_freezes(self.t);
-        }
-        let sigma = if self.settings.ideal {
-            0.0
+        let c = if self.settings.faults.is_empty() {
+            self.clean_counts()
         } else {
-            self.settings.encoder_noise_counts
+            self.faulty_counts()
         };
-        let mut c = [0i32; 3];
-        for axis in Axis::ALL {
-            let i = axis.index();
-            // Noise is drawn for every axis on every read, frozen or not, so that faults do not
-            // shift the noise stream of the other axes.
-            let noise = if sigma > 0.0 {
-                sigma * self.rng.gaussian()
-            } else {
-                0.0
-            };
-            if !faulty {
-                c[i] = saturate(raw_count(&self.settings, axis, &self.x, noise));
-                continue;
-            }
-            let mut raw =
-                self.frozen[i].unwrap_or_else(|| raw_count(&self.settings, axis, &self.x, noise));
-            for fault in &self.settings.faults {
-                if let FaultKind::EncoderJump { axis: a, counts } = fault.kind
-                    && a == axis
-                    && active(fault.at_s, self.t)
-                {
-                    raw = raw.saturating_add(i64::from(counts));
-                }
-            }
-            c[i] = saturate(raw);
-        }
-        let (t, x) = (self.t, self.x);
+        // The fields borrowed apart: no copy of the state for a rig without an IMU.
+        let imu = match self.imu.as_mut() {
+            Some(imu) => Some(imu.read(self.t, &self.x)),
+            None => None,
+        };
         Ok(RigSample {
             counts: EncoderCounts {
                 travel: c[0],
                 pitch: c[1],
                 elevation: c[2],
             },
-            imu: self.imu.as_mut().map(|imu| imu.read(t, &x)),
+            imu,
             board_elapsed_us: None,
         })
     }
@@ -638,7 +740,75 @@ impl Rig for SimRig {
 
 #[cfg(test)]
 mod tests {
-    use super::round_to_i64;
+    use super::{round_count, round_to_i64, saturate};
+
+    /// A small deterministic generator for the tests (SplitMix64).
+    fn bits(state: &mut u64) -> u64 {
+        *state = state.wrapping_add(0x9E37_79B9_7F4A_7C15);
+        let mut z = *state;
+        z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
+        z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
+        z ^ (z >> 31)
+    }
+
+    #[test]
+    fn count_rounding_is_the_saturated_librarys() {
+        let check = |x: f64| {
+            assert_eq!(
+                round_count(x),
+                saturate(x.round() as i64),
+                "{x:e} ({:#x})",
+                x.to_bits()
+            );
+        };
+        for x in [
+            0.0,
+            -0.0,
+            0.5,
+            -0.5,
+            0.499_999_999_999_999_94,
+            -0.499_999_999_999_999_94,
+            1_073_741_823.5,
+            -1_073_741_823.5,
+            1_073_741_824.0,
+            -1_073_741_824.0,
+            2_147_483_647.5,
+            -2_147_483_648.5,
+            1e300,
+            f64::MIN_POSITIVE,
+            f64::INFINITY,
+            f64::NEG_INFINITY,
+            f64::NAN,
+        ] {
+            check(x);
+            check(x.next_up());
+            check(x.next_down());
+        }
+        // Every quarter (halves and their neighbours) over the counts an encoder reaches and
+        // around 2^30.
+        for k in -400_000i64..400_000 {
+            for base in [
+                0.0,
+                1_073_741_824.0 - 200_000.0,
+                -1_073_741_824.0 + 200_000.0,
+            ] {
+                let x = base + k as f64 * 0.25;
+                check(x);
+                check(x.next_up());
+                check(x.next_down());
+            }
+        }
+        // Random magnitudes below 2^33 (every exponent, random mantissas) and random bits.
+        let mut state = 1;
+        for _ in 0..3_000_000 {
+            let b = bits(&mut state);
+            let mantissa = b & ((1 << 52) - 1);
+            let exponent = 1023 - 60 + (b >> 52) % 94;
+            let x = f64::from_bits((b & (1 << 63)) | exponent << 52 | mantissa);
+            check(x);
+            check(f64::from_bits(bits(&mut state)));
+        }
+    }
 
     #[test]
     fn rounding_is_the_librarys() {

@@ -55,7 +55,9 @@ impl Rng {
         (self.next_u64() >> 11) as f64 * (1.0 / (1u64 << 53) as f64)
     }
 
-    /// Standard normal (mean 0, variance 1), Marsaglia's polar method.
+    /// Standard normal (mean 0, variance 1), Marsaglia's polar method. Inlined: the
+    /// simulated rig draws three per read.
+    #[inline(always)]
     pub fn gaussian(&mut self) -> f64 {
         if let Some(z) = self.spare.take() {
             return z;
