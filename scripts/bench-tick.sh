@@ -55,8 +55,11 @@ tick_count="${TICK_COUNT:-$target_dir/examples/tick_count}"
 tmp="$(mktemp -d)"
 trap 'rm -rf "$tmp"' EXIT
 
-# Instructions of the whole program run "$@" (every thread).
+# Instructions of the whole program run "$@" (every thread). The log of a --log run is
+# removed first: `heli sim` reads an existing file's header before replacing it (to refuse a
+# file that is not a heli log), half a million instructions that only some runs would count.
 count() {
+  rm -f "$tmp/log.cbor"
   valgrind --tool=callgrind --callgrind-out-file="$tmp/out" "$@" > "$tmp/stdout" 2> "$tmp/log" || {
     cat "$tmp/log" >&2
     return 1
