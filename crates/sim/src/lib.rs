@@ -20,12 +20,12 @@
 
 use std::io::Write;
 use std::sync::atomic::{AtomicBool, Ordering};
-use std::time::{Duration, Instant};
+use std::time::Instant;
 
 use heli_control::Mode;
 use heli_engine::{FlightOutcome, NoClock, StepInputs, SupervisedLoop};
 use heli_hal_sim::SimRig;
-use heli_telemetry::{BLOCK_ENTRIES, Entry, FlightStats, LogWriter};
+use heli_telemetry::{BLOCK_ENTRIES, Entry, FlightStats, LogWriter, TickRecord};
 
 pub use heli_telemetry::{FlightMetrics, StepMetrics, Tracking, TrackingSummary, tracking};
 
@@ -86,6 +86,11 @@ impl<W: Write> std::fmt::Debug for RunOptions<'_, W> {
 /// Entries the ring between the flight and the log's writer holds.
 pub const LOG_RING: usize = 4096;
 
+/// Entries the log's writer takes off the ring at a time (a block's worth): it is woken
+/// once per chunk.
+pub const LOG_CHUNK: usize = BLOCK_ENTRIES;
+const _: () = assert!(LOG_RING % LOG_CHUNK == 0 && LOG_CHUNK <= LOG_RING);
+
 /// Flies `flight` against `rig` for `options.duration_s` simulated seconds (or until the
 /// supervisor ends the run) and writes every tick, every state change and the end to the log
 /// (on a second thread, see the crate docs).
@@ -114,6 +119,7 @@ pub fn run<W: Write + Send>(
             ring: producer,
             failed: &failed,
             writer: writer.thread().clone(),
+            in_chunk: 0,
         };
         let flown = fly(flight, rig, duration_s, progress, &mut sink);
         done.store(true, Ordering::Release);
@@ -128,6 +134,11 @@ pub fn run<W: Write + Send>(
 trait Sink {
     /// Takes one entry. `false`: the log failed, the flight ends.
     fn push(&mut self, entry: Entry) -> bool;
+    /// Takes a tick's entry ([`Sink::push`] of `Entry::Tick`), built where it goes if the
+    /// sink can (one copy of the record less).
+    fn push_tick(&mut self, record: &TickRecord) -> bool {
+        self.push(Entry::Tick(*record))
+    }
     /// Whether the entries are wanted at all.
     fn wanted(&self) -> bool;
 }
@@ -145,10 +156,17 @@ impl Sink for NoLog {
 }
 
 /// The ring to the log's writer: waits while it is full.
+///
+/// The writer sleeps until a chunk ([`LOG_CHUNK`] entries) is there: the flight wakes it
+/// after every `LOG_CHUNK`-th entry (one `unpark` per chunk, the only wake-up but the end's),
+/// so how often it wakes does not depend on the scheduling. This is the lockstep
+/// simulation's sink only; the daemon's real-time thread has its own ring and logger.
 struct RingSink<'a> {
     ring: rtrb::Producer<Entry>,
     failed: &'a AtomicBool,
     writer: std::thread::Thread,
+    /// Entries pushed, modulo [`LOG_CHUNK`].
+    in_chunk: usize,
 }
 
 impl Sink for RingSink<'_> {
@@ -160,13 +178,12 @@ impl Sink for RingSink<'_> {
             }
             match self.ring.push(entry) {
                 Ok(()) => {
-                    // Wake the writer when a batch is there (it also looks by itself).
-                    if self.ring.slots() == LOG_RING / 2 {
-                        self.writer.unpark();
-                    }
+                    self.pushed();
                     return true;
                 }
                 Err(rtrb::PushError::Full(e)) => {
+                    // The ring holds whole chunks, so the writer has been woken for them;
+                    // wait for it to make room.
                     entry = e;
                     self.writer.unpark();
                     std::thread::yield_now();
@@ -174,8 +191,36 @@ impl Sink for RingSink<'_> {
             }
         }
     }
+    fn push_tick(&mut self, record: &TickRecord) -> bool {
+        loop {
+            if self.failed.load(Ordering::Relaxed) {
+                return false;
+            }
+            if let Ok(slot) = self.ring.write_chunk_uninit(1) {
+                // The entry is made in its slot, not moved there.
+                slot.fill_from_iter(std::iter::once_with(|| Entry::Tick(*record)));
+                self.pushed();
+                return true;
+            }
+            self.writer.unpark();
+            std::thread::yield_now();
+        }
+    }
     fn wanted(&self) -> bool {
         true
+    }
+}
+
+impl RingSink<'_> {
+    /// Counts a pushed entry; wakes the writer when it completes a chunk.
+    #[inline(always)]
+    fn pushed(&mut self) {
+        self.in_chunk += 1;
+        if self.in_chunk == LOG_CHUNK {
+            // A chunk is complete: the writer may be waiting for it.
+            self.in_chunk = 0;
+            self.writer.unpark();
+        }
     }
 }
 
@@ -201,12 +246,23 @@ fn drain<W: Write>(
     done: &AtomicBool,
 ) -> std::io::Result<()> {
     loop {
-        // Read before draining: entries pushed before `done` are then all seen.
+        // Read before looking at the ring: entries pushed before `done` are then all seen.
         let finished = done.load(Ordering::Acquire);
-        let mut any = false;
-        // Read in place (no copy out of the ring), a block's worth at a time so that the
-        // flight gets the room back as the log goes.
-        while let Ok(chunk) = ring.read_chunk(ring.slots().clamp(1, BLOCK_ENTRIES)) {
+        // Whole chunks only while the flight goes on (the flight wakes the writer for each),
+        // then the rest. Read in place (no copy out of the ring), a chunk at a time so that
+        // the flight gets the room back as the log goes.
+        loop {
+            let available = ring.slots();
+            let n = if available >= LOG_CHUNK {
+                LOG_CHUNK
+            } else if finished && available > 0 {
+                available
+            } else {
+                break;
+            };
+            let chunk = ring
+                .read_chunk(n)
+                .expect("the ring holds the entries it counts");
             let (first, second) = chunk.as_slices();
             for entry in first {
                 log.write(entry)?;
@@ -215,14 +271,13 @@ fn drain<W: Write>(
                 log.write(entry)?;
             }
             chunk.commit_all();
-            any = true;
         }
         if finished {
             return log.flush();
         }
-        if !any {
-            std::thread::park_timeout(Duration::from_micros(500));
-        }
+        // Until the flight completes a chunk or ends (either unparks; a spurious wake-up
+        // only looks again).
+        std::thread::park();
     }
 }
 
@@ -264,7 +319,7 @@ fn fly(
             if let Some(event) = outcome.event {
                 log_ok &= sink.push(Entry::Event(event));
             }
-            log_ok &= sink.push(Entry::Tick(outcome.record));
+            log_ok &= sink.push_tick(&outcome.record);
             if !log_ok {
                 break;
             }
