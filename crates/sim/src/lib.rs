@@ -89,7 +89,7 @@ pub const LOG_RING: usize = 4096;
 /// Entries the log's writer takes off the ring at a time (a block's worth): it is woken
 /// once per chunk.
 pub const LOG_CHUNK: usize = BLOCK_ENTRIES;
-const _: () = assert!(LOG_RING % LOG_CHUNK == 0 && LOG_CHUNK <= LOG_RING);
+const _: () = assert!(LOG_RING.is_multiple_of(LOG_CHUNK) && LOG_CHUNK <= LOG_RING);
 
 /// Flies `flight` against `rig` for `options.duration_s` simulated seconds (or until the
 /// supervisor ends the run) and writes every tick, every state change and the end to the log
