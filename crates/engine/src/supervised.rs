@@ -68,7 +68,7 @@ pub struct StepInputs {
 }
 
 /// What one step did.
-#[derive(Debug, Clone, Copy, PartialEq)]
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
 pub struct StepOutcome {
     /// The telemetry record (the caller adds its wake-up latency).
     pub record: TickRecord,
@@ -235,6 +235,21 @@ impl SupervisedLoop {
         inputs: &StepInputs,
         clock: &mut C,
     ) -> StepOutcome {
+        let mut outcome = StepOutcome::default();
+        self.step_into(rig, inputs, clock, &mut outcome);
+        outcome
+    }
+
+    /// [`SupervisedLoop::step`] into the caller's `outcome`, every field of which it writes:
+    /// a loop that keeps one outcome for all its ticks gets the record without a copy of it
+    /// (returned by value, it was copied out, 64 instructions a tick).
+    pub fn step_into<R: Rig + ?Sized, C: StageClock>(
+        &mut self,
+        rig: &mut R,
+        inputs: &StepInputs,
+        clock: &mut C,
+        outcome: &mut StepOutcome,
+    ) {
         let periods = if self.steps == 0 {
             1
         } else {
@@ -320,7 +335,7 @@ impl SupervisedLoop {
                 None => self.scenario.references_at(time_s),
             });
         // The record is filled in place, in the outcome that is returned (no copies of it).
-        let mut outcome = StepOutcome {
+        *outcome = StepOutcome {
             record: TickRecord::default(),
             event,
             state: decision.state,
@@ -349,7 +364,6 @@ impl SupervisedLoop {
         }
         self.steps += 1;
         outcome.done = self.run_over(time_s);
-        outcome
     }
 
     /// Whether the run ends after the step at `time_s`, once the supervisor is done with

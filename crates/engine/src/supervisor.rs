@@ -18,9 +18,10 @@ use heli_model::{State, idx};
 use crate::Drive;
 
 /// Supervisor state; the code is what telemetry records.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
 pub enum SupervisorState {
     /// Motors at 0 V, waiting to arm.
+    #[default]
     Disarmed = 0,
     /// Armed: checks passed, motors still at 0 V for the arming delay.
     Armed = 1,

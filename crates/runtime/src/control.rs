@@ -10,7 +10,7 @@
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, AtomicU32, Ordering};
 
-use heli_engine::{FlightOutcome, JoystickInput, StageClock, StepInputs, SupervisedLoop};
+use heli_engine::{FlightOutcome, JoystickInput, StageClock, StepInputs, StepOutcome, SupervisedLoop};
 use heli_hal::Rig;
 use heli_model::idx;
 use heli_telemetry::{Entry, Event, EventKind};
@@ -242,6 +242,8 @@ impl<R: Rig, C: Clock> ControlThread<R, C> {
         } = buffers;
         let (mut dropped, mut pending, mut missed, mut streak) = (0u64, 0u64, 0u64, 0u32);
         let mut ticks = 0u64;
+        // One outcome for every tick: the step fills it in place.
+        let mut outcome = StepOutcome::default();
         loop {
             let wake = if paced {
                 rig.wait_for_sample();
@@ -283,7 +285,7 @@ impl<R: Rig, C: Clock> ControlThread<R, C> {
             // The read stage starts at the wake-up (for a simulated rig it includes moving the
             // rig on to now, as reading a real one includes its transfer).
             timer.wake_ns = Some(wake.wake_ns);
-            let mut outcome = flight.step(
+            flight.step_into(
                 &mut rig,
                 &StepInputs {
                     periods: u32::try_from(wake.periods).unwrap_or(u32::MAX),
@@ -294,6 +296,7 @@ impl<R: Rig, C: Clock> ControlThread<R, C> {
                     truth,
                 },
                 &mut timer,
+                &mut outcome,
             );
             let time_s = outcome.record.time_s;
             if let Some(event) = outcome.event {

@@ -23,7 +23,7 @@ use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::Instant;
 
 use heli_control::Mode;
-use heli_engine::{FlightOutcome, NoClock, StepInputs, SupervisedLoop};
+use heli_engine::{FlightOutcome, NoClock, StepInputs, StepOutcome, SupervisedLoop};
 use heli_hal_sim::SimRig;
 use heli_telemetry::{BLOCK_ENTRIES, Entry, FlightStats, LogWriter, TickRecord};
 
@@ -299,13 +299,15 @@ fn fly(
     let mut log_ok = true;
     let started = Instant::now();
     let mut run = 0;
+    // One outcome for every tick: the step fills it in place.
+    let mut outcome = StepOutcome::default();
     while run < ticks {
         if run > 0 {
             rig.advance(dt);
         }
         let mut truth = [0.0; 6];
         truth.copy_from_slice(rig.state().as_slice());
-        let outcome = flight.step(
+        flight.step_into(
             &mut rig,
             &StepInputs {
                 periods: 1,
@@ -313,6 +315,7 @@ fn fly(
                 ..StepInputs::default()
             },
             &mut NoClock,
+            &mut outcome,
         );
         stats.push(&outcome.record);
         if logged {

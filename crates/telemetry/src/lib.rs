@@ -177,6 +177,7 @@ pub struct TickRecord {
 }
 
 impl Default for TickRecord {
+    #[inline]
     fn default() -> Self {
         Self {
             tick: 0,
