@@ -10,7 +10,9 @@
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, AtomicU32, Ordering};
 
-use heli_engine::{FlightOutcome, JoystickInput, StageClock, StepInputs, StepOutcome, SupervisedLoop};
+use heli_engine::{
+    FlightOutcome, JoystickInput, StageClock, StepInputs, StepOutcome, SupervisedLoop,
+};
 use heli_hal::Rig;
 use heli_model::idx;
 use heli_telemetry::{Entry, Event, EventKind};
