@@ -298,12 +298,26 @@ impl Fixed {
         }
     }
 
-    /// [`raw_count`] saturated to `i32` (the same number) for the axis of index `i` at
-    /// `angle`, without faults.
+    /// The count of the axis of index `i` at `angle` with `noise_counts` added, before
+    /// rounding: scaled, signed and zeroed at the rest pose.
+    #[inline(always)]
+    fn exact_count(&self, i: usize, angle: f64, noise_counts: f64) -> f64 {
+        self.sign[i] * (angle - self.zero[i]) * self.cpr[i] / TAU + noise_counts
+    }
+
+    /// [`Fixed::raw_count`] saturated to `i32` (the same number), by the cheaper rounding of
+    /// the read without faults.
     #[inline(always)]
     fn count(&self, i: usize, angle: f64, noise_counts: f64) -> i32 {
-        let counts = self.sign[i] * (angle - self.zero[i]) * self.cpr[i] / TAU;
-        round_count(counts + noise_counts)
+        round_count(self.exact_count(i, angle, noise_counts))
+    }
+
+    /// The count of `axis` at the state `x` with `noise_counts` added, rounded (halves away
+    /// from zero) to `i64`: `as` saturates and maps NaN to 0; read() refuses non-finite states
+    /// before this.
+    fn raw_count(&self, axis: Axis, x: &State, noise_counts: f64) -> i64 {
+        let i = axis.index();
+        round_to_i64(self.exact_count(i, x[axis.state_index()], noise_counts))
     }
 }
 
@@ -462,7 +476,7 @@ impl SimRig {
     /// The counts a perfect encoder would read at `x`: scaled, signed, zeroed at the rest pose
     /// and rounded, without noise or faults.
     pub fn ideal_counts(&self, x: &State) -> EncoderCounts {
-        let c = Axis::ALL.map(|a| saturate(raw_count(&self.settings, a, x, 0.0)));
+        let c = Axis::ALL.map(|a| saturate(self.fixed.raw_count(a, x, 0.0)));
         EncoderCounts {
             travel: c[0],
             pitch: c[1],
@@ -598,7 +612,7 @@ impl SimRig {
             // shift the noise stream of the other axes.
             let noise = self.noise();
             let mut raw =
-                self.frozen[i].unwrap_or_else(|| raw_count(&self.settings, axis, &self.x, noise));
+                self.frozen[i].unwrap_or_else(|| self.fixed.raw_count(axis, &self.x, noise));
             for fault in &self.settings.faults {
                 if let FaultKind::EncoderJump { axis: a, counts } = fault.kind
                     && a == axis
@@ -619,7 +633,7 @@ impl SimRig {
                 && active(fault.at_s, t_s)
                 && self.frozen[axis.index()].is_none()
             {
-                self.frozen[axis.index()] = Some(raw_count(&self.settings, axis, &self.x, 0.0));
+                self.frozen[axis.index()] = Some(self.fixed.raw_count(axis, &self.x, 0.0));
             }
         }
     }
@@ -628,20 +642,6 @@ impl SimRig {
 /// Whether a fault with onset `at_s` is active at `t_s`.
 fn active(at_s: f64, t_s: f64) -> bool {
     t_s >= at_s - FAULT_TIME_TOLERANCE_S
-}
-
-/// `round(sign * (angle - zero) * cpr / 2 pi + noise)` in i64, zero at the rest pose.
-fn raw_count(s: &SimSettings, axis: Axis, x: &State, noise_counts: f64) -> i64 {
-    let i = axis.index();
-    let zero = match axis {
-        Axis::Travel => 0.0,
-        Axis::Pitch => s.rest_pitch_rad,
-        Axis::Elevation => s.rest_elevation_rad,
-    };
-    let angle = x[axis.state_index()];
-    let counts = f64::from(s.count_sign[i]) * (angle - zero) * f64::from(s.counts_per_rev[i]) / TAU;
-    // `as` saturates (and maps NaN to 0); read() refuses non-finite states before this.
-    round_to_i64(counts + noise_counts)
 }
 
 /// `x.round() as i64` (halves away from zero, saturating, NaN to 0) without the library
