@@ -903,28 +903,23 @@ mod tests {
         }
     }
 
-    /// A small deterministic generator (xorshift) for the bit-for-bit comparisons.
-    struct Rng(u64);
+    /// Helicopters 3-10 at the report's hover voltage.
+    fn heli_3_10() -> Plant {
+        Plant::new(Params::new(Preset::Heli3To10.geometry(), Thrust::HoverVoltage(7.3)).unwrap())
+    }
+
+    /// `(I + A dt, B dt)` of the plant's hover linearisation.
+    fn euler_discrete(plant: &Plant, dt: f64) -> (SMatrix<f64, 6, 6>, SMatrix<f64, 6, 2>) {
+        let linear = plant.linearize();
+        (SMatrix::identity() + linear.a * dt, linear.b * dt)
+    }
+
+    use crate::test_rng::Rng;
 
     impl Rng {
-        fn next(&mut self) -> u64 {
-            self.0 ^= self.0 << 13;
-            self.0 ^= self.0 >> 7;
-            self.0 ^= self.0 << 17;
-            self.0
-        }
-
         /// Mostly ordinary values of either sign, sometimes a signed zero, a tiny or a huge one.
         fn value(&mut self) -> f64 {
-            let r = self.next();
-            let x = (r >> 11) as f64 / (1u64 << 53) as f64 * 2.0 - 1.0;
-            match r % 16 {
-                0 => 0.0,
-                1 => -0.0,
-                2 => x * 1e-300,
-                3 => x * 1e300,
-                _ => x,
-            }
+            self.value_with(16, 1e-300, 1e300)
         }
 
         /// A matrix with random entries where `cols` allows them (sometimes zero) and zeros
@@ -1022,13 +1017,9 @@ mod tests {
     fn an_observer_updates_as_with_dense_products() {
         // Whole ticks of the heli's own model, with bias states and the nonlinear prediction,
         // against the same observer forced onto the dense products.
-        let plant = Plant::new(
-            Params::new(Preset::Heli3To10.geometry(), Thrust::HoverVoltage(7.3)).unwrap(),
-        );
-        let linear = plant.linearize();
+        let plant = heli_3_10();
         let dt = 1e-3;
-        let ad = SMatrix::<f64, 6, 6>::identity() + linear.a * dt;
-        let bd = linear.b * dt;
+        let (ad, bd) = euler_discrete(&plant, dt);
         let mut l = SMatrix::<f64, 6, 3>::zeros();
         for (j, &state) in OUTPUT_STATE.iter().enumerate() {
             l[(state, j)] = 0.1;
@@ -1103,13 +1094,9 @@ mod tests {
 
     #[test]
     fn the_kept_trigonometry_is_that_of_the_estimate() {
-        let plant = Plant::new(
-            Params::new(Preset::Heli3To10.geometry(), Thrust::HoverVoltage(7.3)).unwrap(),
-        );
-        let linear = plant.linearize();
+        let plant = heli_3_10();
         let dt = 1e-3;
-        let ad = SMatrix::<f64, 6, 6>::identity() + linear.a * dt;
-        let bd = linear.b * dt;
+        let (ad, bd) = euler_discrete(&plant, dt);
         let l = SMatrix::<f64, 6, 3>::from_element(0.05);
         let plain = LinearObserver::new(ad, bd, l, [true; 3]).unwrap();
         // A linear prediction keeps none: the controller evaluates its own.
@@ -1151,9 +1138,7 @@ mod tests {
 
     #[test]
     fn the_nonlinear_residual_is_the_plants_difference_from_its_linearisation() {
-        let plant = Plant::new(
-            Params::new(Preset::Heli3To10.geometry(), Thrust::HoverVoltage(7.3)).unwrap(),
-        );
+        let plant = heli_3_10();
         let model = prediction(&plant);
         let linear = plant.linearize();
         // At hover the two agree.

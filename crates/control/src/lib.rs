@@ -37,6 +37,8 @@ mod imu;
 mod joystick;
 mod mixer;
 mod reference;
+#[cfg(test)]
+mod test_rng;
 
 pub use controller::{AntiWindup, ControlOutput, Controller, ControllerConfig, Mode, PdGains};
 pub use error::SettingsError;

@@ -462,20 +462,8 @@ mod tests {
 
     #[test]
     fn the_precomputed_tracker_is_fhan_bit_for_bit() {
-        let mut state = 0x2545_f491_4f6c_dd1d_u64;
-        let mut value = || {
-            state ^= state << 13;
-            state ^= state >> 7;
-            state ^= state << 17;
-            let x = (state >> 11) as f64 / (1u64 << 53) as f64 * 2.0 - 1.0;
-            match state % 8 {
-                0 => 0.0,
-                1 => -0.0,
-                2 => x * 1e-6,
-                3 => x * 100.0,
-                _ => x,
-            }
-        };
+        let mut rng = crate::test_rng::Rng(0x2545_f491_4f6c_dd1d);
+        let mut value = || rng.value_with(8, 1e-6, 100.0);
         for (r, h) in [(1.03, 1e-3), (0.5, 2e-3), (3.7, 1e-4)] {
             let tracker = Fhan::new(r, h);
             for _ in 0..20_000 {
