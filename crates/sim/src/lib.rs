@@ -25,7 +25,7 @@ use std::time::Instant;
 use heli_control::Mode;
 use heli_engine::{FlightOutcome, NoClock, StepInputs, StepOutcome, SupervisedLoop};
 use heli_hal_sim::SimRig;
-use heli_telemetry::{BLOCK_ENTRIES, Entry, FlightStats, LogWriter, TickRecord};
+use heli_telemetry::{BLOCK_ENTRIES, Entry, FlightStats, LogWriter};
 
 pub use heli_telemetry::{FlightMetrics, StepMetrics, Tracking, TrackingSummary, tracking};
 
@@ -132,13 +132,9 @@ pub fn run<W: Write + Send>(
 
 /// Where a flight's entries go.
 trait Sink {
-    /// Takes one entry. `false`: the log failed, the flight ends.
-    fn push(&mut self, entry: Entry) -> bool;
-    /// Takes a tick's entry ([`Sink::push`] of `Entry::Tick`), built where it goes if the
-    /// sink can (one copy of the record less).
-    fn push_tick(&mut self, record: &TickRecord) -> bool {
-        self.push(Entry::Tick(*record))
-    }
+    /// Takes the entry `entry` makes (called once, where the entry goes: a tick's record is
+    /// built in its slot, not moved there). `false`: the log failed, the flight ends.
+    fn push(&mut self, entry: impl FnMut() -> Entry) -> bool;
     /// Whether the entries are wanted at all.
     fn wanted(&self) -> bool;
 }
@@ -147,7 +143,7 @@ trait Sink {
 struct NoLog;
 
 impl Sink for NoLog {
-    fn push(&mut self, _: Entry) -> bool {
+    fn push(&mut self, _: impl FnMut() -> Entry) -> bool {
         true
     }
     fn wanted(&self) -> bool {
@@ -170,38 +166,19 @@ struct RingSink<'a> {
 }
 
 impl Sink for RingSink<'_> {
-    fn push(&mut self, entry: Entry) -> bool {
+    fn push(&mut self, entry: impl FnMut() -> Entry) -> bool {
         let mut entry = entry;
         loop {
             if self.failed.load(Ordering::Relaxed) {
                 return false;
             }
-            match self.ring.push(entry) {
-                Ok(()) => {
-                    self.pushed();
-                    return true;
-                }
-                Err(rtrb::PushError::Full(e)) => {
-                    // The ring holds whole chunks, so the writer has been woken for them;
-                    // wait for it to make room.
-                    entry = e;
-                    self.writer.unpark();
-                    std::thread::yield_now();
-                }
-            }
-        }
-    }
-    fn push_tick(&mut self, record: &TickRecord) -> bool {
-        loop {
-            if self.failed.load(Ordering::Relaxed) {
-                return false;
-            }
             if let Ok(slot) = self.ring.write_chunk_uninit(1) {
-                // The entry is made in its slot, not moved there.
-                slot.fill_from_iter(std::iter::once_with(|| Entry::Tick(*record)));
+                slot.fill_from_iter(std::iter::repeat_with(&mut entry));
                 self.pushed();
                 return true;
             }
+            // The ring holds whole chunks, so the writer has been woken for them; wait for
+            // it to make room.
             self.writer.unpark();
             std::thread::yield_now();
         }
@@ -320,9 +297,9 @@ fn fly(
         stats.push(&outcome.record);
         if logged {
             if let Some(event) = outcome.event {
-                log_ok &= sink.push(Entry::Event(event));
+                log_ok &= sink.push(|| Entry::Event(event));
             }
-            log_ok &= sink.push_tick(&outcome.record);
+            log_ok &= sink.push(|| Entry::Tick(outcome.record));
             if !log_ok {
                 break;
             }
@@ -339,7 +316,8 @@ fn fly(
     }
     let wall_s = started.elapsed().as_secs_f64();
     if logged && log_ok {
-        sink.push(Entry::Event(flight.end_event("duration reached")));
+        let end = flight.end_event("duration reached");
+        sink.push(|| Entry::Event(end));
     }
     let duration_s = run as f64 * dt;
     let pitch_steps = !matches!(flight.control().controller().mode(), Mode::PdTravel { .. });
