@@ -334,7 +334,7 @@ impl SupervisedLoop {
                 }
                 None => self.scenario.references_at(time_s),
             });
-        // The record is filled in place, in the outcome that is returned (no copies of it).
+        // The record is filled in place, in the caller's outcome (no copies of it).
         *outcome = StepOutcome {
             record: TickRecord::default(),
             event,
