@@ -53,6 +53,26 @@ fn estimator_json(config: &heli_config::Config, gains: &Gains) -> Result<Option<
         heli_config::EstimatorKind::Kalman => {
             ("kalman", heli_gains::kalman_discrete(config, gains))
         }
+        heli_config::EstimatorKind::Ekf => {
+            // Time-varying: its gain is its covariance's, propagated in flight; what is fixed
+            // before the loop starts is the noise it is propagated with.
+            let k = &config.file.kalman;
+            let measured: Vec<_> = ["p", "e", "lambda"]
+                .into_iter()
+                .zip(heli_gains::measured_mask(config))
+                .filter_map(|(name, m)| m.then_some(name))
+                .collect();
+            let q: Vec<_> = k.q.iter().chain(&k.q_thrust).collect();
+            return Ok(Some(json!({
+                "kind": "ekf",
+                "prediction": "nonlinear",
+                "states": ["p", "p_dot", "e", "e_dot", "lambda", "lambda_dot", "delta_f", "delta_b"],
+                "measured": measured,
+                "q": q,
+                "r": k.r,
+                "thrust_variance_initial": k.thrust_variance_initial,
+            })));
+        }
     };
     let g = g.map_err(|e| Failure::config(&heli_config::ConfigErrors(vec![e])))?;
     Ok(Some(json!({

@@ -416,6 +416,9 @@ pub enum EstimatorKind {
     Luenberger,
     /// A steady-state discrete Kalman filter with `[kalman]`'s covariances.
     Kalman,
+    /// The extended Kalman filter on the nonlinear model, with each motor's thrust factor as
+    /// a state: `[kalman]`'s covariances and its `q_thrust`, `thrust_variance_initial`.
+    Ekf,
 }
 
 impl EstimatorKind {
@@ -425,6 +428,7 @@ impl EstimatorKind {
             EstimatorKind::Derivative => "derivative",
             EstimatorKind::Luenberger => "luenberger",
             EstimatorKind::Kalman => "kalman",
+            EstimatorKind::Ekf => "ekf",
         }
     }
 }
@@ -433,7 +437,7 @@ impl EstimatorKind {
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct EstimatorSection {
-    /// `"derivative"`, `"luenberger"` or `"kalman"` (default `"luenberger"`).
+    /// `"derivative"`, `"luenberger"`, `"kalman"` or `"ekf"` (default `"luenberger"`).
     pub kind: EstimatorKind,
     /// Corner of the filtered derivative, rad/s (default 50, the lab template's).
     pub derivative_cutoff_rad_per_s: f64,
@@ -461,6 +465,12 @@ pub struct KalmanSection {
     /// Process noise per tick of the bias states of `[observer] disturbances`, on
     /// `[v_s, v_d, travel]`: V^2, V^2, (rad/s^2)^2 (default `[1e-8, 1e-8, 1e-8]`).
     pub q_disturbance: [f64; 3],
+    /// `estimator.kind = "ekf"`: process noise per tick of the thrust factors' deviations
+    /// `[front, back]` (default `[1e-10, 1e-10]`).
+    pub q_thrust: [f64; 2],
+    /// `estimator.kind = "ekf"`: variance of each thrust factor's deviation at the start
+    /// (default 0.01: 10 % standard deviation).
+    pub thrust_variance_initial: f64,
 }
 
 impl Default for KalmanSection {
@@ -469,6 +479,8 @@ impl Default for KalmanSection {
             q: [1e-8, 1e-4, 1e-8, 1e-5, 1e-8, 1e-5],
             r: [2e-6, 2e-6, 5e-7],
             q_disturbance: [1e-8, 1e-8, 1e-8],
+            q_thrust: [1e-10, 1e-10],
+            thrust_variance_initial: 0.01,
         }
     }
 }

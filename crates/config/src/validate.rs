@@ -764,6 +764,25 @@ fn observer(problems: &mut Problems, file: &ConfigFile) {
             ));
         }
     }
+    for (i, &q) in file.kalman.q_thrust.iter().enumerate() {
+        if !(q.is_finite() && q >= 0.0) {
+            problems.push((
+                "kalman.q_thrust".to_owned(),
+                format!("entry {i} must be a non-negative variance, got {q}"),
+            ));
+        }
+    }
+    positive(
+        problems,
+        "kalman.thrust_variance_initial",
+        file.kalman.thrust_variance_initial,
+    );
+    if file.estimator.kind == crate::EstimatorKind::Ekf && !section.disturbances.is_empty() {
+        problems.push((
+            "observer.disturbances".to_owned(),
+            "the extended Kalman filter (estimator.kind = \"ekf\") estimates the motors' thrust factors itself; leave the bias states out".to_owned(),
+        ));
+    }
     if let Some(lag) = section.motor_lag_s
         && !(lag.is_finite() && lag > 0.0 && lag <= 1.0)
     {

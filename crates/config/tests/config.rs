@@ -150,3 +150,33 @@ fn messages_read_well() {
         vec!["rig.toml: key `lqr.qq`: unknown key, expected `q` or `r`".to_owned()]
     );
 }
+
+#[test]
+fn the_extended_kalman_filters_keys_are_checked() {
+    let ok = Config::parse(
+        "[estimator]\nkind = \"ekf\"\n[kalman]\nq_thrust = [1e-8, 2e-8]\nthrust_variance_initial = 0.04\n",
+        "rig.toml",
+    )
+    .unwrap();
+    assert_eq!(ok.file.estimator.kind, heli_config::EstimatorKind::Ekf);
+    assert_eq!(ok.file.kalman.q_thrust, [1e-8, 2e-8]);
+    let e = errors("[kalman]\nq_thrust = [1e-8, -1.0]\n");
+    assert!(
+        e[0].starts_with("rig.toml: key `kalman.q_thrust`:"),
+        "{e:?}"
+    );
+    let e = errors("[kalman]\nthrust_variance_initial = 0.0\n");
+    assert!(
+        e[0].starts_with("rig.toml: key `kalman.thrust_variance_initial`:"),
+        "{e:?}"
+    );
+    // Its thrust factors are its bias states: the linear filters' are refused beside them.
+    let e = errors(
+        "[estimator]\nkind = \"ekf\"\n[observer]\ndisturbances = [\"v_d\"]\npoles = [-8, -9, -10, -11, -30, -35, -5]\n",
+    );
+    assert!(
+        e.iter()
+            .any(|m| m.starts_with("rig.toml: key `observer.disturbances`:") && m.contains("ekf")),
+        "{e:?}"
+    );
+}

@@ -4,6 +4,7 @@
 use heli_model::{State, idx};
 use nalgebra::{SMatrix, SVector, Vector2, Vector3};
 
+use crate::ekf::ExtendedKalman;
 use crate::error::{SettingsError, all_finite, positive};
 use crate::imu::{IMU_STATE, ImuMeasurement};
 
@@ -795,6 +796,9 @@ pub enum Estimator {
     /// The steady-state Kalman filter that also corrects with new IMU samples
     /// (`[imu] use_in_estimator`).
     KalmanImu(ImuKalman),
+    /// The extended Kalman filter on the nonlinear model, with the motors' thrust factors as
+    /// states.
+    Extended(ExtendedKalman),
 }
 
 impl Estimator {
@@ -806,6 +810,7 @@ impl Estimator {
             Estimator::Luenberger(_) => "luenberger",
             Estimator::Kalman(_) => "kalman",
             Estimator::KalmanImu(_) => "kalman-imu",
+            Estimator::Extended(_) => "ekf",
         }
     }
 
@@ -834,6 +839,7 @@ impl Estimator {
             Estimator::FilteredDerivative(f) => f.update(measured),
             Estimator::Luenberger(o) | Estimator::Kalman(o) => o.update(measured, applied_u),
             Estimator::KalmanImu(k) => k.update(measured, imu, applied_u),
+            Estimator::Extended(k) => k.update(measured, applied_u),
         }
     }
 
@@ -845,6 +851,7 @@ impl Estimator {
             Estimator::FilteredDerivative(f) => f.estimate(),
             Estimator::Luenberger(o) | Estimator::Kalman(o) => o.predict_only(applied_u),
             Estimator::KalmanImu(k) => k.observer.predict_only(applied_u),
+            Estimator::Extended(k) => k.predict_only(applied_u),
         }
     }
 
@@ -855,6 +862,7 @@ impl Estimator {
             Estimator::FilteredDerivative(_) => [0.0; 2],
             Estimator::Luenberger(o) | Estimator::Kalman(o) => o.input_bias_v(),
             Estimator::KalmanImu(k) => k.observer.input_bias_v(),
+            Estimator::Extended(k) => k.input_bias_v(),
         }
     }
 
@@ -864,6 +872,7 @@ impl Estimator {
             Estimator::FilteredDerivative(f) => f.reset(measured),
             Estimator::Luenberger(o) | Estimator::Kalman(o) => o.reset(measured),
             Estimator::KalmanImu(k) => k.reset(measured),
+            Estimator::Extended(k) => k.reset(measured),
         }
     }
 
@@ -874,6 +883,7 @@ impl Estimator {
             Estimator::FilteredDerivative(_) => None,
             Estimator::Luenberger(o) | Estimator::Kalman(o) => o.attitude_trig(x),
             Estimator::KalmanImu(k) => k.observer.attitude_trig(x),
+            Estimator::Extended(k) => k.attitude_trig(x),
         }
     }
 
@@ -883,6 +893,7 @@ impl Estimator {
             Estimator::FilteredDerivative(f) => f.estimate(),
             Estimator::Luenberger(o) | Estimator::Kalman(o) => o.estimate(),
             Estimator::KalmanImu(k) => k.estimate(),
+            Estimator::Extended(k) => k.estimate(),
         }
     }
 }

@@ -31,6 +31,7 @@
 #![deny(unsafe_code)]
 
 mod controller;
+mod ekf;
 mod error;
 mod estimator;
 mod imu;
@@ -41,6 +42,7 @@ mod reference;
 mod test_rng;
 
 pub use controller::{AntiWindup, ControlOutput, Controller, ControllerConfig, Mode, PdGains};
+pub use ekf::{EkfModel, EkfNoise, ExtendedKalman};
 pub use error::SettingsError;
 pub use estimator::{
     AttitudeTrig, DerivativeFilter, Estimator, ImuKalman, LinearObserver, Measurement,

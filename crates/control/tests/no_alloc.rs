@@ -5,9 +5,9 @@ mod common;
 
 use common::{DT_S, Sim, kalman_gain, lqr_i_reference, lqr3, plant, zoh};
 use heli_control::{
-    Controller, ControllerConfig, DerivativeFilter, ElevationRef, Estimator, JoystickShaping,
-    LinearObserver, Measurement, Mode, NonlinearPrediction, PdGains, References,
-    SaturationPriority, ShapingConfig,
+    Controller, ControllerConfig, DerivativeFilter, EkfModel, EkfNoise, ElevationRef, Estimator,
+    ExtendedKalman, JoystickShaping, LinearObserver, Measurement, Mode, NonlinearPrediction,
+    PdGains, References, SaturationPriority, ShapingConfig,
 };
 use heli_model::State;
 use nalgebra::SMatrix;
@@ -81,7 +81,28 @@ fn no_mode_or_estimator_allocates_per_tick() {
                 dt_s: DT_S,
             })
             .unwrap();
+        let extended = ExtendedKalman::new(
+            EkfModel {
+                v_s_star_v: 7.3,
+                k1: 0.54,
+                l2_over_j_e: -0.64,
+                l3_over_j_e: 0.087,
+                l4_over_j_lambda: -0.084,
+                dt_s: DT_S,
+            },
+            EkfNoise {
+                q: [1e-8, 3e-8, 1e-8, 1e-5, 1e-8, 1e-5],
+                q_thrust: [3e-8; 2],
+                r: [2e-6, 2e-6, 5e-7],
+                thrust_variance_initial: 0.1,
+            },
+            [false, true, true],
+        )
+        .unwrap()
+        .with_input_lag(0.03)
+        .unwrap();
         estimators = Some([
+            Estimator::Extended(extended),
             Estimator::FilteredDerivative(DerivativeFilter::new(50.0, DT_S).unwrap()),
             Estimator::Luenberger(LinearObserver::new(ad, bd, l_full, [true; 3]).unwrap()),
             Estimator::Kalman(LinearObserver::new(ad, bd, l_red, [false, true, true]).unwrap()),

@@ -13,7 +13,9 @@ use heli_scenario::Scenario;
 type Edit = (&'static str, &'static str, &'static str);
 
 const SIX_POLES: &str = "[-150.0, -155.0, -130.0, -135.0, -140.0, -145.0]";
-const SIX_POLES_E_LAMBDA: &str = "[-8.0, -9.0, -10.0, -11.0, -30.0, -35.0]";
+const EIGHT_POLES_E_LAMBDA: &str = "[-8.0, -9.0, -10.0, -11.0, -30.0, -35.0, -5.0, -6.0]";
+/// An edit's value that removes the key instead.
+const REMOVE: &str = "";
 
 fn config(file: &str, edits: &[Edit], shaped: bool, back_motor: Option<f64>) -> Config {
     let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
@@ -22,13 +24,17 @@ fn config(file: &str, edits: &[Edit], shaped: bool, back_motor: Option<f64>) -> 
     let mut table: toml::Table =
         toml::from_str(&std::fs::read_to_string(&path).expect("a shipped config")).unwrap();
     for (section, key, value) in edits {
-        let v: toml::Table = toml::from_str(&format!("x = {value}")).unwrap();
-        table
+        let section = table
             .entry((*section).to_owned())
             .or_insert_with(|| toml::Value::Table(toml::Table::new()))
             .as_table_mut()
-            .unwrap()
-            .insert((*key).to_owned(), v["x"].clone());
+            .unwrap();
+        if *value == REMOVE {
+            section.remove(*key);
+            continue;
+        }
+        let v: toml::Table = toml::from_str(&format!("x = {value}")).unwrap();
+        section.insert((*key).to_owned(), v["x"].clone());
     }
     if !shaped {
         table.remove("shaping");
@@ -94,26 +100,30 @@ fn main() {
             [no_bias, &[("estimator", "kind", "\"derivative\"")]].concat(),
         ),
         (
-            "kalman, y = [e, lambda], bias states v_s, v_d (sim-e-lambda.toml)",
+            "ekf, y = [e, lambda], thrust factors (sim-e-lambda.toml)",
             "sim-e-lambda.toml",
             vec![],
         ),
         (
-            "kalman, y = [e, lambda]",
+            "kalman, y = [e, lambda], bias states v_s, v_d (sim-e-lambda.toml before)",
             "sim-e-lambda.toml",
             vec![
-                ("observer", "disturbances", "[]"),
-                ("observer", "poles", SIX_POLES_E_LAMBDA),
+                ("estimator", "kind", "\"kalman\""),
+                ("observer", "disturbances", "[\"v_s\", \"v_d\"]"),
+                ("observer", "poles", EIGHT_POLES_E_LAMBDA),
+                ("kalman", "q", "[1e-8, 1e-6, 1e-8, 1e-5, 1e-8, 1e-5]"),
+                ("observer", "motor_lag_s", REMOVE),
             ],
+        ),
+        (
+            "kalman, y = [e, lambda]",
+            "sim-e-lambda.toml",
+            vec![("estimator", "kind", "\"kalman\"")],
         ),
         (
             "observer, y = [e, lambda] (sim.toml's documented poles)",
             "sim-e-lambda.toml",
-            vec![
-                ("estimator", "kind", "\"luenberger\""),
-                ("observer", "disturbances", "[]"),
-                ("observer", "poles", SIX_POLES_E_LAMBDA),
-            ],
+            vec![("estimator", "kind", "\"luenberger\"")],
         ),
     ];
     println!(

@@ -11,9 +11,9 @@ use heli_config::{
     MotorName, Prediction, SaturationPriorityMode, SimFault, SimStart,
 };
 use heli_control::{
-    AntiWindup, Controller, ControllerConfig, DerivativeFilter, ElevationHoldConfig, Estimator,
-    ImuKalman, JoystickShaping, LinearObserver, Mixer, Mode, NonlinearPrediction, PdGains,
-    SaturationPriority, SettingsError, ShapingConfig,
+    AntiWindup, Controller, ControllerConfig, DerivativeFilter, EkfModel, EkfNoise,
+    ElevationHoldConfig, Estimator, ExtendedKalman, ImuKalman, JoystickShaping, LinearObserver,
+    Mixer, Mode, NonlinearPrediction, PdGains, SaturationPriority, SettingsError, ShapingConfig,
 };
 use heli_emulators::{BoardFaults, CardFaults, CardSettings, CardWiring, EmulatedRigSettings};
 use heli_engine::supervisor::SupervisorSettings;
@@ -98,6 +98,37 @@ pub fn estimator(config: &Config, gains: &Gains) -> Result<(Estimator, f64), Con
                 .map_err(|e| refused(config, "kalman.q", &e))?;
             let filter = model_based(config, gains, filter, &g)?;
             (Estimator::Kalman(filter), fastest(&g.poles_z, 0.0))
+        }
+        EstimatorKind::Ekf => {
+            let d = gains.plant.derived();
+            let k = &f.kalman;
+            let model = EkfModel {
+                v_s_star_v: d.v_s_star,
+                k1: d.l1 / d.j_p,
+                l2_over_j_e: d.l2 / d.j_e,
+                l3_over_j_e: d.l3 / d.j_e,
+                l4_over_j_lambda: d.l4 / d.j_lambda,
+                dt_s,
+            };
+            let noise = EkfNoise {
+                q: k.q,
+                q_thrust: k.q_thrust,
+                r: k.r,
+                thrust_variance_initial: k.thrust_variance_initial,
+            };
+            let measured = heli_gains::measured_mask(config);
+            let mut filter = ExtendedKalman::new(model, noise, measured)
+                .map_err(|e| refused(config, "kalman.q", &e))?;
+            if let Some(lag) = f.observer.motor_lag_s {
+                filter = filter
+                    .with_input_lag(lag)
+                    .map_err(|e| refused(config, "observer.motor_lag_s", &e))?;
+            }
+            // Time-varying: no fixed poles. Its fastest is that of the steady-state filter of
+            // the hover linearisation with the same `q` and `r` (what its gain settles near
+            // at hover once the thrust factors are learnt).
+            let hover = heli_gains::kalman_discrete(config, gains)?;
+            (Estimator::Extended(filter), fastest(&hover.poles_z, 0.0))
         }
     })
 }

@@ -133,37 +133,72 @@ fn sim_e_lambda_flies_the_steps_with_pitch_seen_through_travel() {
         config.file.observer.measured,
         [heli_config::Angle::E, heli_config::Angle::Lambda]
     );
+    assert_eq!(config.file.estimator.kind, heli_config::EstimatorKind::Ekf);
     let s = fly(&config, &steps, steps.duration_s);
-    // The pitch steps themselves (the first two) settle within 3 mrad; the last hold, through
-    // the elevation-rate steps, is measured in docs/tuning.md (4 mrad: not yet within the
-    // 3 mrad the issue asks).
-    for step in &pitch_steps(&s)[..2] {
-        assert!(step.final_error < 0.003, "{step:?}");
+    assert_eq!(s.estimator, "ekf");
+    assert_final_errors(&s, "sim-e-lambda.toml", 0.003, 0.003);
+    // Within 10 % (or 0.5 mrad, whichever is larger) of the full measurement's on the same
+    // rig and seed (sim.toml).
+    let full = fly(&shipped("sim.toml", |_| {}), &steps, steps.duration_s);
+    for (e_lambda, full) in pitch_steps(&s).iter().zip(pitch_steps(&full)) {
+        let bound = full.final_error + (0.1 * full.final_error).max(0.0005);
+        assert!(
+            e_lambda.final_error <= bound,
+            "y = [e, lambda] {e_lambda:?} against y = [p, e, lambda] {full:?}"
+        );
     }
-    for step in rate_steps(&s) {
-        assert!(step.final_error < 0.003, "{step:?}");
-    }
-    // Without the bias states the same measurements hold a pitch off by more.
-    let without = shipped("sim-e-lambda.toml", |t| {
-        set(t, "observer", "disturbances", toml::Value::Array(vec![]));
-        let poles = [-8.0, -9.0, -10.0, -11.0, -30.0, -35.0]
-            .map(toml::Value::Float)
-            .to_vec();
-        set(t, "observer", "poles", toml::Value::Array(poles));
+    // A 10 % weaker back motor: every pitch step still under 3 mrad (0.4 / 0.9 / 0.4 mrad
+    // measured; the full measurement's 0.2 / 0.1 / 0.4: the second step is 0.25 mrad short
+    // of the relative bound here, see docs/tuning.md). The elevation rate as sim.toml's
+    // weak rig (`a_ten_percent_weaker_back_motor_keeps_the_final_errors`).
+    let weak = shipped("sim-e-lambda.toml", |t| {
+        set(t, "sim", "thrust_back", toml::Value::Float(0.9));
     });
-    let w = fly(&without, &steps, steps.duration_s);
+    let w = fly(&weak, &steps, steps.duration_s);
+    assert_final_errors(&w, "sim-e-lambda.toml, back motor 0.9", 0.003, 0.0035);
+    // The steady-state filter with constant input biases instead (what this config flew
+    // before) holds a pitch off by far more: its V_d bias is right only at the voltages it
+    // was learnt at, and the weak rig's elevation-rate steps move it.
+    let linear = |thrust_back: f64| {
+        shipped("sim-e-lambda.toml", |t| {
+            set(t, "sim", "thrust_back", toml::Value::Float(thrust_back));
+            set(t, "estimator", "kind", toml::Value::String("kalman".into()));
+            let biases = ["v_s", "v_d"]
+                .map(|d| toml::Value::String(d.into()))
+                .to_vec();
+            set(t, "observer", "disturbances", toml::Value::Array(biases));
+            set(
+                t,
+                "observer",
+                "prediction",
+                toml::Value::String("nonlinear".into()),
+            );
+            t["observer"].as_table_mut().unwrap().remove("motor_lag_s");
+            let poles = [-8.0, -9.0, -10.0, -11.0, -30.0, -35.0, -5.0, -6.0]
+                .map(toml::Value::Float)
+                .to_vec();
+            set(t, "observer", "poles", toml::Value::Array(poles));
+            let q = [1e-8, 1e-6, 1e-8, 1e-5, 1e-8, 1e-5]
+                .map(toml::Value::Float)
+                .to_vec();
+            set(t, "kalman", "q", toml::Value::Array(q));
+        })
+    };
     let worst = |s: &Summary| {
         pitch_steps(s)
             .iter()
             .map(|x| x.final_error)
             .fold(0.0, f64::max)
     };
-    assert!(
-        worst(&w) > 1.5 * worst(&s),
-        "without bias states {} against {}",
-        worst(&w),
-        worst(&s)
-    );
+    for (thrust_back, ekf) in [(0.97, &s), (0.9, &w)] {
+        let l = fly(&linear(thrust_back), &steps, steps.duration_s);
+        assert!(
+            worst(&l) > 3.0 * worst(ekf),
+            "back motor {thrust_back}: the linear filter's {} against the extended one's {}",
+            worst(&l),
+            worst(ekf)
+        );
+    }
 }
 
 /// `[standard deviation, rms tick-to-tick change]` of the motor voltages (V, the larger of

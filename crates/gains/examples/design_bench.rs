@@ -25,7 +25,8 @@ fn design_gains(config: &Config) -> Result<(), String> {
                 .map(black_box)
                 .map(drop)
         }
-        EstimatorKind::Kalman => heli_gains::kalman_discrete(config, &gains)
+        // The extended filter designs nothing but the hover filter its check reports.
+        EstimatorKind::Kalman | EstimatorKind::Ekf => heli_gains::kalman_discrete(config, &gains)
             .map(black_box)
             .map(drop),
     };

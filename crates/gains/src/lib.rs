@@ -409,6 +409,11 @@ fn discretise(config: &Config, gains: &Gains) -> Result<(DMatrix<f64>, DMatrix<f
     Ok((d.ad, d.bd))
 }
 
+/// Which of `[p, e, lambda]` `[observer] measured` lists.
+pub fn measured_mask(config: &Config) -> [bool; 3] {
+    mask(&config.file.observer.measured)
+}
+
 fn mask(measured: &[Angle]) -> [bool; 3] {
     let mut m = [false; 3];
     for a in measured {
