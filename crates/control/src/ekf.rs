@@ -22,7 +22,9 @@
 //! per measured angle j (scalar updates, in order p, e, lambda):
 //!   k = P_bar[:, j] / (P_bar[j, j] + r_j),  z += k (y_j - z_j),  P -= k P[j, :]
 //! ```
-//! Fixed-size, no allocation; about 2,000 flops a tick (the two dense 8x8 products).
+//! Fixed-size, no allocation. About 5,400 instructions a tick (callgrind, `heli sim --config
+//! configs/sim-e-lambda.toml --scenario steps`), 3,100 of them the prediction's two dense 8x8
+//! products: a few microseconds of the 1 ms period.
 
 use heli_model::{State, idx, sin_cos};
 use nalgebra::{SMatrix, SVector, Vector2};
