@@ -91,8 +91,8 @@ fn no_mode_or_estimator_allocates_per_tick() {
                 dt_s: DT_S,
             },
             EkfNoise {
-                q: [1e-8, 3e-8, 1e-8, 1e-5, 1e-8, 1e-5],
-                q_thrust: [3e-8; 2],
+                q: [1e-8, 3e-8, 1e-8, 1e-6, 1e-8, 1e-7],
+                q_thrust: [1e-8; 2],
                 r: [2e-6, 2e-6, 5e-7],
                 thrust_variance_initial: 0.1,
             },

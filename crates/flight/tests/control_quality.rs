@@ -136,26 +136,30 @@ fn sim_e_lambda_flies_the_steps_with_pitch_seen_through_travel() {
     assert_eq!(config.file.estimator.kind, heli_config::EstimatorKind::Ekf);
     let s = fly(&config, &steps, steps.duration_s);
     assert_eq!(s.estimator, "ekf");
+    // Every pitch step within 10 % (or 0.5 mrad, whichever is larger) of the full
+    // measurement's (sim.toml) on the same rig and seed: the nominal rig and a 10 % weaker
+    // back motor; every elevation-rate step under 3 mrad/s on both (the weak rig's first
+    // climb ends 2.7 mrad/s off, sim.toml's 3.0: its saturated climb, see
+    // `a_ten_percent_weaker_back_motor_keeps_the_final_errors`).
+    let weak = |name: &str| {
+        shipped(name, |t| {
+            set(t, "sim", "thrust_back", toml::Value::Float(0.9));
+        })
+    };
+    let w = fly(&weak("sim-e-lambda.toml"), &steps, steps.duration_s);
     assert_final_errors(&s, "sim-e-lambda.toml", 0.003, 0.003);
-    // Within 10 % (or 0.5 mrad, whichever is larger) of the full measurement's on the same
-    // rig and seed (sim.toml).
+    assert_final_errors(&w, "sim-e-lambda.toml, back motor 0.9", 0.003, 0.003);
     let full = fly(&shipped("sim.toml", |_| {}), &steps, steps.duration_s);
-    for (e_lambda, full) in pitch_steps(&s).iter().zip(pitch_steps(&full)) {
-        let bound = full.final_error + (0.1 * full.final_error).max(0.0005);
-        assert!(
-            e_lambda.final_error <= bound,
-            "y = [e, lambda] {e_lambda:?} against y = [p, e, lambda] {full:?}"
-        );
+    let full_weak = fly(&weak("sim.toml"), &steps, steps.duration_s);
+    for (e_lambda, full) in [(&s, &full), (&w, &full_weak)] {
+        for (e, f) in pitch_steps(e_lambda).iter().zip(pitch_steps(full)) {
+            let bound = f.final_error + (0.1 * f.final_error).max(0.0005);
+            assert!(
+                e.final_error <= bound,
+                "y = [e, lambda] {e:?} against y = [p, e, lambda] {f:?}"
+            );
+        }
     }
-    // A 10 % weaker back motor: every pitch step still under 3 mrad (0.4 / 0.9 / 0.4 mrad
-    // measured; the full measurement's 0.2 / 0.1 / 0.4: the second step is 0.25 mrad short
-    // of the relative bound here, see docs/tuning.md). The elevation rate as sim.toml's
-    // weak rig (`a_ten_percent_weaker_back_motor_keeps_the_final_errors`).
-    let weak = shipped("sim-e-lambda.toml", |t| {
-        set(t, "sim", "thrust_back", toml::Value::Float(0.9));
-    });
-    let w = fly(&weak, &steps, steps.duration_s);
-    assert_final_errors(&w, "sim-e-lambda.toml, back motor 0.9", 0.003, 0.0035);
     // The steady-state filter with constant input biases instead (what this config flew
     // before) holds a pitch off by far more: its V_d bias is right only at the voltages it
     // was learnt at, and the weak rig's elevation-rate steps move it.
