@@ -303,3 +303,22 @@ fn the_json_gives_the_augmented_observer_and_the_discrete_estimator_the_loop_fli
         assert!(re.hypot(im) < 1.0, "{z}");
     }
 }
+
+#[test]
+fn the_json_gives_the_extended_filters_noise_for_sim_e_lambda() {
+    let out = heli(&["design", "--config", "configs/sim-e-lambda.toml", "--json"]);
+    assert!(out.status.success(), "{}", stderr(&out));
+    let d: serde_json::Value = serde_json::from_str(&stdout(&out)).unwrap();
+    let estimator = &d["estimator"];
+    assert_eq!(estimator["kind"], "ekf");
+    assert_eq!(estimator["prediction"], "nonlinear");
+    assert_eq!(estimator["measured"], serde_json::json!(["e", "lambda"]));
+    let states = estimator["states"].as_array().unwrap();
+    assert_eq!(states.len(), 8);
+    assert_eq!(states[6], "delta_f");
+    // One process noise per state, the thrust factors' last.
+    let q = estimator["q"].as_array().unwrap();
+    assert_eq!(q.len(), 8);
+    assert_eq!(q[7], 1e-8);
+    assert_eq!(estimator["thrust_variance_initial"], 0.1);
+}
