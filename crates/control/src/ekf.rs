@@ -30,7 +30,7 @@ use heli_model::{State, idx, sin_cos};
 use nalgebra::{SMatrix, SVector, Vector2};
 
 use crate::error::{SettingsError, all_finite, positive};
-use crate::estimator::{AttitudeTrig, Measurement};
+use crate::estimator::{AttitudeTrig, Measurement, model_input};
 
 /// The filter's state: the helicopter's six, then the thrust factors' deviations
 /// `[delta_f, delta_b]` (dimensionless).
@@ -171,7 +171,7 @@ impl ExtendedKalman {
     /// # Errors
     /// A non-positive `tau_s`.
     pub fn with_input_lag(mut self, tau_s: f64) -> Result<Self, SettingsError> {
-        positive("tau_s", tau_s)?;
+        positive("motor_lag_s", tau_s)?;
         self.input_lag = Some(1.0 - (-self.model.dt_s / tau_s).exp());
         Ok(self)
     }
@@ -278,18 +278,12 @@ impl ExtendedKalman {
 
     /// The prediction of the state and its covariance (see the module's documentation).
     fn predict(&mut self, applied_u: [f64; 2]) -> (Z, M8) {
-        let mut u = Vector2::zeros();
-        for (ui, a) in u.iter_mut().zip(applied_u) {
-            if a.is_finite() {
-                *ui = a;
-            } else {
-                self.rejected += 1;
-            }
-        }
-        if let Some(alpha) = self.input_lag {
-            self.u_lagged += (u - self.u_lagged) * alpha;
-            u = self.u_lagged;
-        }
+        let u = model_input(
+            applied_u,
+            self.input_lag,
+            &mut self.u_lagged,
+            &mut self.rejected,
+        );
         let m = &self.model;
         let v_s = m.v_s_star_v + u[0];
         let (v_f, v_b) = (0.5 * (v_s + u[1]), 0.5 * (v_s - u[1]));

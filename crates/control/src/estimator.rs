@@ -250,6 +250,31 @@ fn all_finite_9(x: &State, d: &Vector3<f64>) -> bool {
     lanes[0] + lanes[1] + d[2] * 0.0 == 0.0
 }
 
+/// The input a model-based estimator predicts with: `applied_u` with each non-finite
+/// component taken as 0 (and counted in `rejected`), then through the motors' first-order lag
+/// (`alpha = 1 - exp(-T / tau)` per period, `None`: no lag) kept in `u_lagged`.
+#[inline]
+pub(crate) fn model_input(
+    applied_u: [f64; 2],
+    lag: Option<f64>,
+    u_lagged: &mut Vector2<f64>,
+    rejected: &mut u64,
+) -> Vector2<f64> {
+    let mut u = Vector2::zeros();
+    for (ui, a) in u.iter_mut().zip(applied_u) {
+        if a.is_finite() {
+            *ui = a;
+        } else {
+            *rejected += 1;
+        }
+    }
+    if let Some(alpha) = lag {
+        *u_lagged += (u - *u_lagged) * alpha;
+        u = *u_lagged;
+    }
+    u
+}
+
 /// The part of the helicopter's nonlinear model a linear observer's prediction adds, so that
 /// the estimate is not biased where the linear model is off (away from `p = e = 0`).
 ///
@@ -540,18 +565,12 @@ impl LinearObserver {
     /// `x_bar = Ad x_hat + Bd (u + d_hat)` plus the nonlinear model's difference, if used
     /// (non-finite input components taken as 0 and counted).
     fn predict(&mut self, applied_u: [f64; 2]) -> State {
-        let mut u = Vector2::zeros();
-        for (ui, a) in u.iter_mut().zip(applied_u) {
-            if a.is_finite() {
-                *ui = a;
-            } else {
-                self.rejected += 1;
-            }
-        }
-        if let Some(alpha) = self.input_lag {
-            self.u_lagged += (u - self.u_lagged) * alpha;
-            u = self.u_lagged;
-        }
+        let u = model_input(
+            applied_u,
+            self.input_lag,
+            &mut self.u_lagged,
+            &mut self.rejected,
+        );
         let mut x_bar = match self.linear_prediction_sparse(&u) {
             Some(x_bar) => x_bar,
             None => self.linear_prediction_dense(&u),
