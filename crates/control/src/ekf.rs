@@ -22,11 +22,14 @@
 //! per measured angle j (scalar updates, in order p, e, lambda):
 //!   k = P_bar[:, j] / (P_bar[j, j] + r_j),  z += k (y_j - z_j),  P -= k P[j, :]
 //! ```
-//! Fixed-size, no allocation. About 5,400 instructions a tick (callgrind, `heli sim --config
-//! configs/sim-e-lambda.toml --scenario steps`), 3,100 of them the prediction's two dense 8x8
-//! products: a few microseconds of the 1 ms period.
+//! Fixed-size, no allocation. About 3,800 instructions a tick (callgrind, `heli sim --config
+//! configs/sim-e-lambda.toml --scenario steps`: 1,800 the prediction, 1,150 keeping the
+//! covariance symmetric and checking it finite; 5,400 with the dense `F P F^T`): a few
+//! microseconds of the 1 ms period.
 
+use core::ops::AddAssign;
 use heli_model::{State, idx, sin_cos};
+
 use nalgebra::{SMatrix, SVector, Vector2};
 
 use crate::error::{SettingsError, all_finite, positive};
@@ -41,6 +44,46 @@ const DELTA_F: usize = 6;
 const DELTA_B: usize = 7;
 /// The state each measured angle `[p, e, lambda]` is.
 const OUTPUT_STATE: [usize; 3] = [idx::P, idx::E, idx::LAMBDA];
+
+/// Each axis's `(angle, rate)` states, in the order of the accelerations `[p, e, lambda]`.
+const AXES: [(usize, usize); 3] = [
+    (idx::P, idx::P_DOT),
+    (idx::E, idx::E_DOT),
+    (idx::LAMBDA, idx::LAMBDA_DOT),
+];
+/// The states each acceleration depends on (the nonzero columns of its Jacobian row).
+const JAC_COLS: [&[usize]; 3] = [
+    &[DELTA_F, DELTA_B],
+    &[idx::P, idx::E, DELTA_F, DELTA_B],
+    &[idx::P, idx::E, DELTA_F, DELTA_B],
+];
+
+/// `F P F^T` for the prediction's Jacobian `F = I + E` (`P` symmetric): per axis, the
+/// angle's row of `E` is `T` at its rate plus `T^2/2` times the acceleration's Jacobian row
+/// `jac`, the rate's row `T` times it, and the thrust factors' rows are zero. `H = P F^T` is
+/// `P` plus a few columns' sums ([`times_f_transposed`]), `H^T = F P` because `P` is
+/// symmetric, and `F P F^T = (F P) F^T` the same again: over `E`'s 23 nonzero entries of 64,
+/// on whole columns.
+fn propagate(p: &M8, jac: &SMatrix<f64, 3, 8>, dt: f64) -> M8 {
+    times_f_transposed(&times_f_transposed(p, jac, dt).transpose(), jac, dt)
+}
+
+/// `M F^T = M + M E^T`: column `j` of `M E^T` is the sum over `k` of `E[j, k]` times column
+/// `k` of `M` (see [`propagate`]).
+fn times_f_transposed(m: &M8, jac: &SMatrix<f64, 3, 8>, dt: f64) -> M8 {
+    let half_dt2 = 0.5 * dt * dt;
+    let mut out = *m;
+    for (axis, (angle, rate)) in AXES.into_iter().enumerate() {
+        let mut j_col = SVector::<f64, 8>::zeros();
+        for &c in JAC_COLS[axis] {
+            j_col += m.column(c) * jac[(axis, c)];
+        }
+        let angle_col = m.column(rate) * dt + j_col * half_dt2;
+        out.column_mut(angle).add_assign(&angle_col);
+        out.column_mut(rate).add_assign(&(j_col * dt));
+    }
+    out
+}
 
 /// The model's constants the filter predicts with (from `heli_model::Derived`).
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -319,34 +362,32 @@ impl ExtendedKalman {
         let dt = m.dt_s;
         let half_dt2 = 0.5 * dt * dt;
         let mut z_bar = *z;
-        let mut f = M8::identity();
-        for (axis, (angle, rate)) in [
-            (idx::P, idx::P_DOT),
-            (idx::E, idx::E_DOT),
-            (idx::LAMBDA, idx::LAMBDA_DOT),
-        ]
-        .into_iter()
-        .enumerate()
-        {
+        for (axis, (angle, rate)) in AXES.into_iter().enumerate() {
             z_bar[angle] += dt * z[rate] + half_dt2 * acc[axis];
             z_bar[rate] += dt * acc[axis];
-            f[(angle, rate)] = dt;
-            for c in 0..8 {
-                f[(angle, c)] += half_dt2 * jac[(axis, c)];
-                f[(rate, c)] += dt * jac[(axis, c)];
-            }
         }
-        let p_bar = f * self.p * f.transpose() + self.q;
+        let p_bar = propagate(&self.p, &jac, dt) + self.q;
         (z_bar, p_bar)
     }
 
     /// Takes `z` and `p` (symmetrised) if they are finite; else counts it and starts again
     /// from `measured` (or keeps the old estimate without one).
     fn commit(&mut self, z: Z, p: M8, measured: Option<&Measurement>) -> State {
-        let finite = z.iter().chain(p.iter()).all(|v| v.is_finite());
+        // `v * 0` is 0 for every finite `v` and NaN otherwise: one sum, no branch per entry.
+        let finite = z.iter().chain(p.iter()).fold(0.0, |sum, v| sum + v * 0.0) == 0.0;
         if finite {
             self.z = z;
-            self.p = (p + p.transpose()) * 0.5;
+            // Symmetric again (the updates and the propagation round each triangle on its
+            // own): each pair averaged.
+            let mut p = p;
+            for j in 0..8 {
+                for i in j + 1..8 {
+                    let mean = 0.5 * (p[(i, j)] + p[(j, i)]);
+                    p[(i, j)] = mean;
+                    p[(j, i)] = mean;
+                }
+            }
+            self.p = p;
             self.refresh_trig();
         } else {
             self.rejected += 1;
@@ -359,5 +400,48 @@ impl ExtendedKalman {
 
     fn refresh_trig(&mut self) {
         self.trig = AttitudeTrig::of(&self.estimate());
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// `F P F^T` with `F` built whole, as [`propagate`] describes it.
+    fn dense(p: &M8, jac: &SMatrix<f64, 3, 8>, dt: f64) -> M8 {
+        let mut f = M8::identity();
+        for (axis, (angle, rate)) in AXES.into_iter().enumerate() {
+            f[(angle, rate)] = dt;
+            for c in 0..8 {
+                f[(angle, c)] += 0.5 * dt * dt * jac[(axis, c)];
+                f[(rate, c)] += dt * jac[(axis, c)];
+            }
+        }
+        f * p * f.transpose()
+    }
+
+    #[test]
+    fn the_structured_propagation_is_the_dense_product() {
+        let mut rng = crate::test_rng::Rng(0x9e37_79b9_7f4a_7c15);
+        // Values in (-1, 1).
+        let mut v = move || rng.value_with(u64::MAX, 0.0, 0.0);
+        for _ in 0..200 {
+            let a = M8::from_fn(|_, _| v());
+            let p = a * a.transpose();
+            let mut jac = SMatrix::<f64, 3, 8>::zeros();
+            for (axis, cols) in JAC_COLS.iter().enumerate() {
+                for &c in *cols {
+                    jac[(axis, c)] = 10.0 * v();
+                }
+            }
+            let dt = 1e-3 * (1.0 + 0.5 * v());
+            let (s, d) = (propagate(&p, &jac, dt), dense(&p, &jac, dt));
+            let scale = d.amax();
+            assert!(
+                (s - d).amax() <= 1e-14 * scale,
+                "{}",
+                (s - d).amax() / scale
+            );
+        }
     }
 }
