@@ -85,6 +85,19 @@ fn main() {
         ),
         ("kalman, y = [p, e, lambda]", "sim.toml", no_bias.to_vec()),
         (
+            "ekf, y = [p, e, lambda], thrust factors",
+            "sim.toml",
+            [
+                no_bias,
+                &[
+                    ("estimator", "kind", "\"ekf\""),
+                    ("observer", "motor_lag_s", "0.03"),
+                    ("kalman", "q", "[1e-8, 1e-6, 1e-8, 1e-6, 1e-8, 1e-7]"),
+                ],
+            ]
+            .concat(),
+        ),
+        (
             "observer, y = [p, e, lambda], bias states v_s, v_d",
             "sim.toml",
             vec![("estimator", "kind", "\"luenberger\"")],
