@@ -45,9 +45,22 @@ impl Cursor<'_> {
         }
     }
 
+    /// [`Cursor::head`] with every width inline, for the items that are rarely below 24
+    /// (the tick number): no call.
     #[inline(always)]
-    fn uint(&mut self, v: u64) {
-        self.head(0, v);
+    fn head_inline(&mut self, major: u8, v: u64) {
+        let m = major << 5;
+        self.at = if v < 24 {
+            put(self.out, self.at, m | v as u8, 0, 1)
+        } else if v <= 0xff {
+            put(self.out, self.at, m | 24, v << 56, 2)
+        } else if v <= 0xffff {
+            put(self.out, self.at, m | 25, v << 48, 3)
+        } else if v <= 0xffff_ffff {
+            put(self.out, self.at, m | 26, v << 32, 5)
+        } else {
+            put(self.out, self.at, m | 27, v, 9)
+        };
     }
 
     #[inline(always)]
@@ -76,6 +89,10 @@ impl Cursor<'_> {
         } else if b << 1 == 0 {
             // Zero, a half whose bits are the double's top 16.
             self.put(0xf9, b, 3);
+        } else if b == QUIET_NAN {
+            // The NaN of a record's unset fields (`f64::NAN`, an elevation reference the
+            // controller has not), every tick: the half 0x7e00, as `narrower` makes it.
+            self.put(0xf9, HALF_QUIET_NAN << 48, 3);
         } else {
             // Bar zero, few of a record's floats may be narrower: out of line.
             self.at = narrower(self.out, self.at, b);
@@ -106,7 +123,7 @@ pub(crate) fn tick(out: &mut [u8; TICK_ROOM], t: &TickRecord) -> usize {
     // The array's header: 59 items, 0x98 0x3b.
     const _: () = assert!(COLUMNS.len() >= 24 && COLUMNS.len() < 256);
     c.put(0x98, (COLUMNS.len() as u64) << 56, 2);
-    c.uint(t.tick);
+    c.head_inline(0, t.tick);
     c.float(t.time_s);
     for v in t.counts {
         c.int(v);
@@ -161,6 +178,11 @@ fn long_head(out: &mut [u8; TICK_ROOM], at: usize, major: u8, v: u64) -> usize {
         put(out, at, m | 27, v, 9)
     }
 }
+
+/// `f64::NAN`'s bits, and its half's (the sign clear, the quiet bit set, no payload).
+const QUIET_NAN: u64 = 0x7ff8_0000_0000_0000;
+const HALF_QUIET_NAN: u64 = 0x7e00;
+const _: () = assert!(QUIET_NAN == f64::NAN.to_bits());
 
 /// Mantissa bits a double has and a single lacks: a double with any of them set is not a
 /// single (nor a half).
