@@ -447,6 +447,18 @@ pub struct Supervisor {
 /// 6.5 counts of a 4096-count elevation encoder. A rig hovering low is above it.
 pub const TABLE_CONTACT_RAD: f64 = 0.01;
 
+/// Makes `f` with trigger `t` the worst failsafe unless one at least as severe came first.
+/// Out of line and cold: a tick raises none (inlined, every check became a conditional
+/// move of the worst's two halves, both sides evaluated; out of line, a check is a compare
+/// and a branch).
+#[cold]
+#[inline(never)]
+fn worsen(worst: &mut (Failsafe, Option<Trigger>), f: Failsafe, t: Trigger) {
+    if f > worst.0 {
+        *worst = (f, Some(t));
+    }
+}
+
 /// The part of the consistency threshold a late tick's jump of the residual is taken for
 /// the estimate's noise (not carried into the model).
 const CARRY_NOISE_FRACTION: f64 = 0.25;
@@ -544,11 +556,7 @@ impl Supervisor {
     fn failsafe(&mut self, i: &SupervisorInputs, elapsed: f64) -> (Failsafe, Option<Trigger>) {
         let s = &self.settings;
         let mut worst = (Failsafe::None, None);
-        let mut raise = |f: Failsafe, t: Trigger| {
-            if f > worst.0 {
-                worst = (f, Some(t));
-            }
-        };
+        let mut raise = |f: Failsafe, t: Trigger| worsen(&mut worst, f, t);
         if let Some(kind) = i.hal_error {
             raise(Failsafe::Cut, Trigger::of_rig_error(kind));
         }
