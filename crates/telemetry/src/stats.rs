@@ -88,6 +88,16 @@ impl Default for FlightStats {
     }
 }
 
+/// `*max = max.max(v)` for a running maximum that is never NaN (it starts at 0 and only
+/// takes larger values): the same number (a NaN `v` is passed over, as `max` passes it
+/// over), in a compare instead of `max`'s NaN handling.
+#[inline(always)]
+pub(crate) fn raise_to(max: &mut f64, v: f64) {
+    if v > *max {
+        *max = v;
+    }
+}
+
 /// A reference step at least this large from one tick to the next is a step.
 const STEP_JUMP: f64 = 0.01;
 
@@ -123,13 +133,13 @@ impl FlightStats {
         self.elevation_rate.push(t, r.reference[1], e_dot);
         self.travel_rate.push(t, r.reference[3], lambda_dot);
         self.ticks += 1;
-        self.max_abs_pitch = self.max_abs_pitch.max(p.abs());
-        self.max_abs_elevation = self.max_abs_elevation.max(e.abs());
+        raise_to(&mut self.max_abs_pitch, p.abs());
+        raise_to(&mut self.max_abs_elevation, e.abs());
         if self.level_at_s.is_none() && e.abs() < 0.05 {
             self.level_at_s = Some(t);
         }
         if self.level_at_s.is_some_and(|at| t >= at + 1.0) {
-            self.max_abs_elevation_after_level = self.max_abs_elevation_after_level.max(e.abs());
+            raise_to(&mut self.max_abs_elevation_after_level, e.abs());
         }
         // Drift: how far the elevation strays from where the commanded rates, integrated over
         // the time they held, put it.
@@ -139,7 +149,7 @@ impl FlightStats {
         {
             *commanded += rate_prev * (t - t_prev);
         }
-        self.max_drift = self.max_drift.max((e - *commanded).abs());
+        raise_to(&mut self.max_drift, (e - *commanded).abs());
         self.previous = Some((t, r.reference[1]));
         if r.flags & flags::SATURATED != 0 {
             self.saturated += 1;

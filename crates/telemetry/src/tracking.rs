@@ -99,7 +99,8 @@ impl OpenStep {
         if self.t90.is_none() && progress >= 0.9 {
             self.t90 = Some(t);
         }
-        self.overshoot = self.overshoot.max(progress - 1.0);
+        // Never NaN (it starts at 0): `max`, by a compare.
+        crate::stats::raise_to(&mut self.overshoot, progress - 1.0);
         while self
             .recent
             .front()
