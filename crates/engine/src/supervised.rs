@@ -132,6 +132,7 @@ pub struct SupervisedLoop {
 
 /// What a step was told and what the rig said, as the record keeps it for a replay, into
 /// `r`: a default record's inputs (only what differs from the default is written).
+#[inline]
 fn record_inputs(r: &mut TickInputs, inputs: &StepInputs, sensed: &Sensed, link_error_rate: f64) {
     r.periods = inputs.periods;
     r.overrun_streak = inputs.overrun_streak;
@@ -199,7 +200,9 @@ impl SupervisedLoop {
 
     /// Loop time of the latest step (0 before the first), s.
     pub fn time_s(&self) -> f64 {
-        self.period_index as f64 * self.control.period_s()
+        // Through i64, the same number (the index is far below 2^63): x86-64 converts a
+        // signed integer in one instruction, an unsigned one in a branch and several.
+        self.period_index as i64 as f64 * self.control.period_s()
     }
 
     /// Steps run so far.
