@@ -334,6 +334,13 @@ pub struct ScenarioCursor {
     refs: Box<[References]>,
     /// The interval of the latest lookup.
     cursor: usize,
+    /// That interval's ends, `[lo, hi)`: `bounds[cursor - 1]` (-inf before the first end) and
+    /// `bounds[cursor]` (+inf after the last): one test on the way, no indexing. (A time the
+    /// index tests would keep but these do not, NaN or +inf, seeks the same interval again.)
+    lo: f64,
+    hi: f64,
+    /// `refs[cursor]`.
+    current: References,
     /// A segment's end is not a number: no table, every lookup asks the scenario.
     fallback: Option<Scenario>,
 }
@@ -351,6 +358,9 @@ impl ScenarioCursor {
                 bounds: Box::new([]),
                 refs: Box::new([defaults]),
                 cursor: 0,
+                lo: f64::NEG_INFINITY,
+                hi: f64::INFINITY,
+                current: defaults,
                 fallback: Some(scenario.clone()),
             };
         }
@@ -365,26 +375,28 @@ impl ScenarioCursor {
         let refs: Vec<References> = std::iter::once(defaults)
             .chain(bounds.iter().map(|&b| scenario.references_at(b)))
             .collect();
-        Self {
+        let mut cursor = Self {
             bounds: bounds.into_boxed_slice(),
             refs: refs.into_boxed_slice(),
             cursor: 0,
+            lo: f64::NEG_INFINITY,
+            hi: f64::INFINITY,
+            current: defaults,
             fallback: None,
-        }
+        };
+        cursor.go_to(0);
+        cursor
     }
 
     /// The references at time `t_s`: [`Scenario::references_at`] of the scenario the cursor
     /// was built from.
     #[inline]
     pub fn references_at(&mut self, t_s: f64) -> References {
-        let k = self.cursor;
-        let after_start = k == 0 || self.bounds[k - 1] <= t_s;
-        let before_end = k == self.bounds.len() || t_s < self.bounds[k];
-        if !(after_start && before_end) {
+        if !(self.lo <= t_s && t_s < self.hi) {
             self.seek(t_s);
         }
         match &self.fallback {
-            None => self.refs[self.cursor],
+            None => self.current,
             Some(scenario) => scenario.references_at(t_s),
         }
     }
@@ -393,10 +405,23 @@ impl ScenarioCursor {
     /// segment contains it either).
     #[inline(never)]
     fn seek(&mut self, t_s: f64) {
-        self.cursor = if t_s.is_nan() {
+        let k = if t_s.is_nan() {
             0
         } else {
             self.bounds.partition_point(|&b| b <= t_s)
         };
+        self.go_to(k);
+    }
+
+    /// Puts the cursor on interval `k`: its ends and references.
+    fn go_to(&mut self, k: usize) {
+        self.cursor = k;
+        self.lo = if k == 0 {
+            f64::NEG_INFINITY
+        } else {
+            self.bounds[k - 1]
+        };
+        self.hi = self.bounds.get(k).copied().unwrap_or(f64::INFINITY);
+        self.current = self.refs[k];
     }
 }
