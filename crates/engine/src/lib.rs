@@ -295,6 +295,7 @@ impl ControlLoop {
     /// Corrects the estimator with `measured`, a sample covering `sample_periods` (at least 1)
     /// loop periods since the previous one: the periods before it with angles interpolated
     /// between the two samples, then the sample itself (and the IMU on it, if fresh).
+    #[inline]
     fn correct(&mut self, sample: &RigSample, measured: Measurement, sample_periods: u32) -> State {
         let skipped = sample_periods - 1;
         if skipped > 0 {
