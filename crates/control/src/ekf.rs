@@ -128,8 +128,11 @@ pub struct ExtendedKalman {
     measured: [bool; 3],
     z: Z,
     p: M8,
-    p_initial: M8,
-    q: M8,
+    /// The diagonal of the initial covariance (the states, then the thrust factors): kept as
+    /// eight numbers, not a matrix, so that the estimator in the loop stays small.
+    p_initial_diagonal: [f64; 8],
+    /// The process noise's diagonal, per tick.
+    q_diagonal: [f64; 8],
     /// The motors' first-order lag as `1 - exp(-T / tau)` per period (`None`: no lag).
     input_lag: Option<f64>,
     /// The applied input after the motors' lag, `[V_s_tilde, V_d]`, V.
@@ -176,29 +179,29 @@ impl ExtendedKalman {
         if measured == [false; 3] {
             return Err(SettingsError::new("measured", "at least one angle"));
         }
-        let mut q = M8::zeros();
-        for (i, &v) in noise.q.iter().chain(&noise.q_thrust).enumerate() {
-            q[(i, i)] = v;
+        let mut q_diagonal = [0.0; 8];
+        for (q, &v) in q_diagonal.iter_mut().zip(noise.q.iter().chain(&noise.q_thrust)) {
+            *q = v;
         }
-        let mut p_initial = M8::zeros();
+        let mut p_initial_diagonal = [0.0; 8];
         for (j, &state) in OUTPUT_STATE.iter().enumerate() {
-            p_initial[(state, state)] = if measured[j] {
+            p_initial_diagonal[state] = if measured[j] {
                 noise.r[j]
             } else {
                 ANGLE_VARIANCE_UNMEASURED
             };
-            p_initial[(state + 1, state + 1)] = RATE_VARIANCE_INITIAL;
+            p_initial_diagonal[state + 1] = RATE_VARIANCE_INITIAL;
         }
-        p_initial[(DELTA_F, DELTA_F)] = noise.thrust_variance_initial;
-        p_initial[(DELTA_B, DELTA_B)] = noise.thrust_variance_initial;
+        p_initial_diagonal[DELTA_F] = noise.thrust_variance_initial;
+        p_initial_diagonal[DELTA_B] = noise.thrust_variance_initial;
         let mut filter = Self {
             model,
             noise,
             measured,
             z: Z::zeros(),
-            p: p_initial,
-            p_initial,
-            q,
+            p: M8::from_diagonal(&SVector::from(p_initial_diagonal)),
+            p_initial_diagonal,
+            q_diagonal,
             input_lag: None,
             u_lagged: Vector2::zeros(),
             last_motors_v: [0.0; 2],
@@ -279,7 +282,7 @@ impl ExtendedKalman {
                 self.z[state] = y;
             }
         }
-        self.p = self.p_initial;
+        self.p = M8::from_diagonal(&SVector::from(self.p_initial_diagonal));
         self.refresh_trig();
     }
 
@@ -366,7 +369,10 @@ impl ExtendedKalman {
             z_bar[angle] += dt * z[rate] + half_dt2 * acc[axis];
             z_bar[rate] += dt * acc[axis];
         }
-        let p_bar = propagate(&self.p, &jac, dt) + self.q;
+        let mut p_bar = propagate(&self.p, &jac, dt);
+        for (i, q) in self.q_diagonal.iter().enumerate() {
+            p_bar[(i, i)] += q;
+        }
         (z_bar, p_bar)
     }
 
