@@ -180,7 +180,10 @@ impl ExtendedKalman {
             return Err(SettingsError::new("measured", "at least one angle"));
         }
         let mut q_diagonal = [0.0; 8];
-        for (q, &v) in q_diagonal.iter_mut().zip(noise.q.iter().chain(&noise.q_thrust)) {
+        for (q, &v) in q_diagonal
+            .iter_mut()
+            .zip(noise.q.iter().chain(&noise.q_thrust))
+        {
             *q = v;
         }
         let mut p_initial_diagonal = [0.0; 8];
