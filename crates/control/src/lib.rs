@@ -4,7 +4,8 @@
 //! (elevation hold), the control laws of the lab (joystick feedforward, PD/PID, travel-rate
 //! cascade, LQR and LQR with integral action), the motor mixer with saturation, and the state
 //! estimators (filtered derivative, Luenberger observer, steady-state Kalman filter, also with
-//! the IMU's attitude and rates as an intermittent second sensor).
+//! the IMU's attitude and rates as an intermittent second sensor, and the extended Kalman
+//! filter with the motors' thrust factors as states).
 //!
 //! Rules this crate keeps:
 //! * pure and deterministic: no clocks, threads, I/O or logging;
@@ -12,7 +13,8 @@
 //!   allocates (checked by `tests/no_alloc.rs` with a counting global allocator), and neither
 //!   does construction;
 //! * gains are computed elsewhere (the design crate) and passed in; nothing here solves a
-//!   Riccati equation;
+//!   Riccati equation (the extended Kalman filter's gain is its covariance, propagated one
+//!   tick at a time in fixed-size arithmetic, not designed);
 //! * the sample period `dt_s` is fixed at construction (the loop rate, 1 kHz by default).
 //!
 //! Conventions are those of `heli-model` (assignment v4.5): `x = [p, p_dot, e, e_dot, lambda,
