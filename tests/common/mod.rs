@@ -70,6 +70,20 @@ pub const REFUSED: &[(&str, &str)] = &[
         "observer.measured",
     ),
     ("[observer]\npoles = [-10, -20]\n", "observer.poles"),
+    // The extended filter: an unobservable set, bias states beside its thrust factors, a
+    // negative thrust noise.
+    (
+        "[estimator]\nkind = \"ekf\"\n[observer]\nmeasured = [\"p\", \"e\"]\n",
+        "observer.measured",
+    ),
+    (
+        "[estimator]\nkind = \"ekf\"\n[observer]\ndisturbances = [\"v_d\"]\npoles = [-150, -155, -130, -135, -140, -145, -1]\n",
+        "observer.disturbances",
+    ),
+    (
+        "[estimator]\nkind = \"ekf\"\n[kalman]\nq_thrust = [1e-8, -1e-8]\n",
+        "kalman.q_thrust",
+    ),
     // Bias states: a pair the measurements cannot tell apart, one without a model, too few
     // poles for the augmented state, the IMU filter (no bias states yet).
     (

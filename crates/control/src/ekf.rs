@@ -28,12 +28,12 @@
 //! microseconds of the 1 ms period.
 
 use core::ops::AddAssign;
-use heli_model::{State, idx, sin_cos};
 
+use heli_model::{Plant, State, idx, sin_cos};
 use nalgebra::{SMatrix, SVector, Vector2};
 
 use crate::error::{SettingsError, all_finite, positive};
-use crate::estimator::{AttitudeTrig, Measurement, model_input};
+use crate::estimator::{AttitudeTrig, Measurement, OUTPUT_STATE, measured_angles, model_input};
 
 /// The filter's state: the helicopter's six, then the thrust factors' deviations
 /// `[delta_f, delta_b]` (dimensionless).
@@ -42,8 +42,6 @@ type M8 = SMatrix<f64, 8, 8>;
 
 const DELTA_F: usize = 6;
 const DELTA_B: usize = 7;
-/// The state each measured angle `[p, e, lambda]` is.
-const OUTPUT_STATE: [usize; 3] = [idx::P, idx::E, idx::LAMBDA];
 
 /// Each axis's `(angle, rate)` states, in the order of the accelerations `[p, e, lambda]`.
 const AXES: [(usize, usize); 3] = [
@@ -100,6 +98,21 @@ pub struct EkfModel {
     pub l4_over_j_lambda: f64,
     /// Loop period, s.
     pub dt_s: f64,
+}
+
+impl EkfModel {
+    /// The constants of `plant`'s derived model, at the loop period `dt_s`.
+    pub fn of(plant: &Plant, dt_s: f64) -> Self {
+        let d = plant.derived();
+        Self {
+            v_s_star_v: d.v_s_star,
+            k1: d.l1 / d.j_p,
+            l2_over_j_e: d.l2 / d.j_e,
+            l3_over_j_e: d.l3 / d.j_e,
+            l4_over_j_lambda: d.l4 / d.j_lambda,
+            dt_s,
+        }
+    }
 }
 
 /// The filter's noise and start: all variances.
@@ -275,16 +288,9 @@ impl ExtendedKalman {
     /// the model; the covariance starts again from its initial value.
     pub fn reset(&mut self, measured: &Measurement) {
         self.z = Z::zeros();
-        for ((&m, &state), y) in self
-            .measured
-            .iter()
-            .zip(OUTPUT_STATE.iter())
-            .zip(measured.as_array())
-        {
-            if m && y.is_finite() {
-                self.z[state] = y;
-            }
-        }
+        self.z
+            .fixed_rows_mut::<6>(0)
+            .copy_from(&measured_angles(&self.measured, measured));
         self.p = M8::from_diagonal(&SVector::from(self.p_initial_diagonal));
         self.refresh_trig();
     }

@@ -64,7 +64,23 @@ impl AttitudeTrig {
 }
 
 /// The state indices of `y = [p, e, lambda]`.
-const OUTPUT_STATE: [usize; 3] = [idx::P, idx::E, idx::LAMBDA];
+pub(crate) const OUTPUT_STATE: [usize; 3] = [idx::P, idx::E, idx::LAMBDA];
+
+/// A state with the angles of `measured` that `mask` marks measured and that are finite, and
+/// zeros elsewhere: where a model-based estimator starts again.
+pub(crate) fn measured_angles(mask: &[bool; 3], measured: &Measurement) -> State {
+    let mut x = State::zeros();
+    for ((&m, &state), y) in mask
+        .iter()
+        .zip(OUTPUT_STATE.iter())
+        .zip(measured.as_array())
+    {
+        if m && y.is_finite() {
+            x[state] = y;
+        }
+    }
+    x
+}
 
 /// Angles from the measurement and rates from a filtered derivative `w s / (s + w)` per angle
 /// (the lab's Simulink template, `w = 50 rad/s`).
@@ -497,18 +513,8 @@ impl LinearObserver {
     /// Estimate = the measured angles (unmeasured or non-finite ones 0), rates 0.
     /// The estimated biases start again from zero.
     pub fn reset(&mut self, measured: &Measurement) {
-        self.x_hat = State::zeros();
+        self.x_hat = measured_angles(&self.measured, measured);
         self.d_hat = Vector3::zeros();
-        for ((&m, &state), y) in self
-            .measured
-            .iter()
-            .zip(OUTPUT_STATE.iter())
-            .zip(measured.as_array())
-        {
-            if m && y.is_finite() {
-                self.x_hat[state] = y;
-            }
-        }
         self.refresh_trig();
     }
 

@@ -11,16 +11,8 @@ use heli_control::{
 use heli_model::{State, idx};
 
 fn filter(measured: [bool; 3]) -> ExtendedKalman {
-    let d = *plant().derived();
     ExtendedKalman::new(
-        EkfModel {
-            v_s_star_v: d.v_s_star,
-            k1: d.l1 / d.j_p,
-            l2_over_j_e: d.l2 / d.j_e,
-            l3_over_j_e: d.l3 / d.j_e,
-            l4_over_j_lambda: d.l4 / d.j_lambda,
-            dt_s: DT_S,
-        },
+        EkfModel::of(&plant(), DT_S),
         EkfNoise {
             q: [1e-8, 3e-8, 1e-8, 1e-6, 1e-8, 1e-7],
             q_thrust: [1e-8; 2],
@@ -143,15 +135,7 @@ fn a_reset_starts_the_covariance_again() {
 fn bad_settings_are_refused() {
     let good = filter([true; 3]);
     let noise = *good.noise();
-    let d = *plant().derived();
-    let model = EkfModel {
-        v_s_star_v: d.v_s_star,
-        k1: d.l1 / d.j_p,
-        l2_over_j_e: d.l2 / d.j_e,
-        l3_over_j_e: d.l3 / d.j_e,
-        l4_over_j_lambda: d.l4 / d.j_lambda,
-        dt_s: DT_S,
-    };
+    let model = EkfModel::of(&plant(), DT_S);
     assert!(ExtendedKalman::new(model, noise, [false; 3]).is_err());
     let mut q = noise;
     q.q[1] = -1.0;

@@ -100,16 +100,8 @@ pub fn estimator(config: &Config, gains: &Gains) -> Result<(Estimator, f64), Con
             (Estimator::Kalman(filter), fastest(&g.poles_z, 0.0))
         }
         EstimatorKind::Ekf => {
-            let d = gains.plant.derived();
             let k = &f.kalman;
-            let model = EkfModel {
-                v_s_star_v: d.v_s_star,
-                k1: d.l1 / d.j_p,
-                l2_over_j_e: d.l2 / d.j_e,
-                l3_over_j_e: d.l3 / d.j_e,
-                l4_over_j_lambda: d.l4 / d.j_lambda,
-                dt_s,
-            };
+            let model = EkfModel::of(&gains.plant, dt_s);
             let noise = EkfNoise {
                 q: k.q,
                 q_thrust: k.q_thrust,
