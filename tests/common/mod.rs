@@ -47,10 +47,7 @@ pub fn scratch(name: &str) -> PathBuf {
     // for the same name from two of them: a counter keeps every call's directory its own.
     static CALLS: std::sync::atomic::AtomicU32 = std::sync::atomic::AtomicU32::new(0);
     let call = CALLS.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
-    let dir = std::env::temp_dir().join(format!(
-        "heli-test-{}-{call}-{name}",
-        std::process::id()
-    ));
+    let dir = std::env::temp_dir().join(format!("heli-test-{}-{call}-{name}", std::process::id()));
     let _ = std::fs::remove_dir_all(&dir);
     std::fs::create_dir_all(&dir).expect("scratch directory");
     dir

@@ -86,10 +86,16 @@ impl<W: Write> std::fmt::Debug for RunOptions<'_, W> {
 /// Entries the ring between the flight and the log's writer holds.
 pub const LOG_RING: usize = 4096;
 
-/// Entries the log's writer takes off the ring at a time (a block's worth): it is woken
-/// once per chunk.
+/// Entries the log's writer takes off the ring at a time (a block's worth).
 pub const LOG_CHUNK: usize = BLOCK_ENTRIES;
-const _: () = assert!(LOG_RING.is_multiple_of(LOG_CHUNK) && LOG_CHUNK <= LOG_RING);
+
+/// Entries the flight pushes between two wake-ups of the writer (16 chunks; a quarter of
+/// the ring, so the writer drains while the flight fills). A wake-up of a parked thread is
+/// a system call: one per chunk was 940 of them for a minute of flight, 60 now.
+pub const LOG_WAKE: usize = 16 * LOG_CHUNK;
+const _: () = assert!(
+    LOG_RING.is_multiple_of(LOG_WAKE) && LOG_WAKE.is_multiple_of(LOG_CHUNK) && LOG_WAKE < LOG_RING
+);
 
 /// Flies `flight` against `rig` for `options.duration_s` simulated seconds (or until the
 /// supervisor ends the run) and writes every tick, every state change and the end to the log
@@ -119,7 +125,7 @@ pub fn run<W: Write + Send>(
             ring: producer,
             failed: &failed,
             writer: writer.thread().clone(),
-            in_chunk: 0,
+            since_wake: 0,
         };
         let flown = fly(flight, rig, duration_s, progress, &mut sink);
         done.store(true, Ordering::Release);
@@ -153,16 +159,16 @@ impl Sink for NoLog {
 
 /// The ring to the log's writer: waits while it is full.
 ///
-/// The writer sleeps until a chunk ([`LOG_CHUNK`] entries) is there: the flight wakes it
-/// after every `LOG_CHUNK`-th entry (one `unpark` per chunk, the only wake-up but the end's),
-/// so how often it wakes does not depend on the scheduling. This is the lockstep
+/// The writer sleeps until the flight wakes it: after every [`LOG_WAKE`]-th entry (the only
+/// wake-up but a full ring's and the end's), so how often it wakes does not depend on the
+/// scheduling; woken, it takes every whole chunk ([`LOG_CHUNK`] entries) there is. This is the lockstep
 /// simulation's sink only; the daemon's real-time thread has its own ring and logger.
 struct RingSink<'a> {
     ring: rtrb::Producer<Entry>,
     failed: &'a AtomicBool,
     writer: std::thread::Thread,
-    /// Entries pushed, modulo [`LOG_CHUNK`].
-    in_chunk: usize,
+    /// Entries pushed, modulo [`LOG_WAKE`].
+    since_wake: usize,
 }
 
 impl Sink for RingSink<'_> {
@@ -177,8 +183,8 @@ impl Sink for RingSink<'_> {
                 self.pushed();
                 return true;
             }
-            // The ring holds whole chunks, so the writer has been woken for them; wait for
-            // it to make room.
+            // The ring is full: wake the writer (it may be parked with whole chunks there)
+            // and wait for it to make room.
             self.writer.unpark();
             std::thread::yield_now();
         }
@@ -189,13 +195,13 @@ impl Sink for RingSink<'_> {
 }
 
 impl RingSink<'_> {
-    /// Counts a pushed entry; wakes the writer when it completes a chunk.
+    /// Counts a pushed entry; wakes the writer after every [`LOG_WAKE`]-th.
     #[inline(always)]
     fn pushed(&mut self) {
-        self.in_chunk += 1;
-        if self.in_chunk == LOG_CHUNK {
-            // A chunk is complete: the writer may be waiting for it.
-            self.in_chunk = 0;
+        self.since_wake += 1;
+        if self.since_wake == LOG_WAKE {
+            // Whole chunks are there: the writer may be parked.
+            self.since_wake = 0;
             self.writer.unpark();
         }
     }
@@ -225,8 +231,7 @@ fn drain<W: Write>(
     loop {
         // Read before looking at the ring: entries pushed before `done` are then all seen.
         let finished = done.load(Ordering::Acquire);
-        // Whole chunks only while the flight goes on (the flight wakes the writer for each),
-        // then the rest. Read in place (no copy out of the ring), a chunk at a time so that
+        // Whole chunks only while the flight goes on, then the rest. Read in place (no copy out of the ring), a chunk at a time so that
         // the flight gets the room back as the log goes.
         loop {
             let available = ring.slots();
