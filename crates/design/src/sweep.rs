@@ -21,9 +21,10 @@ use nalgebra::DMatrix;
 /// Maximum number of conditioning sweeps over the eigenvector matrix (as the general sweeps).
 pub(crate) const MAX_SWEEPS: usize = 30;
 
-/// Largest state dimension of the real sweeps (this crate's models have at most 6 states; the
-/// tests compare the real and the general sweeps up to that).
-pub(crate) const MAX_N: usize = 6;
+/// Largest state dimension of the real sweeps: the helicopter's six states and the two input
+/// biases of an estimator with disturbance states (the tests compare the real and the
+/// general sweeps up to that).
+pub(crate) const MAX_N: usize = 8;
 
 /// An `N × N` matrix as its columns.
 type Mat<const N: usize> = [[f64; N]; N];
@@ -52,7 +53,7 @@ pub(crate) fn real_sweeps(v: &DMatrix<f64>, spaces: &[&DMatrix<f64>]) -> Option<
             }
         };
     }
-    dispatch!(1 2 3 4 5 6)
+    dispatch!(1 2 3 4 5 6 7 8)
 }
 
 /// The condition number of the real sweeps for an n × n matrix (`None` when `n > MAX_N`).
@@ -66,7 +67,7 @@ pub(crate) fn real_cond(v: &DMatrix<f64>) -> Option<f64> {
             }
         };
     }
-    dispatch!(1 2 3 4 5 6)
+    dispatch!(1 2 3 4 5 6 7 8)
 }
 
 fn to_array<const N: usize>(m: &DMatrix<f64>) -> Mat<N> {
