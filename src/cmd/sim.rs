@@ -8,8 +8,8 @@ use heli_flight::report::SimSummary;
 use heli_flight::sim::SimOptions;
 use heli_telemetry::LogWriter;
 
-/// The buffer between `heli sim`'s log and its file, bytes.
-const SIM_LOG_BUFFER: usize = 1 << 20;
+/// `heli sim`'s log is written in batches of blocks of this many bytes.
+const SIM_LOG_BATCH: usize = 1 << 20;
 
 /// `heli sim`'s arguments.
 #[derive(Debug, clap::Args)]
@@ -118,25 +118,24 @@ pub fn run(args: &SimArgs) -> Result<(), Failure> {
         heli_flight::log_path(log_arg.as_deref(), None, args.plot.is_some(), "sim");
     let mut log = match &log_path {
         Some(path) => Some(
-            // Buffered: the lockstep flight writes a block every 64 ticks, 17 kB, a write
+            // Batched: the lockstep flight closes a block every 64 ticks, 17 kB, a write
             // call each (940 for a minute of flight, a third of the log thread's time) where
-            // a megabyte's buffer makes 16. `finish` flushes it and reports any error; the
-            // header is flushed at once, so a file that cannot take it fails before the flight.
-            std::fs::File::create(path)
-                .and_then(|file| {
-                    LogWriter::new(
-                        std::io::BufWriter::with_capacity(SIM_LOG_BUFFER, file),
-                        &preflight.run_info(
-                            "sim",
-                            args.land.then_some(duration_s),
-                            heli_flight::rig::sim_starts_in_flight(&preflight),
-                        ),
-                        &config,
-                    )
-                })
-                .map_err(|e| {
-                    Failure::internal(format!("{}: cannot create the log: {e}", path.display()))
-                })?,
+            // a megabyte's batch makes 16. `finish` writes what is held and reports any
+            // error; the header is written at once, so a file that cannot take it fails
+            // before the flight.
+            LogWriter::create(
+                path,
+                &preflight.run_info(
+                    "sim",
+                    args.land.then_some(duration_s),
+                    heli_flight::rig::sim_starts_in_flight(&preflight),
+                ),
+                &config,
+            )
+            .map(|log| log.batched(SIM_LOG_BATCH))
+            .map_err(|e| {
+                Failure::internal(format!("{}: cannot create the log: {e}", path.display()))
+            })?,
         ),
         None => None,
     };

@@ -8,7 +8,9 @@
 //! ends it (a fault, or a landing the flight was told to make).
 //!
 //! With a log, the entries cross a lock-free ring ([`LOG_RING`] entries) to a second thread
-//! that encodes and writes them, so the flight and the log's encoding and I/O overlap. The
+//! that encodes and writes them and keeps the flight's statistics, so the flight, the log's
+//! encoding and I/O and the statistics overlap (the statistics see the same records in the
+//! same order on either thread: the same figures). The
 //! simulation is not real time and a log must be complete: a full ring makes the flight wait
 //! for the writer, it never drops an entry. The writer takes the entries in the order they
 //! were pushed, so the log is the same bytes as one written on the flight's thread.
@@ -114,7 +116,16 @@ pub fn run<W: Write + Send>(
         progress,
     } = options;
     let Some(log) = log else {
-        return fly(flight, rig, duration_s, progress, &mut NoLog);
+        let mut stats = FlightStats::new();
+        return Ok(fly(
+            flight,
+            rig,
+            duration_s,
+            progress,
+            &mut NoLog,
+            Some(&mut stats),
+        )
+        .finish(&stats));
     };
     let (producer, consumer) = rtrb::RingBuffer::new(LOG_RING);
     let failed = AtomicBool::new(false);
@@ -127,12 +138,13 @@ pub fn run<W: Write + Send>(
             writer: writer.thread().clone(),
             since_wake: 0,
         };
-        let flown = fly(flight, rig, duration_s, progress, &mut sink);
+        // The statistics are kept by the writer, from the records it takes off the ring.
+        let flown = fly(flight, rig, duration_s, progress, &mut sink, None);
         done.store(true, Ordering::Release);
         writer.thread().unpark();
-        let written = writer.join().expect("the log's writer does not panic");
         // The writer's error first: a flight cut short by it says why.
-        written.and(flown)
+        let stats = writer.join().expect("the log's writer does not panic")?;
+        Ok(flown.finish(&stats))
     })
 }
 
@@ -208,25 +220,28 @@ impl RingSink<'_> {
 }
 
 /// The log's writer: takes the entries off the ring in order until the flight is done and
-/// the ring empty, then flushes. On an error it says so (the flight stops pushing) and
+/// the ring empty, writes them and adds every tick's record to the flight's statistics, then
+/// flushes and returns the statistics. On an error it says so (the flight stops pushing) and
 /// returns it.
 fn write_log<W: Write>(
     log: &mut LogWriter<W>,
     mut ring: rtrb::Consumer<Entry>,
     failed: &AtomicBool,
     done: &AtomicBool,
-) -> std::io::Result<()> {
-    let r = drain(log, &mut ring, done);
+) -> std::io::Result<FlightStats> {
+    let mut stats = FlightStats::new();
+    let r = drain(log, &mut ring, done, &mut stats);
     if r.is_err() {
         failed.store(true, Ordering::Relaxed);
     }
-    r
+    r.map(|()| stats)
 }
 
 fn drain<W: Write>(
     log: &mut LogWriter<W>,
     ring: &mut rtrb::Consumer<Entry>,
     done: &AtomicBool,
+    stats: &mut FlightStats,
 ) -> std::io::Result<()> {
     loop {
         // Read before looking at the ring: entries pushed before `done` are then all seen.
@@ -246,10 +261,10 @@ fn drain<W: Write>(
                 .read_chunk(n)
                 .expect("the ring holds the entries it counts");
             let (first, second) = chunk.as_slices();
-            for entry in first {
-                log.write(entry)?;
-            }
-            for entry in second {
+            for entry in first.iter().chain(second) {
+                if let Entry::Tick(record) = entry {
+                    stats.push(record);
+                }
                 log.write(entry)?;
             }
             chunk.commit_all();
@@ -264,17 +279,18 @@ fn drain<W: Write>(
 }
 
 /// The flight, its entries into `sink`.
+/// Flies the run; `stats`, when given, gets every tick's record (without it the sink's
+/// consumer keeps them).
 fn fly(
     mut flight: SupervisedLoop,
     mut rig: SimRig,
     duration_s: f64,
     mut progress: Option<&mut dyn FnMut(f64)>,
     sink: &mut impl Sink,
-) -> std::io::Result<Summary> {
+    mut stats: Option<&mut FlightStats>,
+) -> Flown {
     let dt = flight.period_s();
     let ticks = (duration_s / dt).round().max(0.0) as u64;
-    // Streamed: memory does not grow with the duration (the log goes to disk).
-    let mut stats = FlightStats::new();
     let per_second = ((1.0 / dt).round() as u64).max(1);
     let scenario = flight.references().scenario.name.clone();
     let logged = sink.wanted();
@@ -299,7 +315,9 @@ fn fly(
             &mut NoClock,
             &mut outcome,
         );
-        stats.push(&outcome.record);
+        if let Some(stats) = stats.as_deref_mut() {
+            stats.push(&outcome.record);
+        }
         if logged {
             if let Some(event) = outcome.event {
                 log_ok &= sink.push(|| Entry::Event(event));
@@ -325,18 +343,47 @@ fn fly(
         sink.push(|| Entry::Event(end));
     }
     let duration_s = run as f64 * dt;
-    let pitch_steps = !matches!(flight.control().controller().mode(), Mode::PdTravel { .. });
-    let metrics = stats.finish(pitch_steps);
-    Ok(Summary {
+    Flown {
         duration_s,
         ticks: run,
         wall_s,
-        speed: speed(duration_s, wall_s),
-        metrics,
+        pitch_steps: !matches!(flight.control().controller().mode(), Mode::PdTravel { .. }),
         mode: flight.control().controller().mode().name(),
         estimator: flight.control().estimator().name(),
         scenario,
         seed: rig.settings().seed,
         outcome: flight.into_outcome(),
-    })
+    }
+}
+
+/// A flown run, its statistics kept apart (on the log's thread when there is a log).
+struct Flown {
+    duration_s: f64,
+    ticks: u64,
+    wall_s: f64,
+    /// Whether the pitch reference is scripted (its steps are analysed).
+    pitch_steps: bool,
+    mode: &'static str,
+    estimator: &'static str,
+    scenario: String,
+    seed: u64,
+    outcome: FlightOutcome,
+}
+
+impl Flown {
+    /// The summary, with the figures of the flight's statistics.
+    fn finish(self, stats: &FlightStats) -> Summary {
+        Summary {
+            duration_s: self.duration_s,
+            ticks: self.ticks,
+            wall_s: self.wall_s,
+            speed: speed(self.duration_s, self.wall_s),
+            metrics: stats.finish(self.pitch_steps),
+            mode: self.mode,
+            estimator: self.estimator,
+            scenario: self.scenario,
+            seed: self.seed,
+            outcome: self.outcome,
+        }
+    }
 }

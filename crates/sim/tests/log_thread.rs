@@ -87,3 +87,31 @@ fn the_log_is_complete_and_the_same_every_run() {
     assert!(!read.truncated);
     assert_eq!(read.events.last().map(|e| e.kind.as_str()), Some("end"));
 }
+
+#[test]
+fn the_figures_are_the_same_with_the_log_as_without() {
+    // With a log the statistics are kept on the log's thread, from the records it takes off
+    // the ring; without, on the flight's. A flight with steps, a landing and its events.
+    let config = config();
+    let fly = |logged: bool| {
+        let mut log = LogWriter::new(Vec::new(), &info(), &config).expect("header");
+        let summary = heli_flight::sim::run(
+            &config,
+            &Scenario::steps(),
+            SimOptions {
+                duration_s: 12.0,
+                land_at_end: true,
+                log: logged.then_some(&mut log),
+                progress: None,
+            },
+        )
+        .expect("flies");
+        (summary.ticks, summary.metrics)
+    };
+    let (ticks_logged, logged) = fly(true);
+    let (ticks, bare) = fly(false);
+    assert_eq!(ticks_logged, ticks);
+    assert!(ticks > 10_000, "{ticks}");
+    assert!(!logged.tracking.pitch.steps.is_empty(), "{logged:?}");
+    assert_eq!(logged, bare);
+}

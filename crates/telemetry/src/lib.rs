@@ -72,6 +72,9 @@ pub const FORMAT: &str = "heli-log";
 /// The format version this crate writes (it reads this one and version 1).
 pub const VERSION: u32 = 3;
 
+/// Room for one block of the largest ticks, and for the next tick record past it.
+const BLOCK_BYTES: usize = FRAME_LEN + (BLOCK_ENTRIES - 1) * encode::TICK_MAX + encode::TICK_ROOM;
+
 /// Bits of [`TickRecord::flags`].
 pub mod flags {
     /// A motor command was clipped by the saturation.
@@ -388,12 +391,17 @@ pub struct FlightInfo {
 pub struct LogWriter<W: Write> {
     /// `None` only once [`LogWriter::finish`] has taken it.
     out: Option<W>,
-    /// The open block: [`FRAME_LEN`] bytes for its frame header, then its entries, `len`
-    /// bytes in all; past them at least [`encode::TICK_ROOM`] bytes of room for the next
-    /// tick record (initialised once, so that a record is encoded in place).
+    /// The blocks closed and not yet written (`start` bytes; none unless batched), then the
+    /// open block: [`FRAME_LEN`] bytes for its frame header, then its entries, up to `len`;
+    /// past them at least [`encode::TICK_ROOM`] bytes of room for the next tick record
+    /// (initialised, so that a record is encoded in place).
     block: Vec<u8>,
+    /// Where the open block's frame starts in `block`.
+    start: usize,
     /// Bytes of `block` in use.
     len: usize,
+    /// Closed blocks are written once they add up to this many bytes (0: each as it closes).
+    batch_bytes: usize,
     /// One event's encoding, before it goes into the block.
     scratch: Vec<u8>,
     /// Ticks and events in the open block.
@@ -476,14 +484,31 @@ impl<W: Write> LogWriter<W> {
         writer.flush()?;
         Ok(Self {
             out: Some(writer),
-            block: vec![0; FRAME_LEN + (BLOCK_ENTRIES - 1) * encode::TICK_MAX + encode::TICK_ROOM],
+            block: vec![0; BLOCK_BYTES],
+            start: 0,
             len: FRAME_LEN,
+            batch_bytes: 0,
             scratch: Vec::with_capacity(256),
             ticks: 0,
             events: 0,
             ticks_before: 0,
             events_before: 0,
         })
+    }
+
+    /// Holds closed blocks until they add up to `bytes` and writes them in one `write_all`
+    /// (a run that is not real time, whose log is read when it ends: `heli sim`). The bytes
+    /// are the same; [`LogWriter::flush`], [`LogWriter::finish`] and the drop write what is
+    /// held. Unbatched (the default) every block is written as it closes, so that a crash loses
+    /// at most the open block.
+    #[must_use]
+    pub fn batched(mut self, bytes: usize) -> Self {
+        self.batch_bytes = bytes;
+        let room = bytes + BLOCK_BYTES;
+        if self.block.len() < room {
+            self.block.resize(room, 0);
+        }
+        self
     }
 
     /// Appends one entry.
@@ -511,10 +536,15 @@ impl<W: Write> LogWriter<W> {
             .try_into()
             .expect("the room is TICK_ROOM bytes");
         let n = encode::tick(room, t);
-        if at - FRAME_LEN + n > MAX_PAYLOAD {
-            // The block closes without it, and it moves to the start of the next.
+        if at - (self.start + FRAME_LEN) + n > MAX_PAYLOAD {
+            // The block closes without it, and it moves to the start of the next (past the
+            // next block's frame: where the batch starts again, or after the closed block).
             self.close_block()?;
-            self.block.copy_within(at..at + n, FRAME_LEN);
+            let to = self.len;
+            if self.block.len() < to + encode::TICK_ROOM {
+                self.block.resize(to + encode::TICK_ROOM, 0);
+            }
+            self.block.copy_within(at..at + n, to);
         }
         self.len += n;
         self.ticks += 1;
@@ -543,7 +573,7 @@ impl<W: Write> LogWriter<W> {
                 format!("a log entry of {} bytes does not fit a block", bytes.len()),
             ));
         }
-        if self.len - FRAME_LEN + bytes.len() > MAX_PAYLOAD {
+        if self.len - (self.start + FRAME_LEN) + bytes.len() > MAX_PAYLOAD {
             self.close_block()?;
         }
         let at = self.len;
@@ -565,14 +595,16 @@ impl<W: Write> LogWriter<W> {
         Ok(())
     }
 
-    /// Frames the open block and writes it in one `write_all`; nothing if it is empty. The
-    /// block is emptied and counted as written even if writing fails (the reader sees the
-    /// entries missing by the next block's counts).
+    /// Frames the open block and writes it in one `write_all` (batched: with the blocks
+    /// held, once they add up to the batch); nothing if it is empty. The block is emptied and
+    /// counted as written even if writing fails (the reader sees the entries missing by the
+    /// next block's counts).
     fn close_block(&mut self) -> io::Result<()> {
         if self.ticks == 0 && self.events == 0 {
             return Ok(());
         }
-        let payload = &self.block[FRAME_LEN..self.len];
+        let start = self.start;
+        let payload = &self.block[start + FRAME_LEN..self.len];
         let frame = block::Frame {
             kind: block::KIND_BLOCK,
             ticks: self.ticks,
@@ -583,17 +615,37 @@ impl<W: Write> LogWriter<W> {
             events_before: self.events_before,
             payload_crc: block::CRC32.checksum(payload),
         };
-        self.block[..FRAME_LEN].copy_from_slice(&frame.encode());
+        self.block[start..start + FRAME_LEN].copy_from_slice(&frame.encode());
         self.ticks_before += u64::from(self.ticks);
         self.events_before += u64::from(self.events);
         self.ticks = 0;
         self.events = 0;
-        let r = match self.out.as_mut() {
-            Some(out) => out.write_all(&self.block[..self.len]),
-            None => Ok(()),
-        };
+        let end = self.len;
+        if end < self.batch_bytes {
+            // Held: the next block opens after it.
+            self.start = end;
+            self.len = end + FRAME_LEN;
+            return Ok(());
+        }
+        self.start = 0;
         self.len = FRAME_LEN;
-        r
+        match self.out.as_mut() {
+            Some(out) => out.write_all(&self.block[..end]),
+            None => Ok(()),
+        }
+    }
+
+    /// Writes the closed blocks held (the open one is empty: after [`Self::close_block`]) in
+    /// one `write_all`; the next block opens at the start. They are gone even if writing
+    /// fails.
+    fn write_held(&mut self) -> io::Result<()> {
+        let end = self.start;
+        self.start = 0;
+        self.len = FRAME_LEN;
+        match self.out.as_mut() {
+            Some(out) if end > 0 => out.write_all(&self.block[..end]),
+            _ => Ok(()),
+        }
     }
 
     /// Closes the open block and flushes everything written so far to the underlying
@@ -603,6 +655,7 @@ impl<W: Write> LogWriter<W> {
     /// Writing the block or the flush fails.
     pub fn flush(&mut self) -> io::Result<()> {
         self.close_block()?;
+        self.write_held()?;
         match self.out.as_mut() {
             Some(out) => out.flush(),
             None => Ok(()),
@@ -615,6 +668,7 @@ impl<W: Write> LogWriter<W> {
     /// Writing the block or the flush fails.
     pub fn finish(mut self) -> io::Result<W> {
         self.close_block()?;
+        self.write_held()?;
         let mut out = self
             .out
             .take()

@@ -664,3 +664,81 @@ fn crc32(bytes: &[u8]) -> u32 {
     }
     !c
 }
+
+/// Writes `all` through a writer batched by `batch` bytes: the bytes, and the write calls the
+/// entries made before `finish`.
+fn write_batched(all: &[Entry], batch: usize) -> (Vec<u8>, usize) {
+    let sink = Shared::default();
+    let mut w = LogWriter::new(sink.clone(), &info(), &config())
+        .unwrap()
+        .batched(batch);
+    let header_writes = *sink.writes.borrow();
+    for e in all {
+        w.write(e).unwrap();
+    }
+    let writes = *sink.writes.borrow() - header_writes;
+    w.finish().unwrap();
+    let bytes = sink.bytes.borrow().clone();
+    (bytes, writes)
+}
+
+#[test]
+fn a_batched_log_is_the_same_bytes_in_fewer_writes() {
+    let all = entries();
+    let plain = write(&all);
+    let blocks = walk_frames(&plain).len() - 1;
+    assert!(blocks > 80, "{blocks}");
+    for batch in [1, 4096, 64 << 10, 1 << 20, 64 << 20] {
+        let (bytes, writes) = write_batched(&all, batch);
+        assert!(bytes == plain, "batch {batch}: other bytes");
+        // Every batch is at least `batch` bytes (or one block), written in one call; what
+        // is left over is written by `finish`.
+        let most = (plain.len() / batch.max(1)).min(blocks);
+        assert!(
+            writes <= most,
+            "batch {batch}: {writes} writes, at most {most}"
+        );
+    }
+    assert_eq!(write_batched(&all, 1 << 20).1, 1);
+    assert_eq!(write_batched(&all, 64 << 20).1, 0, "all held until finish");
+
+    // Events nearly a block's payload each: a tick that no longer fits moves into the next
+    // block, which opens behind the held one.
+    let big: &'static str = Box::leak(
+        "x".repeat(heli_telemetry::MAX_PAYLOAD - 3000)
+            .into_boxed_str(),
+    );
+    let mut large = Vec::new();
+    for i in 0..300u64 {
+        if i % 100 == 5 {
+            large.push(Entry::Event(Event {
+                tick: i,
+                time_s: i as f64 * 1e-3,
+                kind: EventKind::Phase,
+                detail: big,
+                value: 0.0,
+            }));
+        }
+        large.push(Entry::Tick(record(i)));
+    }
+    let plain = write(&large);
+    for batch in [1, 1 << 20, 3 << 20, 64 << 20] {
+        assert!(write_batched(&large, batch).0 == plain, "batch {batch}");
+    }
+    let log = read_log_from(&plain[..]).unwrap();
+    assert_eq!(log.ticks.len(), 300);
+    assert!(!log.truncated && log.damage.is_empty());
+
+    // Dropped without finish, the held blocks and the open one are written.
+    let sink = Shared::default();
+    let mut w = LogWriter::new(sink.clone(), &info(), &config())
+        .unwrap()
+        .batched(64 << 20);
+    for i in 0..1000 {
+        w.write_tick(&record(i)).unwrap();
+    }
+    drop(w);
+    let log = read_log_from(&sink.bytes.borrow()[..]).unwrap();
+    assert_eq!(log.ticks.len(), 1000);
+    assert!(!log.truncated && log.damage.is_empty());
+}
