@@ -290,11 +290,14 @@ fn a_client_that_never_reads_costs_the_loop_nothing() {
         s_dropped, 0,
         "the logger never waited on the client: {stuck}"
     );
-    // The machine's noise: on these shared VMs a 10 s flight has missed from 0 to a few
-    // dozen periods (late wake-ups the scheduler caused, each measured); the stuck client
-    // may not add more than that.
+    // A loop the client could hold would be held for good once the client's buffers were
+    // full, a few seconds in: thousands of missed periods, or a daemon that never ends (the
+    // watchdog above). The machine's noise is far below that but not small: on these shared
+    // VMs a 10 s flight has missed from 0 to a few dozen periods (late wake-ups the scheduler
+    // caused, each measured), and 301 in one flight with other work on both cores (the
+    // alone flight just before it: 5). So the bound is a tenth of the flight's periods.
     assert!(
-        s_missed <= a_missed * 3 + 60,
+        s_missed <= a_missed * 3 + 1000,
         "with a stuck client {s_missed} missed periods, without {a_missed}"
     );
     // And the daemon ended on time, not held by the client at shutdown.
