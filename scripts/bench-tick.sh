@@ -128,6 +128,10 @@ figure "daemon tick $config $scenario (simulated rig, manual clock)" "$daemon_ta
 if [ "$wall" -eq 1 ]; then
   speeds=()
   for _ in 1 2 3 4 5; do
+    # The last run's log removed first, untimed: replacing it is the file system freeing
+    # 16 MB (about 10 ms on this ext4 with discard), not the run's work.
+    rm -f "$tmp/wall.cbor"
+    sync
     start="$(date +%s.%N)"
     "$heli" sim --config "$config" --scenario "$scenario" --duration 60 --log "$tmp/wall.cbor" > /dev/null
     end="$(date +%s.%N)"
