@@ -8,9 +8,6 @@ use heli_flight::report::SimSummary;
 use heli_flight::sim::SimOptions;
 use heli_telemetry::LogWriter;
 
-/// `heli sim`'s log is written in batches of blocks of this many bytes.
-const SIM_LOG_BATCH: usize = 1 << 20;
-
 /// `heli sim`'s arguments.
 #[derive(Debug, clap::Args)]
 pub struct SimArgs {
@@ -118,11 +115,8 @@ pub fn run(args: &SimArgs) -> Result<(), Failure> {
         heli_flight::log_path(log_arg.as_deref(), None, args.plot.is_some(), "sim");
     let mut log = match &log_path {
         Some(path) => Some(
-            // Batched: the lockstep flight closes a block every 64 ticks, 17 kB, a write
-            // call each (940 for a minute of flight, a third of the log thread's time) where
-            // a megabyte's batch makes 16. `finish` writes what is held and reports any
-            // error; the header is written at once, so a file that cannot take it fails
-            // before the flight.
+            // Batched (`finish` writes what is held and reports any error); the header is
+            // written at once, so a file that cannot take it fails before the flight.
             LogWriter::create(
                 path,
                 &preflight.run_info(
@@ -132,7 +126,7 @@ pub fn run(args: &SimArgs) -> Result<(), Failure> {
                 ),
                 &config,
             )
-            .map(|log| log.batched(SIM_LOG_BATCH))
+            .map(|log| log.batched(heli_flight::sim::LOG_FILE_BATCH))
             .map_err(|e| {
                 Failure::internal(format!("{}: cannot create the log: {e}", path.display()))
             })?,

@@ -6,7 +6,7 @@ use heli_config::Config;
 use heli_scenario::Scenario;
 use heli_telemetry::LogWriter;
 
-pub use heli_sim::Summary;
+pub use heli_sim::{LOG_FILE_BATCH, Summary};
 
 use crate::rig::{Purpose, sim_rig, starts_in_flight};
 use crate::{Failure, Preflight, preflight_with};

@@ -2,7 +2,8 @@
 //!
 //! The case the closed-loop issue names: 60 s of `lqr-i` with the `[e, lambda]` observer at
 //! 1 kHz, from the table through the `report` scenario, every tick logged to a CBOR file.
-//! Seven runs; the median and the best are printed (one core: the loop is single-threaded).
+//! Seven runs; the median and the best are printed (the flight on one core, the log's
+//! encoding and writing on a second thread).
 
 use std::time::Instant;
 
@@ -50,8 +51,14 @@ fn main() {
     let mut speeds = Vec::new();
     let mut bytes = 0;
     for _ in 0..7 {
+        // The last run's log removed first, untimed: replacing it is the file system freeing
+        // 16 MB, not the run's work.
+        let _ = std::fs::remove_file(&log_path);
         let started = Instant::now();
-        let mut log = LogWriter::create(&log_path, &info, &config).expect("log file");
+        // Batched as `heli sim` writes it.
+        let mut log = LogWriter::create(&log_path, &info, &config)
+            .expect("log file")
+            .batched(heli_sim::LOG_FILE_BATCH);
         let summary = heli_flight::sim::run(
             &config,
             &scenario,

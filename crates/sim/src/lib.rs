@@ -88,6 +88,11 @@ impl<W: Write> std::fmt::Debug for RunOptions<'_, W> {
 /// Entries the ring between the flight and the log's writer holds.
 pub const LOG_RING: usize = 4096;
 
+/// The batch a lockstep flight's log file is written in, bytes ([`LogWriter::batched`]): a
+/// block closes every 64 ticks, 17 kB, a write call each (940 for a minute of flight) where
+/// a megabyte's batch makes 16.
+pub const LOG_FILE_BATCH: usize = 1 << 20;
+
 /// Entries the log's writer takes off the ring at a time (a block's worth).
 pub const LOG_CHUNK: usize = BLOCK_ENTRIES;
 
