@@ -28,6 +28,14 @@ fn config() -> Config {
         "poles".into(),
         toml::Value::try_from([-8.0, -9.0, -10.0, -11.0, -30.0, -35.0]).expect("array"),
     );
+    // The six-state observer of the closed-loop issue, without sim.toml's bias states and
+    // its Kalman filter.
+    observer.insert("disturbances".into(), toml::Value::Array(Vec::new()));
+    table
+        .get_mut("estimator")
+        .and_then(toml::Value::as_table_mut)
+        .expect("[estimator]")
+        .insert("kind".into(), "luenberger".into());
     Config::parse(
         &toml::to_string(&table).expect("TOML"),
         "sim.toml with y = [e, lambda]",
