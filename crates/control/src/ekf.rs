@@ -33,7 +33,9 @@ use heli_model::{Plant, State, idx, sin_cos};
 use nalgebra::{SMatrix, SVector, Vector2};
 
 use crate::error::{SettingsError, all_finite, positive};
-use crate::estimator::{AttitudeTrig, Measurement, OUTPUT_STATE, measured_angles, model_input};
+use crate::estimator::{
+    AttitudeTrig, Measurement, NonlinearPrediction, OUTPUT_STATE, measured_angles, model_input,
+};
 
 /// The filter's state: the helicopter's six, then the thrust factors' deviations
 /// `[delta_f, delta_b]` (dimensionless).
@@ -86,18 +88,11 @@ fn times_f_transposed(m: &M8, jac: &SMatrix<f64, 3, 8>, dt: f64) -> M8 {
 /// The model's constants the filter predicts with (from `heli_model::Derived`).
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct EkfModel {
-    /// Hover voltage `V_s_star`, V: the input `V_s_tilde` is counted from it.
-    pub v_s_star_v: f64,
+    /// The hover voltage, the elevation and travel constants and the loop period: those of
+    /// the linear observer's nonlinear prediction.
+    pub nonlinear: NonlinearPrediction,
     /// `K1 = L1 / J_p`, rad/s^2 per V of `V_d`.
     pub k1: f64,
-    /// `L2 / J_e`, rad/s^2 (gravity's part of `e_ddot`; negative).
-    pub l2_over_j_e: f64,
-    /// `L3 / J_e`, rad/s^2 per V of `V_s`.
-    pub l3_over_j_e: f64,
-    /// `L4 / J_lambda`, rad/s^2 per V of `V_s`.
-    pub l4_over_j_lambda: f64,
-    /// Loop period, s.
-    pub dt_s: f64,
 }
 
 impl EkfModel {
@@ -105,12 +100,8 @@ impl EkfModel {
     pub fn of(plant: &Plant, dt_s: f64) -> Self {
         let d = plant.derived();
         Self {
-            v_s_star_v: d.v_s_star,
+            nonlinear: NonlinearPrediction::of(plant, dt_s),
             k1: d.l1 / d.j_p,
-            l2_over_j_e: d.l2 / d.j_e,
-            l3_over_j_e: d.l3 / d.j_e,
-            l4_over_j_lambda: d.l4 / d.j_lambda,
-            dt_s,
         }
     }
 }
@@ -167,17 +158,18 @@ impl ExtendedKalman {
         noise: EkfNoise,
         measured: [bool; 3],
     ) -> Result<Self, SettingsError> {
+        let n = &model.nonlinear;
         all_finite(
             "model",
             &[
-                model.v_s_star_v,
+                n.v_s_star_v,
                 model.k1,
-                model.l2_over_j_e,
-                model.l3_over_j_e,
-                model.l4_over_j_lambda,
+                n.l2_over_j_e,
+                n.l3_over_j_e,
+                n.l4_over_j_lambda,
             ],
         )?;
-        positive("dt_s", model.dt_s)?;
+        positive("dt_s", n.dt_s)?;
         for &q in noise.q.iter().chain(&noise.q_thrust) {
             if !(q.is_finite() && q >= 0.0) {
                 return Err(SettingsError::new("q", "must be finite and >= 0"));
@@ -234,7 +226,7 @@ impl ExtendedKalman {
     /// A non-positive `tau_s`.
     pub fn with_input_lag(mut self, tau_s: f64) -> Result<Self, SettingsError> {
         positive("motor_lag_s", tau_s)?;
-        self.input_lag = Some(1.0 - (-self.model.dt_s / tau_s).exp());
+        self.input_lag = Some(1.0 - (-self.model.nonlinear.dt_s / tau_s).exp());
         Ok(self)
     }
 
@@ -339,7 +331,7 @@ impl ExtendedKalman {
             &mut self.u_lagged,
             &mut self.rejected,
         );
-        let m = &self.model;
+        let (m, k1) = (&self.model.nonlinear, self.model.k1);
         let v_s = m.v_s_star_v + u[0];
         let (v_f, v_b) = (0.5 * (v_s + u[1]), 0.5 * (v_s - u[1]));
         self.last_motors_v = [v_f, v_b];
@@ -353,14 +345,14 @@ impl ExtendedKalman {
         } = self.trig;
         let sin_e = sin_cos(z[idx::E]).0;
         let acc = [
-            m.k1 * v_d_true,
+            k1 * v_d_true,
             m.l2_over_j_e * cos_e + m.l3_over_j_e * v_s_true * cos_p,
             m.l4_over_j_lambda * v_s_true * cos_e * sin_p,
         ];
         // d(acc)/dz: rows [p_ddot, e_ddot, lambda_ddot], columns the eight states.
         let mut jac = SMatrix::<f64, 3, 8>::zeros();
-        jac[(0, DELTA_F)] = m.k1 * v_f;
-        jac[(0, DELTA_B)] = -m.k1 * v_b;
+        jac[(0, DELTA_F)] = k1 * v_f;
+        jac[(0, DELTA_B)] = -k1 * v_b;
         jac[(1, idx::P)] = -m.l3_over_j_e * v_s_true * sin_p;
         jac[(1, idx::E)] = -m.l2_over_j_e * sin_e;
         jac[(1, DELTA_F)] = m.l3_over_j_e * v_f * cos_p;

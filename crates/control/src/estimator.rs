@@ -1,7 +1,7 @@
 //! State estimators: filtered derivative, Luenberger observer, steady-state Kalman filter
 //! (with or without the IMU).
 
-use heli_model::{State, idx};
+use heli_model::{Plant, State, idx};
 use nalgebra::{SMatrix, SVector, Vector2, Vector3};
 
 use crate::ekf::ExtendedKalman;
@@ -315,6 +315,18 @@ pub struct NonlinearPrediction {
 }
 
 impl NonlinearPrediction {
+    /// The constants of `plant`'s derived model, at the loop period `dt_s`.
+    pub fn of(plant: &Plant, dt_s: f64) -> Self {
+        let d = plant.derived();
+        Self {
+            v_s_star_v: d.v_s_star,
+            l2_over_j_e: d.l2 / d.j_e,
+            l3_over_j_e: d.l3 / d.j_e,
+            l4_over_j_lambda: d.l4 / d.j_lambda,
+            dt_s,
+        }
+    }
+
     /// `[e_ddot, lambda_ddot]` of the nonlinear model minus the linear model's, at `x` (whose
     /// trigonometry is `trig`) with the input `[V_s_tilde, V_d]`.
     fn residual(&self, x: &State, trig: &AttitudeTrig, u: &Vector2<f64>) -> [f64; 2] {
@@ -926,17 +938,10 @@ impl Estimator {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use heli_model::{MotorVolts, Params, Plant, Preset, Thrust};
+    use heli_model::{MotorVolts, Params, Preset, Thrust};
 
     fn prediction(plant: &Plant) -> NonlinearPrediction {
-        let d = plant.derived();
-        NonlinearPrediction {
-            v_s_star_v: d.v_s_star,
-            l2_over_j_e: d.l2 / d.j_e,
-            l3_over_j_e: d.l3 / d.j_e,
-            l4_over_j_lambda: d.l4 / d.j_lambda,
-            dt_s: 1e-3,
-        }
+        NonlinearPrediction::of(plant, 1e-3)
     }
 
     /// Helicopters 3-10 at the report's hover voltage.

@@ -149,7 +149,7 @@ fn bad_settings_are_refused() {
     p0.thrust_variance_initial = f64::NAN;
     assert!(ExtendedKalman::new(model, p0, [true; 3]).is_err());
     let mut dt = model;
-    dt.dt_s = 0.0;
+    dt.nonlinear.dt_s = 0.0;
     assert!(ExtendedKalman::new(dt, noise, [true; 3]).is_err());
     assert!(good.with_input_lag(0.0).is_err());
 }

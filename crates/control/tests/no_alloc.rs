@@ -63,6 +63,13 @@ fn no_mode_or_estimator_allocates_per_tick() {
     let n = allocations_in(|| {
         // The bias states, the nonlinear prediction and the motors' lag (their gain need not
         // be a design here: the test counts allocations).
+        let nonlinear = NonlinearPrediction {
+            v_s_star_v: 7.3,
+            l2_over_j_e: -0.64,
+            l3_over_j_e: 0.087,
+            l4_over_j_lambda: -0.084,
+            dt_s: DT_S,
+        };
         let model_based = LinearObserver::new(ad, bd, l_full, [true; 3])
             .unwrap()
             .with_disturbances(
@@ -73,22 +80,12 @@ fn no_mode_or_estimator_allocates_per_tick() {
             .unwrap()
             .with_input_lag(0.03, DT_S)
             .unwrap()
-            .with_nonlinear_prediction(NonlinearPrediction {
-                v_s_star_v: 7.3,
-                l2_over_j_e: -0.64,
-                l3_over_j_e: 0.087,
-                l4_over_j_lambda: -0.084,
-                dt_s: DT_S,
-            })
+            .with_nonlinear_prediction(nonlinear)
             .unwrap();
         let extended = ExtendedKalman::new(
             EkfModel {
-                v_s_star_v: 7.3,
+                nonlinear,
                 k1: 0.54,
-                l2_over_j_e: -0.64,
-                l3_over_j_e: 0.087,
-                l4_over_j_lambda: -0.084,
-                dt_s: DT_S,
             },
             EkfNoise {
                 q: [1e-8, 3e-8, 1e-8, 1e-6, 1e-8, 1e-7],

@@ -145,15 +145,8 @@ fn model_based(
             .map_err(|e| refused(config, "observer.motor_lag_s", &e))?;
     }
     if config.file.observer.prediction == Prediction::Nonlinear {
-        let d = gains.plant.derived();
         observer = observer
-            .with_nonlinear_prediction(NonlinearPrediction {
-                v_s_star_v: d.v_s_star,
-                l2_over_j_e: d.l2 / d.j_e,
-                l3_over_j_e: d.l3 / d.j_e,
-                l4_over_j_lambda: d.l4 / d.j_lambda,
-                dt_s,
-            })
+            .with_nonlinear_prediction(NonlinearPrediction::of(&gains.plant, dt_s))
             .map_err(|e| refused(config, "observer.prediction", &e))?;
     }
     Ok(observer)

@@ -10,9 +10,9 @@
 //! With a log, the entries cross a lock-free ring ([`LOG_RING`] entries) to a second thread
 //! that encodes and writes them and keeps the flight's statistics, so the flight, the log's
 //! encoding and I/O and the statistics overlap (the statistics see the same records in the
-//! same order on either thread: the same figures). The
-//! simulation is not real time and a log must be complete: a full ring makes the flight wait
-//! for the writer, it never drops an entry. The writer takes the entries in the order they
+//! same order on either thread: the same figures). The simulation is not real time and a log
+//! must be complete: a full ring makes the flight wait for the writer, it never drops an
+//! entry. The writer takes the entries in the order they
 //! were pushed, so the log is the same bytes as one written on the flight's thread.
 //!
 //! Everything is built before the first tick (the assembly crate makes the flight and the rig
@@ -98,7 +98,7 @@ pub const LOG_CHUNK: usize = BLOCK_ENTRIES;
 
 /// Entries the flight pushes between two wake-ups of the writer (16 chunks; a quarter of
 /// the ring, so the writer drains while the flight fills). A wake-up of a parked thread is
-/// a system call: one per chunk was 940 of them for a minute of flight, 60 now.
+/// a system call: one per chunk was 940 of them for a minute of flight, about 60 now.
 pub const LOG_WAKE: usize = 16 * LOG_CHUNK;
 const _: () = assert!(
     LOG_RING.is_multiple_of(LOG_WAKE) && LOG_WAKE.is_multiple_of(LOG_CHUNK) && LOG_WAKE < LOG_RING
@@ -122,15 +122,15 @@ pub fn run<W: Write + Send>(
     } = options;
     let Some(log) = log else {
         let mut stats = FlightStats::new();
-        return Ok(fly(
+        let summary = fly(
             flight,
             rig,
             duration_s,
             progress,
             &mut NoLog,
             Some(&mut stats),
-        )
-        .finish(&stats));
+        );
+        return Ok(summary(&stats));
     };
     let (producer, consumer) = rtrb::RingBuffer::new(LOG_RING);
     let failed = AtomicBool::new(false);
@@ -149,7 +149,7 @@ pub fn run<W: Write + Send>(
         writer.thread().unpark();
         // The writer's error first: a flight cut short by it says why.
         let stats = writer.join().expect("the log's writer does not panic")?;
-        Ok(flown.finish(&stats))
+        Ok(flown(&stats))
     })
 }
 
@@ -178,8 +178,9 @@ impl Sink for NoLog {
 ///
 /// The writer sleeps until the flight wakes it: after every [`LOG_WAKE`]-th entry (the only
 /// wake-up but a full ring's and the end's), so how often it wakes does not depend on the
-/// scheduling; woken, it takes every whole chunk ([`LOG_CHUNK`] entries) there is. This is the lockstep
-/// simulation's sink only; the daemon's real-time thread has its own ring and logger.
+/// scheduling; woken, it takes every whole chunk ([`LOG_CHUNK`] entries) there is. This is
+/// the lockstep simulation's sink only; the daemon's real-time thread has its own ring and
+/// logger.
 struct RingSink<'a> {
     ring: rtrb::Producer<Entry>,
     failed: &'a AtomicBool,
@@ -251,8 +252,9 @@ fn drain<W: Write>(
     loop {
         // Read before looking at the ring: entries pushed before `done` are then all seen.
         let finished = done.load(Ordering::Acquire);
-        // Whole chunks only while the flight goes on, then the rest. Read in place (no copy out of the ring), a chunk at a time so that
-        // the flight gets the room back as the log goes.
+        // Whole chunks only while the flight goes on, then the rest. Read in place (no copy
+        // out of the ring), a chunk at a time so that the flight gets the room back as the log
+        // goes.
         loop {
             let available = ring.slots();
             let n = if available >= LOG_CHUNK {
@@ -283,17 +285,17 @@ fn drain<W: Write>(
     }
 }
 
-/// The flight, its entries into `sink`.
-/// Flies the run; `stats`, when given, gets every tick's record (without it the sink's
-/// consumer keeps them).
-fn fly(
+/// The flight, its entries into `sink`; `stats`, when given, gets every tick's record
+/// (without, the sink's consumer keeps them). Returns what makes the summary from the
+/// statistics (`use<S>`: it borrows none of the arguments, so `stats` is free again).
+fn fly<S: Sink>(
     mut flight: SupervisedLoop,
     mut rig: SimRig,
     duration_s: f64,
     mut progress: Option<&mut dyn FnMut(f64)>,
-    sink: &mut impl Sink,
+    sink: &mut S,
     mut stats: Option<&mut FlightStats>,
-) -> Flown {
+) -> impl FnOnce(&FlightStats) -> Summary + use<S> {
     let dt = flight.period_s();
     let ticks = (duration_s / dt).round().max(0.0) as u64;
     let per_second = ((1.0 / dt).round() as u64).max(1);
@@ -348,47 +350,21 @@ fn fly(
         sink.push(|| Entry::Event(end));
     }
     let duration_s = run as f64 * dt;
-    Flown {
+    let pitch_steps = !matches!(flight.control().controller().mode(), Mode::PdTravel { .. });
+    let mode = flight.control().controller().mode().name();
+    let estimator = flight.control().estimator().name();
+    let seed = rig.settings().seed;
+    let outcome = flight.into_outcome();
+    move |stats| Summary {
         duration_s,
         ticks: run,
         wall_s,
-        pitch_steps: !matches!(flight.control().controller().mode(), Mode::PdTravel { .. }),
-        mode: flight.control().controller().mode().name(),
-        estimator: flight.control().estimator().name(),
+        speed: speed(duration_s, wall_s),
+        metrics: stats.finish(pitch_steps),
+        mode,
+        estimator,
         scenario,
-        seed: rig.settings().seed,
-        outcome: flight.into_outcome(),
-    }
-}
-
-/// A flown run, its statistics kept apart (on the log's thread when there is a log).
-struct Flown {
-    duration_s: f64,
-    ticks: u64,
-    wall_s: f64,
-    /// Whether the pitch reference is scripted (its steps are analysed).
-    pitch_steps: bool,
-    mode: &'static str,
-    estimator: &'static str,
-    scenario: String,
-    seed: u64,
-    outcome: FlightOutcome,
-}
-
-impl Flown {
-    /// The summary, with the figures of the flight's statistics.
-    fn finish(self, stats: &FlightStats) -> Summary {
-        Summary {
-            duration_s: self.duration_s,
-            ticks: self.ticks,
-            wall_s: self.wall_s,
-            speed: speed(self.duration_s, self.wall_s),
-            metrics: stats.finish(self.pitch_steps),
-            mode: self.mode,
-            estimator: self.estimator,
-            scenario: self.scenario,
-            seed: self.seed,
-            outcome: self.outcome,
-        }
+        seed,
+        outcome,
     }
 }

@@ -22,6 +22,25 @@ fn info() -> RunInfo {
     }
 }
 
+/// `steps` on `config` for `duration_s`, into `log` if given.
+fn fly<W: std::io::Write + Send>(
+    config: &Config,
+    duration_s: f64,
+    land_at_end: bool,
+    log: Option<&mut LogWriter<W>>,
+) -> Result<heli_flight::sim::Summary, heli_flight::Failure> {
+    heli_flight::sim::run(
+        config,
+        &Scenario::steps(),
+        SimOptions {
+            duration_s,
+            land_at_end,
+            log,
+            progress: None,
+        },
+    )
+}
+
 /// Takes the header, then fails every write once `room` bytes have gone.
 struct Failing {
     room: usize,
@@ -44,17 +63,7 @@ impl std::io::Write for Failing {
 fn a_failing_log_ends_the_flight_with_its_error() {
     let config = config();
     let mut log = LogWriter::new(Failing { room: 200_000 }, &info(), &config).expect("header");
-    let err = heli_flight::sim::run(
-        &config,
-        &Scenario::steps(),
-        SimOptions {
-            duration_s: 20.0,
-            land_at_end: false,
-            log: Some(&mut log),
-            progress: None,
-        },
-    )
-    .expect_err("the log fails");
+    let err = fly(&config, 20.0, false, Some(&mut log)).expect_err("the log fails");
     assert!(err.message.contains("the disk is full"), "{err:?}");
 }
 
@@ -63,17 +72,7 @@ fn the_log_is_complete_and_the_same_every_run() {
     let config = config();
     let fly = || {
         let mut log = LogWriter::new(Vec::new(), &info(), &config).expect("header");
-        let summary = heli_flight::sim::run(
-            &config,
-            &Scenario::steps(),
-            SimOptions {
-                duration_s: 6.0,
-                land_at_end: false,
-                log: Some(&mut log),
-                progress: None,
-            },
-        )
-        .expect("flies");
+        let summary = fly(&config, 6.0, false, Some(&mut log)).expect("flies");
         (summary.ticks, log.finish().expect("written"))
     };
     let (ticks, a) = fly();
@@ -95,17 +94,7 @@ fn the_figures_are_the_same_with_the_log_as_without() {
     let config = config();
     let fly = |logged: bool| {
         let mut log = LogWriter::new(Vec::new(), &info(), &config).expect("header");
-        let summary = heli_flight::sim::run(
-            &config,
-            &Scenario::steps(),
-            SimOptions {
-                duration_s: 12.0,
-                land_at_end: true,
-                log: logged.then_some(&mut log),
-                progress: None,
-            },
-        )
-        .expect("flies");
+        let summary = fly(&config, 12.0, true, logged.then_some(&mut log)).expect("flies");
         (summary.ticks, summary.metrics)
     };
     let (ticks_logged, logged) = fly(true);
