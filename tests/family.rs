@@ -5,9 +5,9 @@ mod common;
 
 use common::{heli, scratch, stderr, stdout, write_config};
 
-/// The largest pitch final error the test accepts over the 20 rigs, rad (the figure;
-/// configs/sim.toml gives 0.0014, rig 16 of seed 1: `V_s_star` 8.5 V and a 7 % weaker motor,
-/// saturated 29 % of the time; 0.049 before the pitch-first saturation).
+/// The largest pitch final error the test accepts over the rigs, rad (the figure;
+/// configs/sim.toml gives 0.0021 over 20 rigs, rig 19 of seed 1: `V_s_star` 8.7 V and a 5 %
+/// weaker motor, saturated 15 % of the time; 0.0036 over 200, rig 58).
 const WORST_PITCH_FINAL_ERROR_RAD: f64 = 0.01;
 
 const FIGURES: [&str; 8] = [
@@ -27,6 +27,25 @@ fn family(args: &[&str]) -> serde_json::Value {
     let out = heli(&all);
     assert!(out.status.success(), "{all:?}: {}", stderr(&out));
     serde_json::from_str(&stdout(&out)).unwrap()
+}
+
+/// The check: none of 200 rigs diverges or leaves the envelope, and the worst pitch
+/// final error is under 0.01 rad (about 4 s of the debug build on two workers).
+#[test]
+fn two_hundred_rigs_fly_the_steps_within_the_envelope() {
+    let s = family(&["200"]);
+    assert_eq!(s["rigs"]["count"], 200);
+    assert_eq!(s["diverged"], serde_json::json!([]), "{}", s["worst"]);
+    assert_eq!(s["left_envelope"], serde_json::json!([]), "{}", s["worst"]);
+    assert_eq!(s["exit_code"], 0);
+    let worst_pitch = s["worst"]["pitch_final_error_rad"]["value"]
+        .as_f64()
+        .unwrap();
+    assert!(
+        worst_pitch < WORST_PITCH_FINAL_ERROR_RAD,
+        "worst pitch final error {worst_pitch} rad: {}",
+        s["worst"]
+    );
 }
 
 #[test]
@@ -81,11 +100,15 @@ fn twenty_rigs_fly_the_steps_within_the_envelope_the_same_on_any_number_of_worke
         ] {
             assert!(r.get(key).is_some(), "no {key} in rig {i}: {r}");
         }
+        // The thrust factors average 1 (K_f is the pair's), one short of the other by 0-15 %.
+        let [front, back] = ["thrust_front", "thrust_back"].map(|k| r[k].as_f64().unwrap());
+        assert!(
+            ((front + back) / 2.0 - 1.0).abs() < 1e-12,
+            "rig {i}: {front} {back}"
+        );
+        assert!(front.min(back) / front.max(back) >= 0.85 - 1e-12, "rig {i}");
         // The weaker motor's voltage to hold 0.3 rad at level elevation.
-        let weaker = r["thrust_front"]
-            .as_f64()
-            .unwrap()
-            .min(r["thrust_back"].as_f64().unwrap());
+        let weaker = front.min(back);
         let hold_v = r["v_s_star"].as_f64().unwrap() / (2.0 * weaker * 0.3f64.cos());
         assert!(
             (r["hold_v"].as_f64().unwrap() - hold_v).abs() < 1e-12,
@@ -143,7 +166,7 @@ fn the_text_names_the_tolerances_every_figure_and_the_speed() {
     for line in [
         "tolerances: masses and lengths +-5 % each",
         "K_f +-15 %",
-        "weaker by 0-15 %",
+        "weaker than the other by 0-15 % (thrust factors averaging 1)",
         "motor lag 0.020-0.050 s",
         "encoder noise 0.10-0.50 counts rms",
         "pitch rise",

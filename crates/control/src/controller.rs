@@ -339,6 +339,8 @@ pub struct Controller {
     /// share of each output within [`ControllerConfig::integrator_limit_v`] (infinite where
     /// the integrator has no gain), from the mode's gains.
     lqr_integrator_bounds: [f64; 2],
+    /// The last pitch reference the shaping's headroom saw and its cosine.
+    cos_pitch_ref: (f64, f64),
 }
 
 /// The bounds of [`Controller::lqr_integrator_bounds`] for `mode`.
@@ -379,6 +381,7 @@ impl Controller {
             pd_integral_v: 0.0,
             lqr_integrators: [0.0; 2],
             last_e_rad: 0.0,
+            cos_pitch_ref: (0.0, 1.0),
         })
     }
 
@@ -484,7 +487,13 @@ impl Controller {
             }
             Mode::Lqr { k, p } => {
                 let (e_dot_c, e_ref) = self.lqr_elevation_rate(x_hat, refs.elevation);
-                let shaped = self.shape(refs.pitch_rad, e_dot_c, refs.elevation);
+                let headroom = self.headroom_v(
+                    x_hat,
+                    trig,
+                    refs.pitch_rad,
+                    [-input_bias_v[0], -input_bias_v[1]],
+                );
+                let shaped = self.shape(refs.pitch_rad, e_dot_c, refs.elevation, headroom);
                 let x3 = Vector3::new(x_hat[idx::P], x_hat[idx::P_DOT], x_hat[idx::E_DOT]);
                 let r = Vector2::new(shaped.pitch_rad, shaped.elevation_rate_rad_per_s);
                 let u = p * r - k * x3
@@ -501,7 +510,20 @@ impl Controller {
             Mode::LqrI { .. } => {
                 let (e_dot_c, e_ref) = self.lqr_elevation_rate(x_hat, refs.elevation);
                 let p_c = refs.pitch_rad;
-                let shaped = self.shape(p_c, e_dot_c, refs.elevation);
+                let headroom = match (&self.shaper, &self.mode) {
+                    (Some(_), Mode::LqrI { k, .. }) => {
+                        // What holds the helicopter besides the trim: the integrators' share
+                        // and the estimated bias.
+                        let [gamma, zeta] = self.lqr_integrators;
+                        let slow = [
+                            -k[(0, 3)] * gamma - k[(0, 4)] * zeta - input_bias_v[0],
+                            -k[(1, 3)] * gamma - k[(1, 4)] * zeta - input_bias_v[1],
+                        ];
+                        self.headroom_v(x_hat, trig, p_c, slow)
+                    }
+                    _ => f64::INFINITY,
+                };
+                let shaped = self.shape(p_c, e_dot_c, refs.elevation, headroom);
                 // The gains by reference (not a copy of the mode's 112 bytes each tick).
                 let Mode::LqrI { k, p } = &self.mode else {
                     unreachable!("matched above")
@@ -566,17 +588,55 @@ impl Controller {
         }
     }
 
-    /// The references shaped (when configured), else as given.
-    fn shape(&mut self, p_c: f64, e_dot_c: f64, elevation: ElevationRef) -> Shaped {
+    /// The references shaped (when configured) within `headroom_v`
+    /// ([`ReferenceShaper::step_within`]), else as given.
+    fn shape(
+        &mut self,
+        p_c: f64,
+        e_dot_c: f64,
+        elevation: ElevationRef,
+        headroom_v: f64,
+    ) -> Shaped {
         let is_command = matches!(elevation, ElevationRef::Rate(_));
         match &mut self.shaper {
-            Some(shaper) => shaper.step(p_c, e_dot_c, is_command),
+            Some(shaper) => shaper.step_within(p_c, e_dot_c, is_command, headroom_v),
             None => Shaped {
                 pitch_rad: p_c,
                 elevation_rate_rad_per_s: e_dot_c,
                 ..Shaped::default()
             },
         }
+    }
+
+    /// How far the shaped references may raise `V_s` or `V_d` before a motor saturates, V
+    /// (infinite without shaping): twice the upper motor bound less the `V_s` that holds the
+    /// helicopter at the steeper of its pitch and the pitch reference `p_c` (the trim
+    /// [`Controller::hover_v_s`] plus `slow_v[0]`, the integrators' share and the estimated
+    /// bias). No reserve is kept for the feedback: one (0.3 V, and the `V_d` share
+    /// `slow_v[1]` too) slowed the nominal rig's steps and left the rigs of the family that
+    /// hover near their bound a fraction of a volt, too slow to settle between steps.
+    fn headroom_v(
+        &mut self,
+        x_hat: &State,
+        trig: Option<AttitudeTrig>,
+        p_c: f64,
+        slow_v: [f64; 2],
+    ) -> f64 {
+        if self.shaper.is_none() {
+            return f64::INFINITY;
+        }
+        let p = x_hat[idx::P];
+        let cos_p = trig.map_or_else(|| p.cos(), |t| t.cos_p);
+        if p_c.to_bits() != self.cos_pitch_ref.0.to_bits() {
+            self.cos_pitch_ref = (p_c, p_c.cos());
+        }
+        let steepest_cos = if p_c.abs() > p.abs() {
+            self.cos_pitch_ref.1
+        } else {
+            cos_p
+        };
+        let hold_v_s = (self.hover_v_s(x_hat, trig) + slow_v[0]) * cos_p / steepest_cos;
+        2.0 * self.config.mixer.max_v - hold_v_s
     }
 
     /// The LQR modes' `V_s` at `V_s_tilde = 0`: `V_s_star`, or with the attitude trim the

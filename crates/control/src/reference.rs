@@ -169,6 +169,10 @@ pub struct ShapingConfig {
     pub lead_s: f64,
 }
 
+/// The least fraction of a configured bound that [`ReferenceShaper::step_within`] lowers it
+/// to: a rig with no headroom at all still gets (slow) steps.
+pub const MIN_BOUND_FRACTION: f64 = 0.1;
+
 /// The longest lead of [`ShapingConfig::lead_s`], in loop periods.
 pub const MAX_LEAD_TICKS: usize = 128;
 
@@ -361,13 +365,50 @@ impl ReferenceShaper {
     /// through (and the shaper follows it) with no feed-forward: differentiating it would feed
     /// encoder noise to the motors.
     pub fn step(&mut self, p_c: f64, e_dot_c: f64, elevation_is_command: bool) -> Shaped {
+        self.step_within(p_c, e_dot_c, elevation_is_command, f64::INFINITY)
+    }
+
+    /// [`ReferenceShaper::step`] with the motors' headroom this tick, V: how far `V_s` and
+    /// `V_d` can rise from what holds the helicopter before a motor saturates. A bound of
+    /// [`ShapingConfig`] above it is lowered to it for this tick (to no less than
+    /// [`MIN_BOUND_FRACTION`] of the configured bound): the pitch's both ways (a step
+    /// accelerates and brakes), the elevation rate's upward only. So a rig that needs more
+    /// voltage to hover than the model says gets slower steps rather than saturated motors,
+    /// which would take from the lift the `V_d` the trajectory needs and sink the helicopter.
+    /// A non-finite headroom is ignored.
+    pub fn step_within(
+        &mut self,
+        p_c: f64,
+        e_dot_c: f64,
+        elevation_is_command: bool,
+        headroom_v: f64,
+    ) -> Shaped {
         let h = self.dt_s;
+        let within = |bound: f64| {
+            if headroom_v < bound {
+                Some(headroom_v.max(MIN_BOUND_FRACTION * bound))
+            } else {
+                None
+            }
+        };
+        let lowered_pitch = match (self.config.pitch_v_d_max_v, self.pitch) {
+            (Some(bound), Some(_)) => within(bound).map(|v| Fhan::new(self.config.k1 * v, h)),
+            _ => None,
+        };
+        // The elevation rate's slew `[down, up]` per period: only a rise asks the motors for
+        // more than holds the helicopter.
+        let elevation_steps = match (self.config.elevation_v_s_max_v, self.elevation_max_step) {
+            (Some(bound), Some(step)) => {
+                Some([step, within(bound).map_or(step, |v| self.config.k2 * v * h)])
+            }
+            _ => None,
+        };
         let mut out = Shaped {
             pitch_rad: p_c,
             elevation_rate_rad_per_s: e_dot_c,
             ..Shaped::default()
         };
-        if let Some(tracker) = &self.pitch {
+        if let Some(tracker) = lowered_pitch.as_ref().or(self.pitch.as_ref()) {
             let accel = tracker.eval(self.pitch_rad - p_c, self.pitch_rate_rad_per_s);
             let rate = self.pitch_rate_rad_per_s + h * accel;
             let pitch = self.pitch_rad + h * self.pitch_rate_rad_per_s;
@@ -383,12 +424,12 @@ impl ReferenceShaper {
                 f64::NAN
             };
         }
-        let shape_elevation = elevation_is_command && self.elevation_max_step.is_some();
+        let shape_elevation = elevation_is_command && elevation_steps.is_some();
         if !shape_elevation && e_dot_c.is_finite() {
             self.elevation_rate_rad_per_s = e_dot_c;
         }
-        if let (true, Some(max_step)) = (shape_elevation, self.elevation_max_step) {
-            let delta = (e_dot_c - self.elevation_rate_rad_per_s).clamp(-max_step, max_step);
+        if let (true, Some([down, up])) = (shape_elevation, elevation_steps) {
+            let delta = (e_dot_c - self.elevation_rate_rad_per_s).clamp(-down, up);
             if delta.is_finite() {
                 self.elevation_rate_rad_per_s += delta;
                 out.feedforward_u[0] = delta / h / self.config.k2;
@@ -564,5 +605,51 @@ mod tests {
         assert!(out.feedforward_u[1].is_nan() && out.feedforward_u[0].is_nan());
         assert_eq!(s.pitch_rad, before.pitch_rad);
         assert_eq!(s.elevation_rate_rad_per_s, before.elevation_rate_rad_per_s);
+    }
+
+    #[test]
+    fn the_headroom_lowers_a_bound_only_below_it_and_the_elevation_upward_only() {
+        // Above the bounds (or not finite) the trajectory is `step`'s, bit for bit.
+        for headroom in [2.0, 1e9, f64::INFINITY, f64::NAN] {
+            let (mut plain, mut within) = (shaper(2.0), shaper(2.0));
+            for k in 0..3000 {
+                let (p_c, e_dot_c) = if k < 1500 { (0.3, 0.1) } else { (-0.3, -0.1) };
+                assert_eq!(
+                    plain.step(p_c, e_dot_c, true),
+                    within.step_within(p_c, e_dot_c, true, headroom),
+                    "headroom {headroom}, tick {k}"
+                );
+            }
+        }
+        // 0.5 V of headroom: the pitch step is the time-optimal one at K1 0.5 V (0.3 rad in
+        // 2 sqrt(0.3 / 0.25) s), no overshoot, |V_d| within 0.5 V.
+        let mut s = shaper(2.0);
+        let (mut reached, mut max_p, mut max_v_d) = (None, 0.0_f64, 0.0_f64);
+        for k in 0..5000 {
+            let out = s.step_within(0.3, 0.0, true, 0.5);
+            max_p = max_p.max(out.pitch_rad);
+            max_v_d = max_v_d.max(out.feedforward_u[1].abs());
+            if reached.is_none() && (out.pitch_rad - 0.3).abs() < 1e-6 {
+                reached = Some(f64::from(k) * 1e-3);
+            }
+        }
+        let t = reached.expect("reaches the target");
+        assert!(
+            (t - 2.0 * (0.3_f64 / 0.25).sqrt()).abs() < 0.01,
+            "reached at {t}"
+        );
+        assert!(max_p <= 0.3 + 1e-6, "overshoot {max_p}");
+        assert!(max_v_d <= 0.5 + 1e-12, "V_d {max_v_d}");
+        // No headroom at all: still a step, at the least fraction of the bound.
+        let mut s = shaper(2.0);
+        let out = s.step_within(0.3, 0.0, true, -3.0);
+        assert!((out.feedforward_u[1] - MIN_BOUND_FRACTION * 2.0).abs() < 1e-9);
+        // The elevation rate (bound 0.5 V) rises at 0.1 V of headroom, falls at the bound.
+        let mut s = shaper(2.0);
+        let up = s.step_within(0.0, 0.1, true, 0.1);
+        assert!((up.feedforward_u[0] - 0.1).abs() < 1e-9, "{up:?}");
+        let mut s = shaper(2.0);
+        let down = s.step_within(0.0, -0.1, true, 0.1);
+        assert!((down.feedforward_u[0] + 0.5).abs() < 1e-9, "{down:?}");
     }
 }

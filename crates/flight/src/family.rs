@@ -14,9 +14,10 @@
 //!   +-5 % would move the hover voltage by tens of per cent (the balance is the small
 //!   difference of two large moments; about one rig in ten would be counterweight-heavy and
 //!   never leave the table), while the lab measures it (`[plant] v_s_star`);
-//! - `K_f` uniform within +-15 %;
-//! - one motor (either, evenly) weaker than the other by 0 to 15 % (its thrust factor), the
-//!   other at 1 (in place of `[sim] thrust_front/thrust_back`);
+//! - `K_f` uniform within +-15 %: the rig's motor constant as the lab identifies it, from the
+//!   hover voltage with the two motors together;
+//! - one motor (either, evenly) weaker than the other by 0 to 15 %, the two thrust factors
+//!   averaging 1 around that `K_f` (in place of `[sim] thrust_front/thrust_back`);
 //! - the motor lag uniform in 0.02..0.05 s and the encoder noise in 0.1..0.5 counts rms (in
 //!   place of `[sim] motor_time_constant_s` and `encoder_noise_counts`);
 //! - the noise seed.
@@ -56,7 +57,8 @@ pub struct Tolerances {
     pub balance: f64,
     /// `K_f` within +- this fraction of the nominal.
     pub k_f: f64,
-    /// One motor's thrust factor is lower than the other's (1) by up to this fraction.
+    /// One motor's thrust factor is lower than the other's by up to this fraction (the two
+    /// average 1).
     pub motor_mismatch: f64,
     /// The motor lag's range, s.
     pub motor_lag_s: [f64; 2],
@@ -79,7 +81,7 @@ impl Tolerances {
     /// One line for a summary.
     pub fn to_text(&self) -> String {
         format!(
-            "masses and lengths +-{:.0} % each (redrawn until the balance g (2 m_p l_h - m_c l_c) is within +-{:.0} %), K_f +-{:.0} %, one motor (either) weaker by 0-{:.0} %, motor lag {:.3}-{:.3} s, encoder noise {:.2}-{:.2} counts rms, each rig its own noise seed",
+            "masses and lengths +-{:.0} % each (redrawn until the balance g (2 m_p l_h - m_c l_c) is within +-{:.0} %), K_f +-{:.0} % (the pair's), one motor (either) weaker than the other by 0-{:.0} % (thrust factors averaging 1), motor lag {:.3}-{:.3} s, encoder noise {:.2}-{:.2} counts rms, each rig its own noise seed",
             100.0 * self.masses_and_lengths,
             100.0 * self.balance,
             100.0 * self.k_f,
@@ -220,11 +222,11 @@ pub fn draw(
         })?;
     let k_f = nominal.k_f * (1.0 + tolerances.k_f * (2.0 * rng.uniform() - 1.0));
     let front_weaker = rng.uniform() < 0.5;
-    let weaker = 1.0 - tolerances.motor_mismatch * rng.uniform();
+    let (weaker, stronger) = motor_pair(tolerances.motor_mismatch * rng.uniform());
     let (thrust_front, thrust_back) = if front_weaker {
-        (weaker, 1.0)
+        (weaker, stronger)
     } else {
-        (1.0, weaker)
+        (stronger, weaker)
     };
     let [lag_lo, lag_hi] = tolerances.motor_lag_s;
     let motor_time_constant_s = lag_lo + (lag_hi - lag_lo) * rng.uniform();
@@ -248,6 +250,15 @@ pub fn draw(
     };
     rig.v_s_star = rig.plant(geometry.g)?.derived().v_s_star;
     Ok(rig)
+}
+
+/// The two motors' thrust factors, `(weaker, stronger)`, when the weaker is short of the
+/// stronger by `mismatch` (a fraction): they average 1, so the rig's `K_f` is what the lab
+/// identifies on it (from the hover voltage, the two motors together), the mismatch split
+/// around it.
+fn motor_pair(mismatch: f64) -> (f64, f64) {
+    let stronger = 2.0 / (2.0 - mismatch);
+    (stronger * (1.0 - mismatch), stronger)
 }
 
 /// A figure of a rig's flight. For every figure larger is worse.
@@ -958,11 +969,16 @@ mod tests {
             let b = plant.params().geometry().hover_torque_nm();
             assert!((b / balance - 1.0).abs() <= 0.05, "rig {i}: balance {b}");
             assert!((r.k_f / p.k_f - 1.0).abs() <= 0.15, "rig {i}: {r:?}");
+            // The pair averages 1 (K_f is the pair's), the weaker 0-15 % short of the other.
+            let (weaker, stronger) = (
+                r.thrust_front.min(r.thrust_back),
+                r.thrust_front.max(r.thrust_back),
+            );
             assert!(
-                r.thrust_front == 1.0 || r.thrust_back == 1.0,
+                ((weaker + stronger) / 2.0 - 1.0).abs() < 1e-12,
                 "rig {i}: {r:?}"
             );
-            assert!(r.thrust_front.min(r.thrust_back) >= 0.85, "rig {i}: {r:?}");
+            assert!(weaker / stronger >= 0.85 - 1e-12, "rig {i}: {r:?}");
             front_weaker += usize::from(r.thrust_front < 1.0);
             assert!((0.02..=0.05).contains(&r.motor_time_constant_s));
             assert!((0.1..=0.5).contains(&r.encoder_noise_counts));

@@ -304,15 +304,50 @@ fn joystick_pitch_steps_are_shaped_too() {
     }
 }
 
-/// Rig 24 of configs/sim.toml's family (seed 1): `V_s_star` 8.1 V (`K_f` 13 % low) and a
-/// 15 % weaker front motor, which needs 4.97 V of its 5 V to hold 0.3 rad at level. Clamped per
-/// motor, each pitch step's `V_d` comes out of the lift and the pitch is lost (0.30 rad off at
-/// the end of a hold); with the pitch first, `V_s` gives way and the rig holds every pitch.
+/// A rig of `preflight`'s nominal geometry with its `K_f` scaled by `k_f_factor` and the
+/// given thrust factors (motor lag 0.03 s, encoder noise 0.3 counts, noise seed 1).
+fn rig_like(
+    preflight: &heli_flight::Preflight,
+    k_f_factor: f64,
+    thrust_front: f64,
+    thrust_back: f64,
+) -> heli_flight::family::DrawnRig {
+    let params = preflight.gains.plant.params();
+    let g = params.geometry();
+    let mut rig = heli_flight::family::DrawnRig {
+        index: 0,
+        m_c: g.m_c,
+        m_p: g.m_p,
+        l_c: g.l_c,
+        l_h: g.l_h,
+        l_p: g.l_p,
+        k_f: params.k_f * k_f_factor,
+        v_s_star: 0.0,
+        thrust_front,
+        thrust_back,
+        motor_time_constant_s: 0.03,
+        encoder_noise_counts: 0.3,
+        seed: 1,
+    };
+    rig.v_s_star = rig.plant(g.g).unwrap().derived().v_s_star;
+    rig
+}
+
+fn pitch_final_error(r: &heli_flight::family::RigRun) -> f64 {
+    r.figures
+        .get(heli_flight::family::Figure::PitchFinalError)
+        .unwrap()
+}
+
+/// `V_s_star` 8.0 V (`K_f` 9 % low) and a 15 % weaker front motor, which needs 4.94 V of its
+/// 5 V to hold 0.3 rad at level. Clamped per motor, each pitch step's `V_d` comes out of the
+/// lift and the pitch is lost (0.027 rad off at the end of a hold, with the shaping slowed to
+/// the headroom); with the pitch first, `V_s` gives way and the rig holds every pitch (0.002).
 #[test]
 fn a_rig_near_its_motors_bound_holds_its_pitch_with_the_pitch_first() {
     let fly_rig = |config: &Config| {
         let preflight = heli_flight::preflight(config, Some("steps")).unwrap();
-        let rig = heli_flight::family::draw_one(&preflight, 24).unwrap();
+        let rig = rig_like(&preflight, 0.91, 0.85, 1.0);
         let run = heli_flight::family::fly(&preflight, &rig).unwrap();
         assert!(!run.beyond_motors, "{}", run.hold_v);
         run
@@ -326,16 +361,37 @@ fn a_rig_near_its_motors_bound_holds_its_pitch_with_the_pitch_first() {
         "{}",
         pitch_first.hold_v
     );
-    let final_error = |r: &heli_flight::family::RigRun| {
-        r.figures
-            .get(heli_flight::family::Figure::PitchFinalError)
-            .unwrap()
-    };
     assert!(!pitch_first.failed(), "{:?}", pitch_first.envelope);
-    assert!(
-        final_error(&pitch_first) < 0.005,
-        "{}",
-        final_error(&pitch_first)
+    let (first, per) = (
+        pitch_final_error(&pitch_first),
+        pitch_final_error(&per_motor),
     );
-    assert!(final_error(&per_motor) > 0.1, "{}", final_error(&per_motor));
+    assert!(first < 0.005, "{first}");
+    assert!(per > 0.02, "{per}");
+}
+
+/// Both motors 23 % weak (`V_s_star` 9.5 V; 4.97 V a motor to hold 0.3 rad): the shaped
+/// steps as configured (1.9 V of `V_d`) would saturate a motor for most of each step and take
+/// the lift with it (the rig sank to the table in the first step and left the envelope, as it
+/// did before the shaping knew the headroom). Within the headroom the steps are slower, and
+/// the rig stays up and meets every pitch.
+#[test]
+fn a_heavy_rig_gets_slower_steps_and_keeps_its_elevation() {
+    let config = shipped("sim.toml", |_| {});
+    let preflight = heli_flight::preflight(&config, Some("steps")).unwrap();
+    let rig = rig_like(&preflight, 0.77, 1.0, 1.0);
+    let run = heli_flight::family::fly(&preflight, &rig).unwrap();
+    assert!(
+        (4.9..5.0).contains(&run.hold_v) && !run.beyond_motors,
+        "{}",
+        run.hold_v
+    );
+    assert!(!run.failed(), "{:?}", run.envelope);
+    let error = pitch_final_error(&run);
+    assert!(error < 0.01, "{error}");
+    let rise = run
+        .figures
+        .get(heli_flight::family::Figure::PitchRise)
+        .unwrap();
+    assert!(rise > 0.65, "slower than the nominal rig's steps: {rise}");
 }
