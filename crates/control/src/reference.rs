@@ -243,6 +243,9 @@ pub struct ReferenceShaper {
     /// The elevation-rate slew limit per period, `K2 elevation_v_s_max_v dt` (`None`:
     /// unshaped).
     elevation_max_step: Option<f64>,
+    /// The configured bounds `[pitch_v_d_max_v, elevation_v_s_max_v]`, V (infinite where
+    /// unshaped).
+    bounds_v: [f64; 2],
 }
 
 /// `fhan`'s constants for a bound `r` and period `h`, computed once (as `fhan` computes
@@ -334,6 +337,10 @@ impl ReferenceShaper {
             elevation_max_step: config
                 .elevation_v_s_max_v
                 .map(|v_s_max| config.k2 * v_s_max * dt_s),
+            bounds_v: [
+                config.pitch_v_d_max_v.unwrap_or(f64::INFINITY),
+                config.elevation_v_s_max_v.unwrap_or(f64::INFINITY),
+            ],
         })
     }
 
@@ -384,25 +391,25 @@ impl ReferenceShaper {
         headroom_v: f64,
     ) -> Shaped {
         let h = self.dt_s;
-        let within = |bound: f64| {
-            if headroom_v < bound {
-                Some(headroom_v.max(MIN_BOUND_FRACTION * bound))
-            } else {
-                None
-            }
-        };
-        let lowered_pitch = match (self.config.pitch_v_d_max_v, self.pitch) {
-            (Some(bound), Some(_)) => within(bound).map(|v| Fhan::new(self.config.k1 * v, h)),
+        let [pitch_bound, elevation_bound] = self.bounds_v;
+        // A lowered tracker only in the ticks the headroom is under the bound.
+        let lowered_pitch = match &self.pitch {
+            Some(_) if headroom_v < pitch_bound => Some(Fhan::new(
+                self.config.k1 * headroom_v.max(MIN_BOUND_FRACTION * pitch_bound),
+                h,
+            )),
             _ => None,
         };
         // The elevation rate's slew `[down, up]` per period: only a rise asks the motors for
         // more than holds the helicopter.
-        let elevation_steps = match (self.config.elevation_v_s_max_v, self.elevation_max_step) {
-            (Some(bound), Some(step)) => {
-                Some([step, within(bound).map_or(step, |v| self.config.k2 * v * h)])
+        let elevation_steps = self.elevation_max_step.map(|step| {
+            if headroom_v < elevation_bound {
+                let up = self.config.k2 * headroom_v.max(MIN_BOUND_FRACTION * elevation_bound) * h;
+                [step, up]
+            } else {
+                [step, step]
             }
-            _ => None,
-        };
+        });
         let mut out = Shaped {
             pitch_rad: p_c,
             elevation_rate_rad_per_s: e_dot_c,

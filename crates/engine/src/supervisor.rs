@@ -438,6 +438,9 @@ pub struct Supervisor {
     jump_rate_rad_per_s: [f64; 3],
     /// The check's allowance for quantisation, two counts per `[p, e, lambda]`, rad.
     jump_slack_rad: [f64; 3],
+    /// The largest change in one period, `rate dt + slack` per `[p, e, lambda]`, rad (the
+    /// common case, computed once).
+    jump_one_period_rad: [f64; 3],
     /// A tick later than this after the previous one skipped periods (three or more: a
     /// stall, not jitter), s: 3.5 periods.
     late_after_s: f64,
@@ -478,6 +481,16 @@ impl Supervisor {
         let window_ticks = (settings.consistency_window_s / settings.dt_s)
             .round()
             .max(1.0) as usize;
+        let jump_rate_rad_per_s = [
+            settings.max_rate_rad_per_s[1],
+            settings.max_rate_rad_per_s[2],
+            settings.max_rate_rad_per_s[0],
+        ];
+        let jump_slack_rad = [
+            2.0 * settings.count_rad[1],
+            2.0 * settings.count_rad[2],
+            2.0 * settings.count_rad[0],
+        ];
         Self {
             settings,
             state: SupervisorState::Disarmed,
@@ -495,16 +508,11 @@ impl Supervisor {
             rig_error_since_s: None,
             airborne: false,
             lift_short_s: 0.0,
-            jump_rate_rad_per_s: [
-                settings.max_rate_rad_per_s[1],
-                settings.max_rate_rad_per_s[2],
-                settings.max_rate_rad_per_s[0],
-            ],
-            jump_slack_rad: [
-                2.0 * settings.count_rad[1],
-                2.0 * settings.count_rad[2],
-                2.0 * settings.count_rad[0],
-            ],
+            jump_rate_rad_per_s,
+            jump_slack_rad,
+            jump_one_period_rad: std::array::from_fn(|k| {
+                jump_rate_rad_per_s[k] * settings.dt_s + jump_slack_rad[k]
+            }),
             late_after_s: 3.5 * settings.dt_s,
         }
     }
@@ -573,8 +581,14 @@ impl Supervisor {
             if let Some(last) = self.last_measured {
                 let before = last.as_array();
                 let (rates, slack) = (&self.jump_rate_rad_per_s, &self.jump_slack_rad);
+                let one_period = elapsed == s.dt_s;
                 let jumped = (0..3).any(|k| {
-                    (m[k] - before[k]).abs() > rates[k] * elapsed + slack[k] || !m[k].is_finite()
+                    let limit = if one_period {
+                        self.jump_one_period_rad[k]
+                    } else {
+                        rates[k] * elapsed + slack[k]
+                    };
+                    (m[k] - before[k]).abs() > limit || !m[k].is_finite()
                 });
                 if jumped {
                     raise(Failsafe::Cut, Trigger::EncoderJump);

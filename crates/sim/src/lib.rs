@@ -196,8 +196,7 @@ impl Sink for RingSink<'_> {
             if self.failed.load(Ordering::Relaxed) {
                 return false;
             }
-            if let Ok(slot) = self.ring.write_chunk_uninit(1) {
-                slot.fill_from_iter(std::iter::repeat_with(&mut entry));
+            if self.ring.push(entry()).is_ok() {
                 self.pushed();
                 return true;
             }
@@ -306,22 +305,20 @@ fn fly<S: Sink>(
     let mut run = 0;
     // One outcome for every tick: the step fills it in place.
     let mut outcome = StepOutcome::default();
+    // The same inputs every tick but the true state, updated in place.
+    let mut inputs = StepInputs {
+        periods: 1,
+        truth: Some([0.0; 6]),
+        ..StepInputs::default()
+    };
     while run < ticks {
         if run > 0 {
             rig.advance(dt);
         }
-        let mut truth = [0.0; 6];
-        truth.copy_from_slice(rig.state().as_slice());
-        flight.step_into(
-            &mut rig,
-            &StepInputs {
-                periods: 1,
-                truth: Some(truth),
-                ..StepInputs::default()
-            },
-            &mut NoClock,
-            &mut outcome,
-        );
+        if let Some(truth) = inputs.truth.as_mut() {
+            truth.copy_from_slice(rig.state().as_slice());
+        }
+        flight.step_into(&mut rig, &inputs, &mut NoClock, &mut outcome);
         if let Some(stats) = stats.as_deref_mut() {
             stats.push(&outcome.record);
         }
