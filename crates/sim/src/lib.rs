@@ -196,7 +196,16 @@ impl Sink for RingSink<'_> {
             if self.failed.load(Ordering::Relaxed) {
                 return false;
             }
-            if self.ring.push(entry()).is_ok() {
+            if let Ok(mut slot) = self.ring.write_chunk_uninit(1) {
+                // Written into the slot itself: `push` by value and `fill_from_iter` each
+                // copied the record to the stack first (64 instructions a tick).
+                slot.as_mut_slices().0[0].write(entry());
+                // SAFETY: the chunk is the one slot asked for (so the first slice holds it),
+                // and it was initialised on the line above.
+                #[allow(unsafe_code)]
+                unsafe {
+                    slot.commit(1);
+                }
                 self.pushed();
                 return true;
             }
