@@ -487,12 +487,7 @@ impl Controller {
             }
             Mode::Lqr { k, p } => {
                 let (e_dot_c, e_ref) = self.lqr_elevation_rate(x_hat, refs.elevation);
-                let headroom = self.headroom_v(
-                    x_hat,
-                    trig,
-                    refs.pitch_rad,
-                    [-input_bias_v[0], -input_bias_v[1]],
-                );
+                let headroom = self.headroom_v(x_hat, trig, refs.pitch_rad, -input_bias_v[0]);
                 let shaped = self.shape(refs.pitch_rad, e_dot_c, refs.elevation, headroom);
                 let x3 = Vector3::new(x_hat[idx::P], x_hat[idx::P_DOT], x_hat[idx::E_DOT]);
                 let r = Vector2::new(shaped.pitch_rad, shaped.elevation_rate_rad_per_s);
@@ -515,11 +510,8 @@ impl Controller {
                         // What holds the helicopter besides the trim: the integrators' share
                         // and the estimated bias.
                         let [gamma, zeta] = self.lqr_integrators;
-                        let slow = [
-                            -k[(0, 3)] * gamma - k[(0, 4)] * zeta - input_bias_v[0],
-                            -k[(1, 3)] * gamma - k[(1, 4)] * zeta - input_bias_v[1],
-                        ];
-                        self.headroom_v(x_hat, trig, p_c, slow)
+                        let slow_v_s = -k[(0, 3)] * gamma - k[(0, 4)] * zeta - input_bias_v[0];
+                        self.headroom_v(x_hat, trig, p_c, slow_v_s)
                     }
                     _ => f64::INFINITY,
                 };
@@ -611,16 +603,16 @@ impl Controller {
     /// How far the shaped references may raise `V_s` or `V_d` before a motor saturates, V
     /// (infinite without shaping): twice the upper motor bound less the `V_s` that holds the
     /// helicopter at the steeper of its pitch and the pitch reference `p_c` (the trim
-    /// [`Controller::hover_v_s`] plus `slow_v[0]`, the integrators' share and the estimated
-    /// bias). No reserve is kept for the feedback: one (0.3 V, and the `V_d` share
-    /// `slow_v[1]` too) slowed the nominal rig's steps and left the rigs of the family that
-    /// hover near their bound a fraction of a volt, too slow to settle between steps.
+    /// [`Controller::hover_v_s`] plus `slow_v_s`, the integrators' share of `V_s` and the
+    /// estimated bias). No reserve is kept for the feedback: one (0.3 V, and the `V_d` share
+    /// too) slowed the nominal rig's steps and left the rigs of the family that hover near
+    /// their bound a fraction of a volt, too slow to settle between steps.
     fn headroom_v(
         &mut self,
         x_hat: &State,
         trig: Option<AttitudeTrig>,
         p_c: f64,
-        slow_v: [f64; 2],
+        slow_v_s: f64,
     ) -> f64 {
         if self.shaper.is_none() {
             return f64::INFINITY;
@@ -635,7 +627,7 @@ impl Controller {
         } else {
             cos_p
         };
-        let hold_v_s = (self.hover_v_s(x_hat, trig) + slow_v[0]) * cos_p / steepest_cos;
+        let hold_v_s = (self.hover_v_s(x_hat, trig) + slow_v_s) * cos_p / steepest_cos;
         2.0 * self.config.mixer.max_v - hold_v_s
     }
 

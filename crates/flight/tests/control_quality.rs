@@ -304,32 +304,23 @@ fn joystick_pitch_steps_are_shaped_too() {
     }
 }
 
-/// A rig of `preflight`'s nominal geometry with its `K_f` scaled by `k_f_factor` and the
-/// given thrust factors (motor lag 0.03 s, encoder noise 0.3 counts, noise seed 1).
+/// `preflight`'s nominal rig ([`heli_flight::family::nominal`]: its `[sim]` lag, noise and
+/// seed) with its `K_f` scaled by `k_f_factor` and the given thrust factors.
 fn rig_like(
     preflight: &heli_flight::Preflight,
     k_f_factor: f64,
     thrust_front: f64,
     thrust_back: f64,
 ) -> heli_flight::family::DrawnRig {
-    let params = preflight.gains.plant.params();
-    let g = params.geometry();
+    let nominal = heli_flight::family::nominal(preflight);
     let mut rig = heli_flight::family::DrawnRig {
-        index: 0,
-        m_c: g.m_c,
-        m_p: g.m_p,
-        l_c: g.l_c,
-        l_h: g.l_h,
-        l_p: g.l_p,
-        k_f: params.k_f * k_f_factor,
-        v_s_star: 0.0,
+        k_f: nominal.k_f * k_f_factor,
         thrust_front,
         thrust_back,
-        motor_time_constant_s: 0.03,
-        encoder_noise_counts: 0.3,
-        seed: 1,
+        ..nominal
     };
-    rig.v_s_star = rig.plant(g.g).unwrap().derived().v_s_star;
+    let g = preflight.gains.plant.params().g;
+    rig.v_s_star = rig.plant(g).unwrap().derived().v_s_star;
     rig
 }
 
