@@ -24,6 +24,12 @@
 # apt-get if it is missing.
 set -euo pipefail
 cd "$(dirname "$0")/.."
+# EPOCHREALTIME (bash 5) prints the locale's decimal point: the C locale's, for awk.
+export LC_ALL=C
+if [ -z "${EPOCHREALTIME:-}" ]; then
+  echo "bench-tick.sh needs bash 5 or later (EPOCHREALTIME)" >&2
+  exit 2
+fi
 config=configs/sim.toml
 scenario=steps
 long=15
@@ -132,9 +138,11 @@ if [ "$wall" -eq 1 ]; then
     # 16 MB (about 10 ms on this ext4 with discard), not the run's work.
     rm -f "$tmp/wall.cbor"
     sync
-    start="$(date +%s.%N)"
+    # Bash's own clock (EPOCHREALTIME, no process): two `date` processes around the run
+    # added their start-up, about 1.5 ms of the 30 ms a minute at 2000x may take.
+    start="$EPOCHREALTIME"
     "$heli" sim --config "$config" --scenario "$scenario" --duration 60 --log "$tmp/wall.cbor" > /dev/null
-    end="$(date +%s.%N)"
+    end="$EPOCHREALTIME"
     speeds+=("$(awk -v s="$start" -v e="$end" 'BEGIN { printf "%.1f", 60 / (e - s) }')")
   done
   median="$(printf '%s\n' "${speeds[@]}" | sort -g | sed -n 3p)"

@@ -506,7 +506,11 @@ impl<W: Write> LogWriter<W> {
         self.batch_bytes = bytes;
         let room = bytes + BLOCK_BYTES;
         if self.block.len() < room {
-            self.block.resize(room, 0);
+            // A new zeroed allocation, not `resize`: a large one comes from the system already
+            // zero (a megabyte's `memset` was a million instructions at every `heli sim --log`).
+            let mut grown = vec![0; room];
+            grown[..self.len].copy_from_slice(&self.block[..self.len]);
+            self.block = grown;
         }
         self
     }
