@@ -26,10 +26,6 @@ set -euo pipefail
 cd "$(dirname "$0")/.."
 # EPOCHREALTIME (bash 5) prints the locale's decimal point: the C locale's, for awk.
 export LC_ALL=C
-if [ -z "${EPOCHREALTIME:-}" ]; then
-  echo "bench-tick.sh needs bash 5 or later (EPOCHREALTIME)" >&2
-  exit 2
-fi
 config=configs/sim.toml
 scenario=steps
 long=15
@@ -41,6 +37,11 @@ speed_target=2000
 
 wall=1
 if [ "${1:-}" = "--no-wall" ]; then wall=0; fi
+# Checked before the counts, so that a run that cannot time the wall fails at once.
+if [ "$wall" -eq 1 ] && [ -z "${EPOCHREALTIME:-}" ]; then
+  echo "bench-tick.sh needs bash 5 or later to time the whole run (EPOCHREALTIME); --no-wall counts without it" >&2
+  exit 2
+fi
 
 if ! command -v valgrind >/dev/null 2>&1; then
   echo "installing valgrind..." >&2
