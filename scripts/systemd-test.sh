@@ -145,6 +145,12 @@ timeout 40 nsenter -t "$pid1" -a systemctl stop heli || fail "systemctl stop hel
 journal=$(in_ct journalctl -u heli --no-pager -o cat)
 grep -q "landing -> disarmed" <<<"$journal" || fail "stop did not land"
 ok "systemctl stop lands: inactive, exit 0, result success"
+# The daemon's log lines read as text in the journal. With a colour's escape sequences,
+# journald keeps a line as bytes (`journalctl -o json` gives its MESSAGE as an array of
+# numbers) and `journalctl` prints the escapes raw (some versions "[N blob data]").
+grep -q 'state="flying"' <<<"$journal" && ! grep -q $'\e' <<<"$journal" ||
+    fail "the daemon's log lines are not text in the journal; it begins: $(head -n 5 <<<"$journal")"
+ok "the journal has the daemon's log lines as text"
 
 # 3. A rig fault: exit 3, no restart.
 cp "$work/heli.toml" "$conf"

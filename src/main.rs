@@ -85,12 +85,20 @@ fn main() -> ExitCode {
 }
 
 /// `tracing` to stderr; `RUST_LOG` filters (default: warnings, and the daemon's info).
+/// Colours only on a terminal, and not with `NO_COLOR` set: under systemd stderr is the
+/// journal, where a colour's escape sequences make journald keep the line as bytes (its
+/// MESSAGE an array of numbers in `journalctl -o json`, the escapes printed raw by
+/// `journalctl`), and a log redirected to a file should read as text.
 fn init_tracing() {
+    use std::io::IsTerminal as _;
     let filter = tracing_subscriber::EnvFilter::try_from_default_env()
         .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("warn,heli=info,heli_runtime=info"));
+    let colour = std::io::stderr().is_terminal()
+        && std::env::var_os("NO_COLOR").is_none_or(|v| v.is_empty());
     let _ = tracing_subscriber::fmt()
         .with_env_filter(filter)
         .with_writer(std::io::stderr)
+        .with_ansi(colour)
         .with_target(false)
         .try_init();
 }

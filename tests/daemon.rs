@@ -43,6 +43,14 @@ fn ten_seconds_of_the_default_config_in_real_time() {
     ]);
     let wall = started.elapsed();
     assert_eq!(out.status.code(), Some(0), "{}", stderr(&out));
+    // Its log lines are text where stderr is not a terminal (the journal under systemd, a
+    // file): no colour's escape sequence, which journald would keep as bytes.
+    assert!(
+        stderr(&out).contains("state=\"flying\""),
+        "{}",
+        stderr(&out)
+    );
+    assert!(!out.stderr.contains(&0x1b), "{}", stderr(&out));
     let s = json(&out);
     let ticks = s["ticks"].as_u64().unwrap();
     let missed = s["missed_periods"].as_u64().unwrap();
