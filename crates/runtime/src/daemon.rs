@@ -296,12 +296,14 @@ fn housekeeping(
             let _ = write!(std::io::stderr(), "\r\x1b[2K{text}");
             last_line = Instant::now();
         } else if !terminal && last_line.elapsed() >= Duration::from_secs(10) {
+            // 0.1 mrad, 0.1 mrad/s and 0.1 us: what a reader of the journal needs, not an f64's
+            // seventeen digits.
             tracing::info!(
                 state,
-                p = s.p,
-                e = s.e,
-                travel_rate = s.travel_rate,
-                latency_p99_us = s.latency_p99_us,
+                p = %format_args!("{:.4}", s.p),
+                e = %format_args!("{:.4}", s.e),
+                travel_rate = %format_args!("{:.4}", s.travel_rate),
+                latency_p99_us = %format_args!("{:.1}", s.latency_p99_us),
                 missed = s.missed,
                 drops = s.dropped,
                 "status"
