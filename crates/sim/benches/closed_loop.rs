@@ -4,7 +4,7 @@
 //! on a second thread). Two cases, a run of each in turn, seven rounds; each case's median,
 //! best and worst printed:
 //! - `configs/sim.toml` as shipped, 60 s of the `steps` scenario: the flight issue 15's
-//!   targets name (its 2000x target is this case's median);
+//!   targets name (its 2000x whole-run target is for this flight);
 //! - the closed-loop issue's case: 60 s of `lqr-i` with the six-state `[e, lambda]` observer
 //!   at 1 kHz, from the table through the `report` scenario.
 use std::time::Instant;
