@@ -320,9 +320,6 @@ impl<R: Rig, C: Clock> ControlThread<R, C> {
             stages.estimate.record(u64::from(t[2]));
             stages.control.record(u64::from(t[3]));
             stages.write.record(u64::from(t[4]));
-            stages
-                .tick
-                .record(clock.now_ns().saturating_sub(wake.wake_ns));
             let x = outcome.record.estimate;
             push_entry(
                 &mut ring,
@@ -332,6 +329,10 @@ impl<R: Rig, C: Clock> ControlThread<R, C> {
                 time_s,
                 ticks,
             );
+            // The whole tick ends with its record in the ring.
+            stages
+                .tick
+                .record(clock.now_ns().saturating_sub(wake.wake_ns));
             ticks += 1;
             status.publish_tick(
                 outcome.state.code(),
