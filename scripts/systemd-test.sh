@@ -148,9 +148,12 @@ ok "systemctl stop lands: inactive, exit 0, result success"
 # The daemon's log lines read as text in the journal. With a colour's escape sequences,
 # journald keeps a line as bytes (`journalctl -o json` gives its MESSAGE as an array of
 # numbers) and `journalctl` prints the escapes raw (some versions "[N blob data]").
+# The journal stamps each line: the daemon's own lines carry no second time stamp.
 grep -q 'state="flying"' <<<"$journal" && ! grep -q $'\e' <<<"$journal" ||
     fail "the daemon's log lines are not text in the journal; it begins: $(head -n 5 <<<"$journal")"
-ok "the journal has the daemon's log lines as text"
+grep -Eq '^ *INFO state time_s=' <<<"$journal" ||
+    fail "the daemon's log lines in the journal carry their own time stamp: $(grep -m 2 'state time_s=' <<<"$journal")"
+ok "the journal has the daemon's log lines as text, stamped once"
 
 # 3. A rig fault: exit 3, no restart.
 cp "$work/heli.toml" "$conf"

@@ -95,10 +95,29 @@ fn init_tracing() {
         .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("warn,heli=info,heli_runtime=info"));
     let colour = std::io::stderr().is_terminal()
         && std::env::var_os("NO_COLOR").is_none_or(|v| v.is_empty());
-    let _ = tracing_subscriber::fmt()
+    let fmt = tracing_subscriber::fmt()
         .with_env_filter(filter)
         .with_writer(std::io::stderr)
         .with_ansi(colour)
-        .with_target(false)
-        .try_init();
+        .with_target(false);
+    // The journal stamps every line itself: a second time in the message is noise.
+    let _ = if stderr_is_journal() {
+        fmt.without_time().try_init()
+    } else {
+        fmt.try_init()
+    };
+}
+
+/// Whether stderr is the systemd journal's stream: systemd sets `JOURNAL_STREAM` to the
+/// device and inode of a service's journal stream (`systemd.exec(5)`), and they are stderr's
+/// own only if nothing redirected it since.
+fn stderr_is_journal() -> bool {
+    use std::os::unix::fs::MetadataExt as _;
+    let Some((dev, ino)) = std::env::var("JOURNAL_STREAM").ok().and_then(|s| {
+        s.split_once(':')
+            .map(|(d, i)| (d.parse::<u64>(), i.parse::<u64>()))
+    }) else {
+        return false;
+    };
+    std::fs::metadata("/proc/self/fd/2").is_ok_and(|m| dev == Ok(m.dev()) && ino == Ok(m.ino()))
 }
