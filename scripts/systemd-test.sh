@@ -165,6 +165,12 @@ sleep 7 # RestartSec=5s: a restart would have come by now.
 [[ $(show NRestarts) == 0 && $(show ActiveState) == failed ]] ||
     fail "a rig fault was restarted ($(show NRestarts) restarts, $(show ActiveState))"
 ok "a rig fault ends with exit 3 and no restart"
+# Each line's priority is its level (the daemon writes the syslog prefix journald reads): the
+# fault is an error.
+errors=$(in_ct journalctl -u heli --no-pager -o cat -p err)
+grep -q "fault: motors cut" <<<"$errors" ||
+    fail "the rig fault is not an error in the journal (journalctl -p err): $(tail -n 3 <<<"$errors")"
+ok "the fault is in the journal at priority err"
 in_ct systemctl reset-failed heli
 
 # 4. A log that cannot be written: exit 4, restarted.

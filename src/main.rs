@@ -9,6 +9,7 @@ use std::process::ExitCode;
 use clap::{Parser, Subcommand};
 
 mod cmd;
+mod logging;
 
 #[derive(Debug, Parser)]
 #[command(
@@ -63,7 +64,7 @@ enum Command {
 
 fn main() -> ExitCode {
     let cli = Cli::parse();
-    init_tracing();
+    logging::init();
     let outcome = match &cli.command {
         Command::Design(args) => cmd::design::run(args),
         Command::Sim(args) => cmd::sim::run(args),
@@ -82,42 +83,4 @@ fn main() -> ExitCode {
             ExitCode::from(failure.exit_code)
         }
     }
-}
-
-/// `tracing` to stderr; `RUST_LOG` filters (default: warnings, and the daemon's info).
-/// Colours only on a terminal, and not with `NO_COLOR` set: under systemd stderr is the
-/// journal, where a colour's escape sequences make journald keep the line as bytes (its
-/// MESSAGE an array of numbers in `journalctl -o json`, the escapes printed raw by
-/// `journalctl`), and a log redirected to a file should read as text.
-fn init_tracing() {
-    use std::io::IsTerminal as _;
-    let filter = tracing_subscriber::EnvFilter::try_from_default_env()
-        .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("warn,heli=info,heli_runtime=info"));
-    let colour = std::io::stderr().is_terminal()
-        && std::env::var_os("NO_COLOR").is_none_or(|v| v.is_empty());
-    let fmt = tracing_subscriber::fmt()
-        .with_env_filter(filter)
-        .with_writer(std::io::stderr)
-        .with_ansi(colour)
-        .with_target(false);
-    // The journal stamps every line itself: a second time in the message is noise.
-    let _ = if stderr_is_journal() {
-        fmt.without_time().try_init()
-    } else {
-        fmt.try_init()
-    };
-}
-
-/// Whether stderr is the systemd journal's stream: systemd sets `JOURNAL_STREAM` to the
-/// device and inode of a service's journal stream (`systemd.exec(5)`), and they are stderr's
-/// own only if nothing redirected it since.
-fn stderr_is_journal() -> bool {
-    use std::os::unix::fs::MetadataExt as _;
-    let Some((dev, ino)) = std::env::var("JOURNAL_STREAM").ok().and_then(|s| {
-        s.split_once(':')
-            .map(|(d, i)| (d.parse::<u64>(), i.parse::<u64>()))
-    }) else {
-        return false;
-    };
-    std::fs::metadata("/proc/self/fd/2").is_ok_and(|m| dev == Ok(m.dev()) && ino == Ok(m.ino()))
 }
