@@ -14,10 +14,10 @@ use heli_flight::sim::SimOptions;
 use heli_scenario::Scenario;
 use heli_telemetry::{LogWriter, RunInfo};
 
-fn config() -> Config {
-    let path = concat!(env!("CARGO_MANIFEST_DIR"), "/../../configs/sim.toml");
-    let text = std::fs::read_to_string(path).expect("configs/sim.toml");
-    let mut table: toml::Table = toml::from_str(&text).expect("TOML");
+/// The closed-loop issue's case: the program's default configuration with the six-state
+/// `[e, lambda]` observer.
+fn e_lambda() -> Config {
+    let mut table: toml::Table = toml::from_str(heli_flight::DEFAULT_CONFIG).expect("TOML");
     let observer = table
         .get_mut("observer")
         .and_then(toml::Value::as_table_mut)
@@ -45,11 +45,6 @@ fn config() -> Config {
     .expect("valid")
 }
 
-fn shipped() -> Config {
-    let path = concat!(env!("CARGO_MANIFEST_DIR"), "/../../configs/sim.toml");
-    Config::load(std::path::Path::new(path)).expect("configs/sim.toml")
-}
-
 /// One case of the benchmark and its speeds so far.
 struct Case {
     name: &'static str,
@@ -59,9 +54,9 @@ struct Case {
     log_bytes: u64,
 }
 
-/// Flies `case` once for `duration_s` with every tick logged to `log_path`: the real-time
-/// factor of the whole run.
-fn fly(case: &mut Case, duration_s: f64, log_path: &std::path::Path) -> f64 {
+/// Flies `case` once for `duration_s` with every tick logged to `log_path`, and adds the
+/// whole run's real-time factor to its speeds.
+fn fly(case: &mut Case, duration_s: f64, log_path: &std::path::Path) {
     let info = RunInfo {
         source: "sim",
         program: "heli bench".into(),
@@ -94,7 +89,7 @@ fn fly(case: &mut Case, duration_s: f64, log_path: &std::path::Path) -> f64 {
     let wall_s = started.elapsed().as_secs_f64();
     assert!(!summary.metrics.diverged, "{}", case.name);
     case.log_bytes = std::fs::metadata(log_path).map(|m| m.len()).unwrap_or(0);
-    duration_s / wall_s
+    case.speeds.push(duration_s / wall_s);
 }
 
 fn main() {
@@ -103,14 +98,15 @@ fn main() {
     let mut cases = [
         Case {
             name: "sim.toml steps",
-            config: shipped(),
+            // `heli sim`'s own default: configs/sim.toml, built in.
+            config: heli_flight::load_config(None).expect("the default configuration"),
             scenario: Scenario::steps(),
             speeds: Vec::new(),
             log_bytes: 0,
         },
         Case {
             name: "lqr-i [e, lambda] report",
-            config: config(),
+            config: e_lambda(),
             scenario: Scenario::report(),
             speeds: Vec::new(),
             log_bytes: 0,
@@ -119,8 +115,7 @@ fn main() {
     // Interleaved: a slow minute of the machine slows both cases, not one.
     for _ in 0..7 {
         for case in &mut cases {
-            let speed = fly(case, duration_s, &log_path);
-            case.speeds.push(speed);
+            fly(case, duration_s, &log_path);
         }
     }
     let _ = std::fs::remove_file(&log_path);
