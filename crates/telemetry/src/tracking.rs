@@ -5,8 +5,6 @@
 //! command moves by at most its slew limit per tick and does not count). So the same code
 //! serves `heli sim` and the analysis of any log.
 
-use std::collections::VecDeque;
-
 use serde::Serialize;
 
 /// One step of a reference.
@@ -86,8 +84,76 @@ struct OpenStep {
     t10: Option<f64>,
     t90: Option<f64>,
     overshoot: f64,
-    /// `(t, |y - target|)` of the step's last [`FINAL_WINDOW_S`] (and a little more).
-    recent: VecDeque<(f64, f64)>,
+    /// `(t, |y - target|)` of the step's samples: at least its last [`FINAL_WINDOW_S`].
+    recent: RecentErrors,
+}
+
+/// A step's `(t, |y - target|)` samples in a ring that keeps every sample of the last
+/// [`FINAL_WINDOW_S`]: rather than overwrite one still inside it, the ring doubles. So its
+/// size follows the sample rate (1,024 holds a second at 1 kHz), not the step's length, and a
+/// sample costs a store and one compare (a `VecDeque` window popped and pushed every sample
+/// cost 70 instructions). With times that only grow, it gives the same final error as any
+/// store of every sample: the samples it let go are older than a second before a later
+/// sample, so before the window of the step's end.
+#[derive(Debug, Clone)]
+struct RecentErrors {
+    /// A power of two long; slot `pushed % len` is the next sample's.
+    ring: Vec<(f64, f64)>,
+    /// Samples of this step so far.
+    pushed: usize,
+}
+
+impl RecentErrors {
+    /// Enough for a second at 1 kHz.
+    const FIRST_LEN: usize = 1024;
+
+    fn new() -> Self {
+        Self {
+            ring: vec![(f64::NAN, 0.0); Self::FIRST_LEN],
+            pushed: 0,
+        }
+    }
+
+    /// Empty again, for the next step (the ring's memory kept).
+    fn cleared(mut self) -> Self {
+        self.pushed = 0;
+        self
+    }
+
+    #[inline]
+    fn push(&mut self, t: f64, error: f64) {
+        let mut slot = self.pushed & (self.ring.len() - 1);
+        // The slot's sample (the oldest, once the ring is full) inside the window: keep it.
+        if self.pushed >= self.ring.len() && self.ring[slot].0 >= t - FINAL_WINDOW_S {
+            slot = self.grow();
+        }
+        self.ring[slot] = (t, error);
+        self.pushed += 1;
+    }
+
+    /// Doubles the ring, the samples in order from slot 0; returns the next sample's slot.
+    #[cold]
+    #[inline(never)]
+    fn grow(&mut self) -> usize {
+        let len = self.ring.len();
+        let oldest = self.pushed & (len - 1);
+        self.ring.rotate_left(oldest);
+        self.ring.resize(2 * len, (f64::NAN, 0.0));
+        // Renumbered: the `len` samples are slots 0..len, and `pushed` counts on from there
+        // modulo the new length.
+        self.pushed = len;
+        len
+    }
+
+    /// The largest error of the samples at `from` or later (0 if none).
+    fn max_since(&self, from: f64) -> f64 {
+        let kept = self.pushed.min(self.ring.len());
+        let newest = self.pushed;
+        (newest - kept..newest)
+            .map(|k| self.ring[k & (self.ring.len() - 1)])
+            .filter(|&(t, _)| t >= from)
+            .fold(0.0f64, |m, (_, e)| m.max(e))
+    }
 }
 
 impl OpenStep {
@@ -101,18 +167,11 @@ impl OpenStep {
         }
         // Never NaN (it starts at 0): `max`, by a compare.
         crate::stats::raise_to(&mut self.overshoot, progress - 1.0);
-        while self
-            .recent
-            .front()
-            .is_some_and(|&(old, _)| old < t - FINAL_WINDOW_S)
-        {
-            self.recent.pop_front();
-        }
-        self.recent.push_back((t, (y - self.target).abs()));
+        self.recent.push(t, (y - self.target).abs());
     }
 
     /// The step's metrics, its window ending at `t_end` (the first sample after it).
-    fn close(self, t_end: f64) -> StepMetrics {
+    fn close(&self, t_end: f64) -> StepMetrics {
         StepMetrics {
             t0: self.t0,
             from: self.from,
@@ -122,11 +181,7 @@ impl OpenStep {
                 _ => None,
             },
             overshoot: self.overshoot,
-            final_error: self
-                .recent
-                .iter()
-                .filter(|&&(t, _)| t >= t_end - FINAL_WINDOW_S)
-                .fold(0.0f64, |m, &(_, e)| m.max(e)),
+            final_error: self.recent.max_since(t_end - FINAL_WINDOW_S),
             hold_s: t_end - self.t0,
         }
     }
@@ -193,8 +248,10 @@ impl TrackingAccumulator {
     /// from the open step's target: the open step closes. Out of line (a step is rare).
     #[inline(never)]
     fn step_changed(&mut self, t: f64, r_prev: f64, r: f64, change: bool) {
+        let mut recent = None;
         if let Some(step) = self.open.take() {
             self.steps.push(step.close(t));
+            recent = Some(step.recent.cleared());
         }
         if change {
             self.open = Some(OpenStep {
@@ -204,7 +261,7 @@ impl TrackingAccumulator {
                 t10: None,
                 t90: None,
                 overshoot: 0.0,
-                recent: VecDeque::new(),
+                recent: recent.unwrap_or_else(RecentErrors::new),
             });
         }
     }
@@ -213,7 +270,7 @@ impl TrackingAccumulator {
     /// the last sample).
     pub fn finish(&self) -> Tracking {
         let mut steps = self.steps.clone();
-        if let (Some(step), Some((t_last, _))) = (self.open.clone(), self.previous) {
+        if let (Some(step), Some((t_last, _))) = (&self.open, self.previous) {
             steps.push(step.close(t_last + self.last_dt));
         }
         Tracking {
@@ -319,6 +376,100 @@ mod window_tests {
         assert_eq!(m.steps.len(), 1);
         assert!((m.steps[0].hold_s - 1.02).abs() < 0.01, "{:?}", m.steps[0]);
         assert!(m.steps[0].final_error < 0.011, "{:?}", m.steps[0]);
+    }
+}
+
+#[cfg(test)]
+mod recent_errors_tests {
+    use super::*;
+
+    /// A small deterministic sequence in [0, 1).
+    fn lcg(state: &mut u64) -> f64 {
+        *state = state
+            .wrapping_mul(6_364_136_223_846_793_005)
+            .wrapping_add(1_442_695_040_888_963_407);
+        (*state >> 11) as f64 / (1u64 << 53) as f64
+    }
+
+    #[test]
+    fn the_ring_keeps_the_window_at_any_sample_rate() {
+        // Sample rates from 100 Hz to 10 kHz (the ring doubles past 1,024 a second), gaps,
+        // steps of a few seconds: the largest error over the last second before
+        // any end at or after the last sample is every sample's, bit for bit.
+        let mut seed = 7;
+        for &rate_hz in &[100.0, 1000.0, 4000.0, 10_000.0] {
+            let mut ring = RecentErrors::new();
+            let mut all: Vec<(f64, f64)> = Vec::new();
+            let mut t = 0.0;
+            for step in 0..4 {
+                if step > 0 {
+                    ring = ring.cleared();
+                    all.clear();
+                }
+                let n = (2.5 * rate_hz) as usize + step * 37;
+                for _ in 0..n {
+                    // Mostly the rate, now and then a gap of up to 50 periods.
+                    let gap = if lcg(&mut seed) < 0.01 { 50.0 } else { 1.0 };
+                    t += gap * lcg(&mut seed).mul_add(0.2, 0.9) / rate_hz;
+                    let e = if lcg(&mut seed) < 0.001 {
+                        f64::NAN
+                    } else {
+                        lcg(&mut seed)
+                    };
+                    ring.push(t, e);
+                    all.push((t, e));
+                    // Every sample's push, every 61st sample's window (and the step's last).
+                    if !all.len().is_multiple_of(61) && all.len() != n {
+                        continue;
+                    }
+                    for end in [t, t + 0.5 / rate_hz, t + 1e-3] {
+                        let from = end - FINAL_WINDOW_S;
+                        // The times grow: from the newest back to the first one before `from`.
+                        let want = all
+                            .iter()
+                            .rev()
+                            .take_while(|&&(ts, _)| ts >= from)
+                            .fold(0.0f64, |m, &(_, e)| m.max(e));
+                        assert_eq!(
+                            ring.max_since(from).to_bits(),
+                            want.to_bits(),
+                            "{rate_hz} Hz, step {step}, t {t}"
+                        );
+                    }
+                }
+            }
+            // At 4 and 10 kHz (the gaps lower the mean rate by a third) a second no longer
+            // fits the first ring: it grew, and the comparisons above held across it.
+            let grown = ring.ring.len() > RecentErrors::FIRST_LEN;
+            assert_eq!(grown, rate_hz > 2000.0, "{rate_hz} Hz: {}", ring.ring.len());
+        }
+    }
+
+    #[test]
+    fn a_step_at_4_khz_keeps_its_last_second() {
+        // 4 kHz, a step held 3 s: the error's largest value comes 0.9 s before the end, so a
+        // ring that had kept 1,024 samples (0.26 s) would miss it.
+        let dt = 1.0 / 4000.0;
+        let t: Vec<f64> = (0..20_000).map(|i| f64::from(i) * dt).collect();
+        let r: Vec<f64> = t
+            .iter()
+            .map(|&t| if t >= 1.0 { 1.0 } else { 0.0 })
+            .collect();
+        let y: Vec<f64> = t
+            .iter()
+            .map(|&t| {
+                if t < 1.0 {
+                    0.0
+                } else if (4.1..4.1 + dt).contains(&t) {
+                    1.25
+                } else {
+                    1.0
+                }
+            })
+            .collect();
+        let m = tracking(&t, &r, &y, 0.01);
+        assert_eq!(m.steps.len(), 1);
+        assert_eq!(m.steps[0].final_error, 0.25, "{:?}", m.steps[0]);
     }
 }
 
