@@ -255,10 +255,12 @@ impl ControlLoop {
                     let p = (f64::from(us) * 1e-6 / self.dt_s).round();
                     (p.clamp(0.0, f64::from(host_periods))) as u32
                 });
-                let mut estimate = self.estimator.estimate();
-                if sample_periods > 0 {
-                    estimate = self.correct(&sample, measured, sample_periods);
-                }
+                // (The estimate read only without a correction: the correction returns it.)
+                let mut estimate = if sample_periods > 0 {
+                    self.correct(&sample, measured, sample_periods)
+                } else {
+                    self.estimator.estimate()
+                };
                 // Nothing new: the model alone, for every period since the last tick. A
                 // sample older than this tick (the board's clock says it was taken periods
                 // ago): corrected at its time above, then predicted on to now.
