@@ -475,6 +475,7 @@ impl LinearObserver {
     }
 
     /// The estimated input bias `[d_s, d_d]`, V (zeros when none is estimated).
+    #[inline]
     pub fn input_bias_v(&self) -> [f64; 2] {
         [self.d_hat[0], self.d_hat[1]]
     }
@@ -540,12 +541,14 @@ impl LinearObserver {
     }
 
     /// The current estimate.
+    #[inline]
     pub fn estimate(&self) -> State {
         self.x_hat
     }
 
     /// [`AttitudeTrig::of`] `x`, if the observer keeps it and `x` has the estimate's pitch
     /// and elevation (`None` otherwise: the caller evaluates it).
+    #[inline]
     pub fn attitude_trig(&self, x: &State) -> Option<AttitudeTrig> {
         let same = |i: usize| x[i].to_bits() == self.x_hat[i].to_bits();
         (self.nonlinear.is_some() && same(idx::P) && same(idx::E)).then_some(self.trig)
@@ -894,6 +897,7 @@ impl Estimator {
 
     /// The estimated input bias `[d_s, d_d]` on `[V_s_tilde, V_d]`, V: what the controller
     /// subtracts from its command (zeros for an estimator without bias states).
+    #[inline]
     pub fn input_bias_v(&self) -> [f64; 2] {
         match self {
             Estimator::FilteredDerivative(_) => [0.0; 2],
@@ -915,6 +919,7 @@ impl Estimator {
 
     /// [`AttitudeTrig::of`] `x` where the estimator keeps it for its estimate and `x` has the
     /// estimate's attitude (an observer with the nonlinear prediction); `None` otherwise.
+    #[inline]
     pub fn attitude_trig(&self, x: &State) -> Option<AttitudeTrig> {
         match self {
             Estimator::FilteredDerivative(_) => None,
@@ -925,6 +930,7 @@ impl Estimator {
     }
 
     /// The current estimate.
+    #[inline]
     pub fn estimate(&self) -> State {
         match self {
             Estimator::FilteredDerivative(f) => f.estimate(),
