@@ -230,6 +230,7 @@ impl ControlLoop {
     /// when the loop woke late and skipped periods): the estimator is stepped once per period,
     /// through measurements interpolated between the last and this one, so that its model
     /// (discretised at one period) stays in step with the rig, which moved for all of them.
+    #[inline(always)]
     pub fn sense_over<R: Rig + ?Sized, C: StageClock>(
         &mut self,
         rig: &mut R,
