@@ -406,6 +406,43 @@ enum LandingPhase {
     Blind { since_s: f64, v_s: f64 },
 }
 
+/// `sin p` and `cos e` of the measured pitch and elevation, kept with the angles they are
+/// of: encoder angles come in counts (about 1.5 mrad), so from one tick to the next they
+/// often read the same, and then the values are reused. The same numbers as evaluating
+/// [`heli_model::sin_cos`] every tick.
+#[derive(Debug, Clone, Copy)]
+struct MeasuredTrig {
+    p_bits: u64,
+    sin_p: f64,
+    e_bits: u64,
+    cos_e: f64,
+}
+
+impl MeasuredTrig {
+    fn new() -> Self {
+        Self {
+            p_bits: 0.0f64.to_bits(),
+            sin_p: heli_model::sin_cos(0.0).0,
+            e_bits: 0.0f64.to_bits(),
+            cos_e: heli_model::sin_cos(0.0).1,
+        }
+    }
+
+    /// `(sin p, cos e)`.
+    #[inline]
+    fn of(&mut self, p_rad: f64, e_rad: f64) -> (f64, f64) {
+        if p_rad.to_bits() != self.p_bits {
+            self.p_bits = p_rad.to_bits();
+            self.sin_p = heli_model::sin_cos(p_rad).0;
+        }
+        if e_rad.to_bits() != self.e_bits {
+            self.e_bits = e_rad.to_bits();
+            self.cos_e = heli_model::sin_cos(e_rad).1;
+        }
+        (self.sin_p, self.cos_e)
+    }
+}
+
 /// The supervisor.
 #[derive(Debug, Clone)]
 pub struct Supervisor {
@@ -420,6 +457,8 @@ pub struct Supervisor {
     /// `lambda_dot_hat - integral of modelled travel acceleration`, over the window.
     consistency: Window,
     modelled_travel_rate: f64,
+    /// The check's `sin p` and `cos e` of the measured angles, kept with the angles.
+    measured_trig: MeasuredTrig,
     /// The consistency residual of the previous tick, and whether that tick was late.
     last_residual: Option<f64>,
     late_before: bool,
@@ -501,6 +540,7 @@ impl Supervisor {
             last_measured: None,
             consistency: Window::new(window_ticks),
             modelled_travel_rate: 0.0,
+            measured_trig: MeasuredTrig::new(),
             last_residual: None,
             late_before: false,
             landing_checked: false,
@@ -662,8 +702,7 @@ impl Supervisor {
         let s = &self.settings;
         // The polynomial sin/cos on the rig's angles (libm's beyond), as the plant and the
         // estimator evaluate them.
-        let cos_e = heli_model::sin_cos(i.measured.e_rad).1;
-        let sin_p = heli_model::sin_cos(i.measured.p_rad).0;
+        let (sin_p, cos_e) = self.measured_trig.of(i.measured.p_rad, i.measured.e_rad);
         let a = s.travel_accel_per_v * i.applied_v_s * cos_e * sin_p;
         if !a.is_finite() {
             return true;
@@ -956,6 +995,54 @@ impl Supervisor {
                     }
                 }
             }
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::MeasuredTrig;
+
+    #[test]
+    fn the_kept_trigonometry_is_the_evaluated_one_bit_for_bit() {
+        // Encoder-like angles (counts of 2 pi / 4096, repeating, stepping, jumping), the
+        // signed zeros, angles beyond the polynomials' range and NaN.
+        let count = std::f64::consts::TAU / 4096.0;
+        let mut angles: Vec<(f64, f64)> = Vec::new();
+        for k in -400i32..400 {
+            let p = f64::from(k / 3) * count;
+            let e = f64::from(-(k / 7)) * count - 0.5;
+            angles.push((p, e));
+            angles.push((p, e));
+        }
+        for v in [
+            0.0,
+            -0.0,
+            0.0,
+            1.2,
+            -3.0,
+            100.0,
+            f64::NAN,
+            f64::INFINITY,
+            -0.0,
+        ] {
+            angles.push((v, v));
+            angles.push((v, 0.1));
+            angles.push((0.1, v));
+        }
+        let mut kept = MeasuredTrig::new();
+        for (p, e) in angles {
+            let (sin_p, cos_e) = kept.of(p, e);
+            assert_eq!(
+                sin_p.to_bits(),
+                heli_model::sin_cos(p).0.to_bits(),
+                "sin {p}"
+            );
+            assert_eq!(
+                cos_e.to_bits(),
+                heli_model::sin_cos(e).1.to_bits(),
+                "cos {e}"
+            );
         }
     }
 }
