@@ -10,7 +10,9 @@
 #     is refused the log header's `realtime: degraded (...)` says why;
 #   - `systemctl stop` lands: inactive, exit 0, no restart;
 #   - an injected rig fault (an encoder jump) ends with exit 3 and no restart;
-#   - a log that cannot be written (a 200 kB /var/log/heli) ends with exit 4 and is restarted.
+#   - a log that cannot be written (a 200 kB /var/log/heli) ends with exit 4 and is restarted;
+#   - a configuration error ends with exit 2 and no restart, and the journal has why (the file
+#     and the key) at priority err.
 #
 # Usage: scripts/systemd-test.sh [HELI_BINARY]   (default: target/debug/heli, built if missing)
 # Needs root. Installs debootstrap and systemd-container from Debian's packages when missing.
@@ -191,6 +193,22 @@ tail -1 <<<"$exits" | grep -q "status=4/" || {
 ok "a log failure ends with exit 4 and is restarted ($(show NRestarts) restart(s))"
 in_ct systemctl stop heli || true
 in_ct umount /var/log/heli || true
+in_ct systemctl reset-failed heli || true
+
+# 5. A configuration error: exit 2, no restart, and why in the journal at priority err,
+# naming the file and the key.
+sed 's/^substeps = [0-9]*/substeps = 0/' "$work/heli.toml" >"$conf"
+grep -q '^substeps = 0' "$conf" || fail "could not break the configuration's substeps"
+in_ct systemctl start heli || true
+wait_for ActiveState failed 20 || fail "a bad configuration did not fail the service: $(show ActiveState)"
+[[ $(show ExecMainStatus) == 2 ]] || fail "a bad configuration exited $(show ExecMainStatus), not 2"
+sleep 7 # RestartSec=5s: a restart would have come by now.
+[[ $(show NRestarts) == 0 ]] || fail "a configuration error was restarted ($(show NRestarts) restarts)"
+errors=$(in_ct journalctl -u heli --no-pager -o cat -p err)
+grep -q '/etc/heli/heli.toml: key `sim.substeps`' <<<"$errors" ||
+    fail "the configuration error is not in the journal at priority err: $(tail -n 3 <<<"$errors")"
+ok "a configuration error ends with exit 2, no restart, the file and the key in journalctl -p err"
+cp "$work/heli.toml" "$conf"
 
 in_ct systemctl poweroff || true
 for _ in $(seq 100); do kill -0 "$nspawn_pid" 2>/dev/null || break; sleep 0.1; done

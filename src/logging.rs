@@ -9,9 +9,14 @@
 //!   warning, `<6>` information, `<7>` debug), which journald takes off and keeps as the
 //!   line's priority (`SyslogLevelPrefix=`, on by default): `journalctl -u heli -p warning`
 //!   shows the warnings and faults alone. And no time stamp: the journal stamps every line.
+//! - A command's failure (the message before exit 2, 3 or 4: a refused configuration, a rig
+//!   fault, an internal error) goes to the journal at priority err, every line of it
+//!   ([`as_error`]): `journalctl -u heli -p err` says why the service stopped.
 
+use std::borrow::Cow;
 use std::fmt;
 use std::io::IsTerminal as _;
+use std::sync::OnceLock;
 
 use tracing::{Event, Level, Subscriber};
 use tracing_subscriber::fmt::format::Writer;
@@ -42,13 +47,37 @@ pub fn init() {
 
 /// Whether stderr is the systemd journal's stream: systemd sets `JOURNAL_STREAM` to the
 /// device and inode of a service's journal stream (`systemd.exec(5)`), and they are stderr's
-/// own only if nothing redirected it since.
+/// own only if nothing redirected it since. Looked at once.
 fn stderr_is_journal() -> bool {
-    use std::os::unix::fs::MetadataExt as _;
-    let Ok(stream) = std::env::var("JOURNAL_STREAM") else {
-        return false;
-    };
-    std::fs::metadata("/proc/self/fd/2").is_ok_and(|m| names_stream(&stream, m.dev(), m.ino()))
+    static JOURNAL: OnceLock<bool> = OnceLock::new();
+    *JOURNAL.get_or_init(|| {
+        use std::os::unix::fs::MetadataExt as _;
+        let Ok(stream) = std::env::var("JOURNAL_STREAM") else {
+            return false;
+        };
+        std::fs::metadata("/proc/self/fd/2").is_ok_and(|m| names_stream(&stream, m.dev(), m.ino()))
+    })
+}
+
+/// `text` for stderr as an error: into the journal, each of its lines at priority err (the
+/// `<3>` journald takes off); anywhere else, as it is.
+pub fn as_error(text: &str) -> Cow<'_, str> {
+    if stderr_is_journal() {
+        Cow::Owned(with_priority(text, syslog_priority(Level::ERROR)))
+    } else {
+        Cow::Borrowed(text)
+    }
+}
+
+/// Every line of `text` with `<priority>` in front (a last line break ends the last line; it
+/// does not start another).
+fn with_priority(text: &str, priority: u8) -> String {
+    let mut out = String::with_capacity(text.len() + 8);
+    for line in text.split_inclusive('\n') {
+        out.push_str(&format!("<{priority}>"));
+        out.push_str(line);
+    }
+    out
 }
 
 /// Whether a `JOURNAL_STREAM` value, `DEVICE:INODE` in decimal, names this device and inode.
@@ -99,6 +128,20 @@ mod tests {
         assert_eq!(syslog_priority(Level::INFO), 6);
         assert_eq!(syslog_priority(Level::DEBUG), 7);
         assert_eq!(syslog_priority(Level::TRACE), 7);
+    }
+
+    #[test]
+    fn every_line_of_an_error_gets_the_priority() {
+        assert_eq!(
+            with_priority(
+                "config.toml: [lqr] q: must be positive\nconfig.toml: [sim] seed: not a number\n",
+                3
+            ),
+            "<3>config.toml: [lqr] q: must be positive\n<3>config.toml: [sim] seed: not a number\n"
+        );
+        assert_eq!(with_priority("one line", 3), "<3>one line");
+        assert_eq!(with_priority("", 3), "");
+        assert_eq!(with_priority("a\n\nb\n", 4), "<4>a\n<4>\n<4>b\n");
     }
 
     #[test]

@@ -79,7 +79,7 @@ fn main() -> ExitCode {
     match outcome {
         Ok(()) => ExitCode::SUCCESS,
         Err(failure) => {
-            cmd::eprint(&format!("{}\n", failure.message));
+            cmd::eprint(&logging::as_error(&format!("{}\n", failure.message)));
             ExitCode::from(failure.exit_code)
         }
     }
