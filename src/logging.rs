@@ -97,7 +97,7 @@ fn syslog_priority(level: Level) -> u8 {
     }
 }
 
-/// A line format with the event's syslog priority in front, `<N>`.
+/// A line format with the event's syslog priority in front of each line, `<N>`.
 struct SyslogPriority<F>(F);
 
 impl<S, N, F> FormatEvent<S, N> for SyslogPriority<F>
@@ -112,8 +112,14 @@ where
         mut writer: Writer<'_>,
         event: &Event<'_>,
     ) -> fmt::Result {
-        write!(writer, "<{}>", syslog_priority(*event.metadata().level()))?;
-        self.0.format_event(ctx, writer, event)
+        // Formatted first, then every line prefixed: a message of several lines reaches the
+        // journal as several entries, each at the event's priority.
+        let mut text = String::new();
+        self.0.format_event(ctx, Writer::new(&mut text), event)?;
+        writer.write_str(&with_priority(
+            &text,
+            syslog_priority(*event.metadata().level()),
+        ))
     }
 }
 
@@ -142,6 +148,42 @@ mod tests {
         assert_eq!(with_priority("one line", 3), "<3>one line");
         assert_eq!(with_priority("", 3), "");
         assert_eq!(with_priority("a\n\nb\n", 4), "<4>a\n<4>\n<4>b\n");
+    }
+
+    #[test]
+    fn every_line_of_an_event_starts_with_its_priority() {
+        use std::sync::{Arc, Mutex};
+        #[derive(Clone, Default)]
+        struct Sink(Arc<Mutex<Vec<u8>>>);
+        impl std::io::Write for Sink {
+            fn write(&mut self, b: &[u8]) -> std::io::Result<usize> {
+                self.0.lock().unwrap().extend_from_slice(b);
+                Ok(b.len())
+            }
+            fn flush(&mut self) -> std::io::Result<()> {
+                Ok(())
+            }
+        }
+        let sink = Sink::default();
+        let writer = sink.clone();
+        let line = tracing_subscriber::fmt::format()
+            .without_time()
+            .with_target(false)
+            .with_ansi(false);
+        let subscriber = tracing_subscriber::fmt()
+            .with_writer(move || writer.clone())
+            .with_ansi(false)
+            .event_format(SyslogPriority(line))
+            .finish();
+        tracing::subscriber::with_default(subscriber, || {
+            tracing::warn!("the rig is slow\nFix: check the cable");
+            tracing::info!(time_s = 1.5, "state");
+        });
+        let out = String::from_utf8(sink.0.lock().unwrap().clone()).unwrap();
+        assert_eq!(
+            out, "<4> WARN the rig is slow\n<4>Fix: check the cable\n<6> INFO state time_s=1.5\n",
+            "{out:?}"
+        );
     }
 
     #[test]
