@@ -91,10 +91,10 @@ struct OpenStep {
 /// A step's `(t, |y - target|)` samples in a ring that keeps every sample of the last
 /// [`FINAL_WINDOW_S`]: rather than overwrite one still inside it, the ring doubles. So its
 /// size follows the sample rate (1,024 holds a second at 1 kHz), not the step's length, and a
-/// sample costs a store and one compare (a `VecDeque` window popped and pushed every sample
-/// cost 70 instructions). With times that only grow, it gives the same final error as any
-/// store of every sample: the samples it let go are older than a second before a later
-/// sample, so before the window of the step's end.
+/// sample is a store and one compare (a `VecDeque` window was popped and pushed every
+/// sample). With times that only grow, it gives the same final error as any store of every
+/// sample: the samples it let go are older than a second before a later sample, so before
+/// the window of the step's end.
 #[derive(Debug, Clone)]
 struct RecentErrors {
     /// A power of two long; slot `pushed % len` is the next sample's.
