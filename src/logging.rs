@@ -72,10 +72,11 @@ pub fn as_error(text: &str) -> Cow<'_, str> {
 /// Every line of `text` with `<priority>` in front (a last line break ends the last line; it
 /// does not start another).
 fn with_priority(text: &str, priority: u8) -> String {
+    use std::fmt::Write as _;
     let mut out = String::with_capacity(text.len() + 8);
     for line in text.split_inclusive('\n') {
-        out.push_str(&format!("<{priority}>"));
-        out.push_str(line);
+        // (Writing to a `String` does not fail.)
+        let _ = write!(out, "<{priority}>{line}");
     }
     out
 }
