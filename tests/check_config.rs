@@ -131,6 +131,15 @@ fn a_busy_serial_port_says_so_and_who_holds_it() {
     use nix::fcntl::{Flock, FlockArg};
     let dir = scratch("busy-port");
     let pty = nix::pty::openpty(None, None).expect("a pseudo-terminal");
+    // Not inherited by the programs the other tests start meanwhile (CI once found a `heli`
+    // of another test holding this pty too, listed before this process).
+    for fd in [&pty.master, &pty.slave] {
+        nix::fcntl::fcntl(
+            fd,
+            nix::fcntl::FcntlArg::F_SETFD(nix::fcntl::FdFlag::FD_CLOEXEC),
+        )
+        .expect("close-on-exec");
+    }
     let path = nix::unistd::ttyname(&pty.slave).expect("its name");
     // Held as another program holding the board would (serialport takes an exclusive flock).
     let _held = Flock::lock(pty.slave, FlockArg::LockExclusiveNonblock).expect("locked");
@@ -152,8 +161,10 @@ fn a_busy_serial_port_says_so_and_who_holds_it() {
     let err = stderr(&out);
     assert!(err.contains("busy"), "{err}");
     assert!(!err.contains("not found"), "{err}");
+    // This process among the holders (all are listed: another may hold it too).
+    let holders = err.split_once("held open by ").map_or("", |(_, h)| h);
     assert!(
-        err.contains(&format!("held open by PID {}", std::process::id())),
+        holders.contains(&format!("PID {} (", std::process::id())),
         "{err}"
     );
 }
