@@ -72,13 +72,18 @@ pub fn as_error(text: &str) -> Cow<'_, str> {
 /// Every line of `text` with `<priority>` in front (a last line break ends the last line; it
 /// does not start another).
 fn with_priority(text: &str, priority: u8) -> String {
-    use std::fmt::Write as _;
     let mut out = String::with_capacity(text.len() + 8);
-    for line in text.split_inclusive('\n') {
-        // (Writing to a `String` does not fail.)
-        let _ = write!(out, "<{priority}>{line}");
-    }
+    // (Writing to a `String` does not fail.)
+    let _ = write_with_priority(&mut out, text, priority);
     out
+}
+
+/// [`with_priority`] written to `out`.
+fn write_with_priority(out: &mut impl fmt::Write, text: &str, priority: u8) -> fmt::Result {
+    for line in text.split_inclusive('\n') {
+        write!(out, "<{priority}>{line}")?;
+    }
+    Ok(())
 }
 
 /// Whether a `JOURNAL_STREAM` value, `DEVICE:INODE` in decimal, names this device and inode.
@@ -117,10 +122,11 @@ where
         // journal as several entries, each at the event's priority.
         let mut text = String::new();
         self.0.format_event(ctx, Writer::new(&mut text), event)?;
-        writer.write_str(&with_priority(
+        write_with_priority(
+            &mut writer,
             &text,
             syslog_priority(*event.metadata().level()),
-        ))
+        )
     }
 }
 
