@@ -229,12 +229,15 @@ fn reads_fail_after_the_fault_time_and_the_watchdog_then_expires_by_itself() {
     init(card, WATCHDOG_S).unwrap();
     let mut failed = None;
     while t0.elapsed() < Duration::from_secs(1) {
-        match read_write(card, [LIFT_V, LIFT_V]) {
-            Ok(_) => assert_eq!(reload(card), 1),
-            Err(e) => {
-                failed = Some((t0.elapsed(), e));
-                break;
-            }
+        // The fault time can fall between the write and the reload: whichever call comes
+        // after it is the one that fails.
+        let outcome = read_write(card, [LIFT_V, LIFT_V]).and_then(|_| match reload(card) {
+            1 => Ok(()),
+            e => Err(e),
+        });
+        if let Err(e) = outcome {
+            failed = Some((t0.elapsed(), e));
+            break;
         }
         std::thread::sleep(Duration::from_millis(2));
     }
