@@ -10,7 +10,9 @@ larger; at most 1 passes).
     scripts/substeps-table.py [HELI [REFERENCE]]   (default $CARGO_TARGET_DIR/release/heli)
 
 With REFERENCE (another build of heli), the 16-sub-step column is that build's, the others
-HELI's: the same table against the code before a change.
+HELI's: the same table against the code before a change. SUBSTEPS="32 1" compares other
+counts with 16; CONFIGS="sim.toml sim-e-lambda.toml" other files of configs/; SEED=n
+another seed of the encoder noise.
 """
 import csv, io, json, os, re, subprocess, sys, tempfile
 
@@ -28,6 +30,10 @@ def config(name, substeps):
     text = open(os.path.join(root, "configs", name)).read()
     text, n = re.subn(r"(?m)^substeps = \d+", f"substeps = {substeps}", text)
     assert n == 1, name
+    # SEED=n flies another sample of the noise (the configs' `[sim] seed`, 1, otherwise).
+    if "SEED" in os.environ:
+        text, n = re.subn(r"(?m)^seed = \d+", f"seed = {int(os.environ['SEED'])}", text)
+        assert n == 1, name
     path = os.path.join(tmp, f"{substeps}-{name}")
     open(path, "w").write(text)
     return path
