@@ -1,8 +1,8 @@
 //! The simulated rig's default of one RK4 sub-step per control period flies the `steps` and
 //! `report` scenarios as 16 sub-steps do: every step's rise time, overshoot and final error
 //! within 1 % (or 1e-4 absolute, whichever is larger), on configs/sim.toml and
-//! configs/report.toml (`scripts/substeps-table.py` prints the whole table, docs/model.md has
-//! it).
+//! configs/report.toml, on the configs' seed (`scripts/substeps-table.py` prints the whole
+//! table, docs/model.md has it, and what other seeds give).
 
 use heli_config::Config;
 use heli_flight::sim::SimOptions;
@@ -69,7 +69,10 @@ fn one_substep_flies_the_steps_and_the_report_as_sixteen_do() {
             let (dev, what) = worst(&reference, &figures(text, name, &scenario, 1));
             assert!(
                 dev <= 1.0,
-                "{name}, {}, 1 sub-step: {dev:.2} of the tolerance ({what})",
+                "{name}, {}, 1 sub-step: {dev:.2} of the tolerance ({what}). A change to the \
+                 flight's arithmetic flies another sample of the loop's spread, which is wider \
+                 than this tolerance: docs/model.md (\"Integration\") says how to tell it from \
+                 the integration's error",
                 scenario.name
             );
         }
