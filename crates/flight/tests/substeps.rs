@@ -71,8 +71,8 @@ fn one_substep_flies_the_steps_and_the_report_as_sixteen_do() {
                 dev <= 1.0,
                 "{name}, {}, 1 sub-step: {dev:.2} of the tolerance ({what}). A change to the \
                  flight's arithmetic flies another sample of the loop's spread, which is wider \
-                 than this tolerance: docs/model.md (\"Integration\") says how to tell it from \
-                 the integration's error",
+                 than this tolerance: docs/model.md (\"The tolerance and the loop's spread\") tells \
+                 it from the integration's error",
                 scenario.name
             );
         }
