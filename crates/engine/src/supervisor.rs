@@ -420,11 +420,12 @@ struct MeasuredTrig {
 
 impl MeasuredTrig {
     fn new() -> Self {
+        let (sin_0, cos_0) = heli_model::sin_cos(0.0);
         Self {
             p_bits: 0.0f64.to_bits(),
-            sin_p: heli_model::sin_cos(0.0).0,
+            sin_p: sin_0,
             e_bits: 0.0f64.to_bits(),
-            cos_e: heli_model::sin_cos(0.0).1,
+            cos_e: cos_0,
         }
     }
 
