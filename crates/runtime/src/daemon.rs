@@ -126,6 +126,13 @@ impl std::fmt::Display for DaemonError {
 
 impl std::error::Error for DaemonError {}
 
+/// A loop time as the journal's lines give it, s: rounded to the microsecond, so that a time
+/// computed as a sum reads as the loop's (`6.497`, not `6.497000000000001`). The log keeps the
+/// time itself.
+fn journal_time_s(time_s: f64) -> f64 {
+    (time_s * 1e6).round() / 1e6
+}
+
 fn logger<W: Write>(
     mut ring: rtrb::Consumer<Entry>,
     mut log: Option<LogWriter<W>>,
@@ -159,7 +166,7 @@ fn logger<W: Write>(
                         missed_ticks += 1;
                         if missed_ticks == 1 {
                             tracing::warn!(
-                                time_s = t.time_s,
+                                time_s = journal_time_s(t.time_s),
                                 late_us = f64::from(t.timing_ns[0]) / 1000.0,
                                 "deadline missed: the control loop woke more than a period late and skipped to the next deadline"
                             );
@@ -182,26 +189,38 @@ fn logger<W: Write>(
                     report.events += 1;
                     match e.kind {
                         EventKind::Transition => {
-                            tracing::info!(time_s = e.time_s, state = e.detail, "state")
+                            tracing::info!(
+                                time_s = journal_time_s(e.time_s),
+                                state = e.detail,
+                                "state"
+                            )
                         }
                         EventKind::Fault => tracing::error!(
-                            time_s = e.time_s,
+                            time_s = journal_time_s(e.time_s),
                             cause = e.detail,
                             "fault: motors cut"
                         ),
                         EventKind::Dropout => {
                             report.dropped_marked += e.value as u64;
                             tracing::warn!(
-                                time_s = e.time_s,
+                                time_s = journal_time_s(e.time_s),
                                 dropped = e.value,
                                 "telemetry records dropped"
                             );
                         }
                         EventKind::Phase => {
-                            tracing::info!(time_s = e.time_s, phase = e.detail, "phase")
+                            tracing::info!(
+                                time_s = journal_time_s(e.time_s),
+                                phase = e.detail,
+                                "phase"
+                            )
                         }
                         EventKind::End => {
-                            tracing::info!(time_s = e.time_s, reason = e.detail, "run ended")
+                            tracing::info!(
+                                time_s = journal_time_s(e.time_s),
+                                reason = e.detail,
+                                "run ended"
+                            )
                         }
                     }
                 }
@@ -433,4 +452,21 @@ where
         stop_requests: stop_requests.load(Ordering::Relaxed),
         wall_s: started.elapsed().as_secs_f64(),
     })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::journal_time_s;
+
+    #[test]
+    fn journal_times_read_as_the_loops_microseconds() {
+        // The end event's time is the last tick's plus a period.
+        let end = 6.496 + 0.001;
+        assert_eq!(format!("{end}"), "6.497000000000001");
+        assert_eq!(format!("{}", journal_time_s(end)), "6.497");
+        assert_eq!(format!("{}", journal_time_s(0.1 + 0.2)), "0.3");
+        // A 2 kHz loop's half millisecond is kept; NaN stays NaN.
+        assert_eq!(format!("{}", journal_time_s(1.0005)), "1.0005");
+        assert!(journal_time_s(f64::NAN).is_nan());
+    }
 }
